@@ -1,0 +1,29 @@
+"""IK methods, selected by registered name.
+
+Every method solves a :class:`Problem` on a :class:`System` (known: analytic Jacobian from
+Pinocchio; unknown: Jacobian estimated from observations) and returns an
+:class:`IKResult` with status, final q and error, trace and counts.
+
+>>> import methods
+>>> methods.available()            # doctest: +SKIP
+>>> m = methods.get("newton-const", h=0.005)
+"""
+
+from . import newton_adaptive, newton_const  # noqa: F401  (registration)
+from .base import Method, pinv_step
+from .errors import (
+    InvalidParameter, InvalidProblem, MethodError, MethodUnavailable, UnknownMethod,
+    UnknownParameter, UnsupportedTask,
+)
+from .problem import Problem
+from .registry import available, entry, get, parameters, register, register_unavailable, unavailable
+from .result import IKResult, Status
+from .system import Counts, KnownSystem, System, UnknownSystem, make_system
+
+__all__ = [
+    "available", "get", "register", "register_unavailable", "unavailable", "parameters",
+    "entry", "Method", "Problem", "IKResult", "Status", "Counts", "System", "KnownSystem",
+    "UnknownSystem", "make_system", "pinv_step", "MethodError", "UnknownMethod",
+    "UnknownParameter", "InvalidParameter", "InvalidProblem", "UnsupportedTask",
+    "MethodUnavailable",
+]

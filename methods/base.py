@@ -1,0 +1,101 @@
+"""The method base class and the numerical pieces the Newton-type methods share."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any
+
+import numpy as np
+
+from .errors import InvalidParameter, InvalidProblem, UnsupportedTask
+from .problem import Problem
+from .result import IKResult, Recorder, Status
+from .system import System
+
+#: J J^T whose reciprocal condition number falls below this is treated as singular.
+SINGULAR_RCOND = 1e-12
+#: An error this many times the start error (or non-finite) is divergence.
+DIVERGENCE_FACTOR = 1e3
+
+
+class SingularJacobian(Exception):
+    """Raised inside a method when J J^T cannot be inverted; becomes status ``singular``."""
+
+
+def pinv_step(G: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """The minimum-norm step G^+ f with G^+ = G^T (G G^T)^-1 (paper eq. 12).
+
+    With G = dg/dq = -J this is the paper's -J^+ f of eq. 13.  Raises
+    :class:`SingularJacobian` when G G^T is numerically singular.
+    """
+    A = G @ G.T
+    if not np.all(np.isfinite(A)):
+        raise SingularJacobian("Jacobian has non-finite entries")
+    w = np.linalg.eigvalsh(A)
+    if w[0] <= SINGULAR_RCOND * max(w[-1], np.finfo(float).tiny):
+        raise SingularJacobian(f"J J^T is singular (eigenvalues {w[0]:.3g} .. {w[-1]:.3g})")
+    return G.T @ np.linalg.solve(A, f)
+
+
+def positive(name: str, value: float) -> None:
+    """Raise :class:`InvalidParameter` unless ``value`` is a finite positive number."""
+    if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+        raise InvalidParameter(f"parameter {name} must be a positive number, got {value!r}")
+
+
+class Method:
+    """Base of every method: validation, counting and timing around ``_solve``.
+
+    A subclass is a registered dataclass; it implements ``_solve(problem, system, rec)``
+    that moves q, records every joint update in ``rec`` and returns ``(status, message)``.
+    """
+
+    name = "method"
+    tasks: tuple[str, ...] = ("position",)
+
+    def params(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)  # type: ignore[call-overload]
+
+    def solve(self, problem: Problem, system: System, task: str = "position") -> IKResult:
+        if task not in self.tasks:
+            raise UnsupportedTask(
+                f"method {self.name!r} supports task(s) {list(self.tasks)}, not {task!r}"
+            )
+        if problem.target.shape != (3,):
+            raise InvalidProblem(f"target must have 3 entries, got shape {problem.target.shape}")
+        problem.check_start(system.lower, system.upper)
+        system.reset_counts()
+        t0 = time.perf_counter()
+        r0 = system.observe(problem.q0)
+        rec = Recorder(problem.q0, r0)
+        try:
+            status, message = self._solve(problem, system, rec)
+        except SingularJacobian as exc:
+            status, message = Status.SINGULAR, str(exc)
+        wall = time.perf_counter() - t0
+        system.counts.joint_updates = rec.joint_updates
+        q, r = rec.q[-1], rec.r[-1]
+        err = problem.error_norm(problem.target - r)
+        if not np.isfinite(err):
+            status, message = Status.DIVERGED, message or "non-finite end point"
+        return IKResult(
+            method=self.name, system=system.kind, status=status, q=q, r=r, error=err,
+            counts=dataclasses.replace(system.counts), trace_q=np.array(rec.q),
+            trace_r=np.array(rec.r), trace_h=np.array(rec.h),
+            trace_renewed=np.array(rec.renewed), wall_time_s=wall, message=message,
+            params=self.params(),
+        )
+
+    def _solve(self, problem: Problem, system: System, rec: Recorder) -> tuple[Status, str]:
+        raise NotImplementedError  # pragma: no cover
+
+    # helpers -------------------------------------------------------------
+    @staticmethod
+    def diverged(problem: Problem, e: float, e0: float) -> bool:
+        return not np.isfinite(e) or e > DIVERGENCE_FACTOR * max(e0, problem.tol)
+
+    @staticmethod
+    def clip(problem: Problem, system: System, q: np.ndarray) -> np.ndarray:
+        """q clipped to the joint limits when the problem enforces them."""
+        return np.clip(q, system.lower, system.upper) if problem.enforce_limits else q

@@ -1,0 +1,51 @@
+"""``newton-const``: the paper's pseudo-inverse Newton iteration with a constant h."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .base import Method, pinv_step, positive
+from .problem import Problem
+from .registry import register
+from .result import Recorder, Status
+from .system import System
+
+
+@register("newton-const", description="pseudo-inverse Newton, constant h (paper eq. 12-13)")
+@dataclass
+class NewtonConst(Method):
+    """Pseudo-inverse Newton with a constant step coefficient (paper eq. 13).
+
+    Theta^{k+1} = Theta^k - h J^+(Theta^k) f(Theta^k), J^+ = J^T (J J^T)^-1 (eq. 12),
+    f = r_d - g(Theta) (eq. 5).  A Jacobian is computed (known system) or estimated
+    (unknown system, eq. 14-18) at every iterate, so joint updates = Jacobian updates,
+    as in the paper's Table 1.
+
+    h : step coefficient, unitless, 0 < h <= 1 (the paper's "dumping coefficient").
+    """
+
+    h: float = 0.005
+
+    def __post_init__(self) -> None:
+        positive("h", self.h)
+
+    def _solve(self, problem: Problem, system: System, rec: Recorder) -> tuple[Status, str]:
+        q, r = rec.q[-1], rec.r[-1]
+        e0 = problem.error_norm(problem.target - r)
+        for _ in range(problem.max_iter):
+            f = problem.target - r
+            e = problem.error_norm(f)
+            if problem.stop_test == "before_step" and e < problem.tol:
+                return Status.CONVERGED, ""
+            if self.diverged(problem, e, e0):
+                return Status.DIVERGED, f"error {e:.3g} exceeds the divergence bound"
+            G = system.jacobian(q, r)
+            rec.mark_renewed()
+            q = self.clip(problem, system, q + self.h * pinv_step(G, f))
+            r = system.observe(q)
+            rec.step(q, r, self.h)
+            if problem.stop_test == "after_step" and e < problem.tol:
+                return Status.CONVERGED, ""
+        if problem.error_norm(problem.target - r) < problem.tol and problem.stop_test == "before_step":
+            return Status.CONVERGED, ""
+        return Status.MAX_ITER, f"no convergence in {problem.max_iter} joint updates"

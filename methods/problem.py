@@ -1,0 +1,82 @@
+"""The IK problem and the stop rule (the paper's "evaluation function", STEP 4).
+
+The stop rule tests f = r_d - g(q) (paper eq. 5) in a chosen norm against ``tol``.  The
+paper does not state its threshold or norm; see ``stop_test`` for the counting convention
+that reproduces its Table 1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InvalidProblem
+
+NORMS = {"2": 2, "inf": np.inf, "1": 1}
+STOP_TESTS = ("before_step", "after_step")
+
+
+@dataclass
+class Problem:
+    """Reach ``target`` from ``q0``.
+
+    Parameters
+    ----------
+    q0 : start configuration [rad], shape (n,)
+    target : target end point r_d [m], shape (3,)
+    tol : stop threshold on ||f|| [m]
+    norm : "2", "inf" or "1"
+    stop_test : "before_step" stops as soon as ||f(q_k)|| < tol, before any further step.
+        "after_step" tests ||f(q_k)|| after the step q_k -> q_{k+1} computed from it has been
+        taken, as a loop ``f = r_d - g(q); step; if ||f|| < tol: break`` does; it counts one
+        step more.  The paper's Table 1 (823 / 823) is reproduced by "after_step" with the
+        2-norm and tol = 0.04 m; "before_step" gives 822.
+    max_iter : cap on joint updates; a method stops with status ``max_iter`` there.
+    enforce_limits : methods that support joint limits keep q within them.
+    """
+
+    q0: np.ndarray
+    target: np.ndarray
+    tol: float = 1e-4
+    norm: str = "2"
+    stop_test: str = "before_step"
+    max_iter: int = 5000
+    enforce_limits: bool = False
+
+    def __post_init__(self) -> None:
+        self.q0 = np.array(self.q0, dtype=float)
+        self.target = np.array(self.target, dtype=float)
+        if self.q0.ndim != 1:
+            raise InvalidProblem(f"q0 must be a vector, got shape {self.q0.shape}")
+        if self.target.ndim != 1:
+            raise InvalidProblem(f"target must be a vector, got shape {self.target.shape}")
+        if not np.all(np.isfinite(self.q0)):
+            raise InvalidProblem(f"q0 has non-finite entries: {self.q0}")
+        if not np.all(np.isfinite(self.target)):
+            raise InvalidProblem(f"target has non-finite entries: {self.target}")
+        if self.norm not in NORMS:
+            raise InvalidProblem(f"norm {self.norm!r} is not one of {sorted(NORMS)}")
+        if self.stop_test not in STOP_TESTS:
+            raise InvalidProblem(f"stop_test {self.stop_test!r} is not one of {STOP_TESTS}")
+        if not (self.tol > 0 and np.isfinite(self.tol)):
+            raise InvalidProblem(f"tol must be a positive number, got {self.tol}")
+        if int(self.max_iter) < 1:
+            raise InvalidProblem(f"max_iter must be >= 1, got {self.max_iter}")
+
+    def error_norm(self, f: np.ndarray) -> float:
+        """||f|| in the problem's norm."""
+        return float(np.linalg.norm(f, NORMS[self.norm]))
+
+    def check_start(self, lower: np.ndarray, upper: np.ndarray) -> None:
+        """With limits enforced, a start outside them is an error naming the joints."""
+        if self.q0.shape != lower.shape:
+            raise InvalidProblem(f"q0 has {self.q0.size} entries, the arm has {lower.size} joints")
+        if self.enforce_limits:
+            bad = np.flatnonzero((self.q0 < lower - 1e-12) | (self.q0 > upper + 1e-12))
+            if bad.size:
+                j = int(bad[0])
+                raise InvalidProblem(
+                    f"start q0 is outside the joint limits at joint index(es) {bad.tolist()}: "
+                    f"q0[{j}] = {self.q0[j]:.6g} not in [{lower[j]:.6g}, {upper[j]:.6g}]"
+                )

@@ -1,0 +1,85 @@
+"""The one result type every method returns: status, final q and error, trace, counts."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any
+
+import numpy as np
+
+from .system import Counts
+
+
+class Status(str, Enum):
+    CONVERGED = "converged"      # stop rule met
+    MAX_ITER = "max_iter"        # iteration cap reached first
+    SINGULAR = "singular"        # J J^T (or the step's system) numerically singular
+    DIVERGED = "diverged"        # error grew past the divergence bound or became non-finite
+    INFEASIBLE = "infeasible"    # the step's constraints admit no solution
+    SOLVER_FAILED = "solver_failed"  # an external QP/NLP solver reported failure
+
+    def __str__(self) -> str:
+        return self.value
+
+
+@dataclass
+class IKResult:
+    """What a method returns.
+
+    ``trace_q[k]``, ``trace_r[k]`` are q_k and r_k = g(q_k) (k = 0 is the start);
+    ``trace_h[k]`` is the step coefficient h used to reach q_k (nan at k = 0 and for methods
+    without one); ``trace_renewed[k]`` is True when a Jacobian was computed at q_k.
+    ``error`` is ||r_d - g(q)|| in the problem's norm at the final q.
+    """
+
+    method: str
+    system: str
+    status: Status
+    q: np.ndarray
+    r: np.ndarray
+    error: float
+    counts: Counts
+    trace_q: np.ndarray
+    trace_r: np.ndarray
+    trace_h: np.ndarray
+    trace_renewed: np.ndarray
+    wall_time_s: float = 0.0
+    message: str = ""
+    params: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def converged(self) -> bool:
+        return self.status is Status.CONVERGED
+
+    def row(self) -> dict[str, Any]:
+        """A flat dict for a pandas row."""
+        return {
+            "method": self.method, "system": self.system, "status": str(self.status),
+            **self.counts.as_dict(), "final_error": self.error,
+            "wall_time_s": self.wall_time_s,
+        }
+
+
+class Recorder:
+    """Builds a trace while a method runs; every :meth:`step` is one joint update."""
+
+    def __init__(self, q0: np.ndarray, r0: np.ndarray, renewed: bool = False):
+        self.q = [np.array(q0, float)]
+        self.r = [np.array(r0, float)]
+        self.h = [np.nan]
+        self.renewed = [renewed]
+
+    def step(self, q: np.ndarray, r: np.ndarray, h: float = np.nan, renewed: bool = False) -> None:
+        self.q.append(np.array(q, float))
+        self.r.append(np.array(r, float))
+        self.h.append(float(h))
+        self.renewed.append(bool(renewed))
+
+    def mark_renewed(self) -> None:
+        """A Jacobian was computed at the last recorded q."""
+        self.renewed[-1] = True
+
+    @property
+    def joint_updates(self) -> int:
+        return len(self.q) - 1

@@ -1,0 +1,145 @@
+"""An arm: a Pinocchio model of a URDF and one end frame, for position (and pose) kinematics.
+
+The forward kinematics g(q) (paper eq. 3) and its Jacobian dg/dq come from Pinocchio; nothing
+here is hand-written for a particular arm.  The paper's J (eq. 8) is df/dq with
+f = r_d - g(q) (eq. 5), i.e. J = -dg/dq; :meth:`Arm.jacobian` returns dg/dq.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import ConfigurationError, FrameNotFound, JointNotFound, ModelError, UrdfError
+
+
+def _load_urdf(path: Path) -> pin.Model:
+    if not path.is_file():
+        raise UrdfError(f"URDF file not found: {path}")
+    try:
+        return pin.buildModelFromUrdf(str(path), mimic=True)
+    except Exception as exc:  # Pinocchio raises ValueError/RuntimeError on a bad file
+        raise UrdfError(f"cannot parse URDF {path}: {exc}") from exc
+
+
+@dataclass
+class Arm:
+    """A kinematic chain from its base to ``end_frame``, with user-ordered joint angles.
+
+    ``q`` is a vector of ``dof`` joint angles [rad] (or positions [m] for prismatic
+    joints), in the order of ``joint_names``.  That order may differ from Pinocchio's
+    internal order (the paper's arm keeps the paper's (theta1, theta2, theta3, theta4)).
+    """
+
+    name: str
+    model: pin.Model
+    end_frame: str
+    joint_names: list[str]
+    source: str = ""
+    data: pin.Data = field(init=False, repr=False)
+    frame_id: int = field(init=False)
+    _to_model: np.ndarray = field(init=False, repr=False)
+    _to_user: np.ndarray = field(init=False, repr=False)
+    _angles_only: bool = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        frames = [f.name for f in self.model.frames]
+        if not self.model.existFrame(self.end_frame):
+            raise FrameNotFound(self.end_frame, self.source or self.name, frames)
+        self.frame_id = self.model.getFrameId(self.end_frame)
+        self.data = self.model.createData()
+        model_joints = self.independent_joint_names(self.model)
+        for j in self.joint_names:
+            if j not in model_joints:
+                raise JointNotFound(j, self.source or self.name, model_joints)
+        if sorted(self.joint_names) != sorted(model_joints):
+            raise ModelError(
+                f"{self.name}: joint order {self.joint_names} must name each of the "
+                f"independent joints {model_joints} exactly once"
+            )
+        # q_model[i] = q_user[_to_model[i]]
+        self._to_model = np.array([self.joint_names.index(j) for j in model_joints])
+        self._to_user = np.argsort(self._to_model)
+        self._angles_only = self.model.nq == self.model.nv
+        lo, hi = self.model.lowerPositionLimit, self.model.upperPositionLimit
+        if self._angles_only:
+            self.lower = np.asarray(lo, float)[self._to_user].copy()
+            self.upper = np.asarray(hi, float)[self._to_user].copy()
+        else:  # continuous joints (cos, sin) in q: expose angles in [-pi, pi]
+            lower, upper = [], []
+            for j in range(1, self.model.njoints):
+                jm = self.model.joints[j]
+                if jm.nv == 0:
+                    continue
+                if jm.nq == jm.nv:
+                    lower.append(lo[jm.idx_q])
+                    upper.append(hi[jm.idx_q])
+                else:
+                    lower.append(-np.pi)
+                    upper.append(np.pi)
+            self.lower = np.array(lower)[self._to_user]
+            self.upper = np.array(upper)[self._to_user]
+
+    # ------------------------------------------------------------------ structure
+    @staticmethod
+    def independent_joint_names(model: pin.Model) -> list[str]:
+        """Names of the joints that carry a coordinate (mimic joints excluded), in model order."""
+        return [model.names[j] for j in range(1, model.njoints) if model.joints[j].nv > 0]
+
+    @property
+    def dof(self) -> int:
+        """Number of independent joint coordinates n."""
+        return self.model.nv
+
+    def frames(self) -> list[str]:
+        return [f.name for f in self.model.frames]
+
+    def random_configuration(self, rng: np.random.Generator) -> np.ndarray:
+        """A configuration drawn uniformly within the joint limits."""
+        return rng.uniform(self.lower, self.upper)
+
+    def within_limits(self, q: np.ndarray, tol: float = 1e-9) -> bool:
+        return bool(np.all(q >= self.lower - tol) and np.all(q <= self.upper + tol))
+
+    # ------------------------------------------------------------------ kinematics
+    def model_configuration(self, q: np.ndarray) -> np.ndarray:
+        """Pinocchio's configuration vector for user joint coordinates ``q``."""
+        q = self.check_configuration(q)
+        v = q[self._to_model]
+        if self._angles_only:
+            return v
+        return pin.integrate(self.model, pin.neutral(self.model), v)
+
+    def check_configuration(self, q: np.ndarray) -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.dof,):
+            raise ConfigurationError(
+                f"{self.name}: configuration has shape {q.shape}, expected ({self.dof},)"
+            )
+        if not np.all(np.isfinite(q)):
+            raise ConfigurationError(f"{self.name}: configuration has non-finite entries: {q}")
+        return q
+
+    def placement(self, q: np.ndarray) -> pin.SE3:
+        """World placement of the end frame at ``q``."""
+        pin.framesForwardKinematics(self.model, self.data, self.model_configuration(q))
+        return self.data.oMf[self.frame_id]
+
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        """End-point position r = g(q) in the world frame (paper eq. 3), shape (3,)."""
+        return self.placement(q).translation.copy()
+
+    def frame_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """6 x n Jacobian of the end frame, rows (linear; angular), LOCAL_WORLD_ALIGNED."""
+        J = pin.computeFrameJacobian(
+            self.model, self.data, self.model_configuration(q), self.frame_id,
+            pin.ReferenceFrame.LOCAL_WORLD_ALIGNED,
+        )
+        return J[:, self._to_user]
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        """Position Jacobian dg/dq, shape (3, n), world frame (= -J of paper eq. 8)."""
+        return self.frame_jacobian(q)[:3].copy()
