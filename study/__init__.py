@@ -1,0 +1,1 @@
+"""The study: scenarios, runner, tables, figures and report writer (``python -m study``)."""
