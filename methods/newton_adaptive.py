@@ -62,12 +62,12 @@ class NewtonAdaptive(Method):
 
     h_min: float = 0.001
     h_growth: str = "add"
-    h_increment: float | None = 0.0007
+    h_increment: float | None = 0.00095
     h_factor: float = 1.1
     h_max: float = 1.0
     h_reset: str = "h_min"
     orbit_test: str = "line"
-    orbit_tol: float = 0.018
+    orbit_tol: float = 0.0108
 
     def __post_init__(self) -> None:
         for name in ("h_min", "h_max", "orbit_tol"):

@@ -126,7 +126,7 @@ class Arm:
     def placement(self, q: np.ndarray) -> pin.SE3:
         """World placement of the end frame at ``q``."""
         pin.framesForwardKinematics(self.model, self.data, self.model_configuration(q))
-        return self.data.oMf[self.frame_id]
+        return self.data.oMf[self.frame_id].copy()  # a copy: data.oMf is overwritten by the next call
 
     def fk(self, q: np.ndarray) -> np.ndarray:
         """End-point position r = g(q) in the world frame (paper eq. 3), shape (3,)."""

@@ -15,11 +15,11 @@
   world vertical" directly, because the elevation of link 1 tilts every later axis.
   Two mimic joints undo and redo that tilt:
 
-    base --az1 (theta2, about z)--> --el1 (theta1, about -y)--> link1 (L1 along x)
-         --unelevate (mimic el1, multiplier -1, about -y)-->   link 2's frame is level again
-         --az2 (theta4, about z = world vertical)-->
-         --reelevate (mimic el1, multiplier +1, about -y)-->
-         --el2 (theta3, about -y)--> link2 (L2 along x) --> tip
+    base -> az1 (theta2, about z) -> el1 (theta1, about -y) -> link1 (L1 along x)
+         -> unelevate (mimic el1, multiplier -1, about -y)    link 2's frame is level again
+         -> az2 (theta4, about z = world vertical)
+         -> reelevate (mimic el1, multiplier +1, about -y)
+         -> el2 (theta3, about -y) -> link2 (L2 along x) -> tip
 
   A rotation by +a about -y lifts the x axis to [cos a, 0, sin a], so elevation is
   positive upwards as in the paper.  Pinocchio must load this file with mimic joints
