@@ -113,6 +113,14 @@ class Arm:
             return v
         return pin.integrate(self.model, pin.neutral(self.model), v)
 
+    def user_configuration(self, q_model: np.ndarray) -> np.ndarray:
+        """User joint coordinates for Pinocchio's configuration vector (inverse of
+        :meth:`model_configuration`; continuous joints come back as angles in [-pi, pi])."""
+        q_model = np.asarray(q_model, dtype=float)
+        v = q_model if self._angles_only else pin.difference(
+            self.model, pin.neutral(self.model), q_model)
+        return np.asarray(v, float)[self._to_user].copy()
+
     def check_configuration(self, q: np.ndarray) -> np.ndarray:
         q = np.asarray(q, dtype=float)
         if q.shape != (self.dof,):
@@ -127,6 +135,20 @@ class Arm:
         """World placement of the end frame at ``q``."""
         pin.framesForwardKinematics(self.model, self.data, self.model_configuration(q))
         return self.data.oMf[self.frame_id].copy()  # a copy: data.oMf is overwritten by the next call
+
+    def skeleton(self, q: np.ndarray) -> np.ndarray:
+        """Points to draw the arm: base, every joint origin on the chain to the end frame,
+        the end frame (k x 3, world frame), consecutive coincident points merged."""
+        pin.framesForwardKinematics(self.model, self.data, self.model_configuration(q))
+        parent = self.model.frames[self.frame_id].parentJoint
+        chain = list(self.model.supports[parent])[1:]
+        pts = [np.zeros(3)] + [self.data.oMi[j].translation.copy() for j in chain]
+        pts.append(self.data.oMf[self.frame_id].translation.copy())
+        out = [pts[0]]
+        for p in pts[1:]:
+            if np.linalg.norm(p - out[-1]) > 1e-9:
+                out.append(p)
+        return np.array(out)
 
     def fk(self, q: np.ndarray) -> np.ndarray:
         """End-point position r = g(q) in the world frame (paper eq. 3), shape (3,)."""

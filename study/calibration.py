@@ -1,0 +1,124 @@
+"""Calibration of the parameters the paper leaves open, and the sensitivity of its counts.
+
+Table 1 fixes the stop rule (norm, threshold, counting convention) and probes the unknown
+row's finite-difference displacement; Table 2 fixes the two open numbers of STEP 2-3 in the
+default reading (h grows by ``h_increment`` per kept step, returns to h_min on renewal,
+"leaves the target orbit" = farther than ``orbit_tol`` from the start-target line).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+import methods
+
+from .config import method_params
+from .paper import PAPER_TABLE1, PAPER_TABLE2
+from .scenario import Scenario
+
+REL = 0.02  # "within 2 %"
+
+
+def within(value: int, paper: int, rel: float = REL) -> bool:
+    return abs(value - paper) <= rel * paper
+
+
+def stop_rule_table(sc: Scenario, cfg: dict[str, Any]) -> pd.DataFrame:
+    """Known-system newton-const counts for each (norm, stop_test, tol) reading."""
+    name, params = method_params(cfg["paper"]["constant"])
+    rows = []
+    for norm in ("2", "inf"):
+        for stop_test in ("before_step", "after_step"):
+            for tol in cfg["calibration"]["stop_tols"]:
+                res = sc.solve(name, params, "known", norm=norm, stop_test=stop_test, tol=tol)
+                rows.append({"norm": norm, "stop_test": stop_test, "tol_m": tol,
+                             "joint_updates": res.counts.joint_updates,
+                             "reproduces_823": res.counts.joint_updates == 823})
+    return pd.DataFrame(rows)
+
+
+def probe_table(sc: Scenario, cfg: dict[str, Any]) -> pd.DataFrame:
+    """Unknown-system counts of both paper runs against the probe displacement."""
+    rows = []
+    for scheme in ("forward", "central"):
+        for d in cfg["calibration"]["probes"]:
+            row: dict[str, Any] = {"scheme": scheme, "probe_rad": d}
+            for mode, paper in (("constant", PAPER_TABLE1), ("controllable", PAPER_TABLE2)):
+                res = sc.solve_spec(cfg["paper"][mode], "unknown",
+                                    system_params={"probe": d, "scheme": scheme})
+                row[f"{mode}_joint_updates"] = res.counts.joint_updates
+                row[f"{mode}_jacobian_updates"] = res.counts.jacobian_updates
+                row[f"{mode}_status"] = str(res.status)
+            row["table1_unknown_815"] = row["constant_joint_updates"] == 815
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def orbit_tols(cfg: dict[str, Any]) -> np.ndarray:
+    c = cfg["calibration"]
+    n = int(round((c["orbit_tol_stop"] - c["orbit_tol_start"]) / c["orbit_tol_step"])) + 1
+    return np.round(c["orbit_tol_start"] + c["orbit_tol_step"] * np.arange(n), 10)
+
+
+def table2_grid(sc: Scenario, cfg: dict[str, Any]) -> pd.DataFrame:
+    """Known-system counts of the controllable run over (h_increment x orbit_tol)."""
+    name, params = method_params(cfg["paper"]["controllable"])
+    pj, pJ = PAPER_TABLE2["known"]
+    rows = []
+    for inc in cfg["calibration"]["h_increments"]:
+        for tol in orbit_tols(cfg):
+            p = {**params, "h_increment": float(inc), "orbit_tol": float(tol)}
+            res = sc.solve(name, p, "known")
+            nq, nj = res.counts.joint_updates, res.counts.jacobian_updates
+            rows.append({"h_increment": inc, "orbit_tol_m": tol, "joint_updates": nq,
+                         "jacobian_updates": nj, "within_2pct": within(nq, pj) and within(nj, pJ)})
+    return pd.DataFrame(rows)
+
+
+def sensitivity_table(sc: Scenario, cfg: dict[str, Any]) -> pd.DataFrame:
+    """Counts on both systems when orbit_tol or h_increment moves by a relative amount."""
+    name, params = method_params(cfg["paper"]["controllable"])
+    full = methods.parameters(name) | params
+    rows = []
+    for key in ("orbit_tol", "h_increment"):
+        base = full[key] if full[key] is not None else full["h_min"]
+        for rel in cfg["calibration"]["perturbations"]:
+            p = {**params, key: float(base * (1 + rel))}
+            row: dict[str, Any] = {"parameter": key, "relative_change": rel, "value": p[key]}
+            for system in ("known", "unknown"):
+                c = sc.solve(name, p, system).counts
+                row[f"{system}_joint_updates"] = c.joint_updates
+                row[f"{system}_jacobian_updates"] = c.jacobian_updates
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+READING_TOLS = np.geomspace(0.001, 0.05, 15)
+
+
+def readings_table(sc: Scenario, cfg: dict[str, Any]) -> pd.DataFrame:
+    """Every reading of STEP 2-3 (orbit test x h reset) over a range of orbit_tol:
+    the range of counts it produces and its closest approach to Table 2's known row."""
+    name, params = method_params(cfg["paper"]["controllable"])
+    pj, pJ = PAPER_TABLE2["known"]
+    rows = []
+    for test in ("line", "local", "predicted"):
+        for reset in ("h_min", "previous", "half"):
+            runs = []
+            for tol in READING_TOLS:
+                p = {**params, "orbit_test": test, "h_reset": reset, "orbit_tol": float(tol)}
+                c = sc.solve(name, p, "known").counts
+                dist = max(abs(c.joint_updates - pj) / pj, abs(c.jacobian_updates - pJ) / pJ)
+                runs.append((dist, tol, c.joint_updates, c.jacobian_updates))
+            best = min(runs)
+            rows.append({
+                "orbit_test": test, "h_reset": reset,
+                "joint_updates_range": f"{min(r[2] for r in runs)}-{max(r[2] for r in runs)}",
+                "jacobian_updates_range": f"{min(r[3] for r in runs)}-{max(r[3] for r in runs)}",
+                "best_orbit_tol_m": best[1], "best_joint_updates": best[2],
+                "best_jacobian_updates": best[3], "best_max_rel_diff": best[0],
+            })
+    return pd.DataFrame(rows)

@@ -1,0 +1,67 @@
+"""Every registered method on the same work: the paper's scenario, both systems."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pandas as pd
+
+import methods
+
+from .paths import iterate_deviation, path_deviation
+from .scenario import Scenario
+
+
+def comparison_methods(cfg: dict[str, Any], only: list[str] | None = None) -> list[str]:
+    """The methods to compare: ``only`` if given, else the config's list, else every
+    registered non-external method."""
+    names = only or cfg["comparison"]["methods"] or [
+        m for m in methods.available() if not methods.entry(m).external
+    ]
+    for n in names:
+        methods.entry(n)  # unknown -> error listing the registered names
+    return names
+
+
+def _row(sc: Scenario, res: methods.IKResult) -> dict[str, Any]:
+    target = sc.problem().target
+    return {
+        **res.row(),
+        "max_iterate_deviation": iterate_deviation(res.trace_r, target),
+        "max_path_deviation": path_deviation(sc.arm, res.trace_q, target),
+        "message": res.message,
+    }
+
+
+def run_comparison(sc: Scenario, cfg: dict[str, Any], names: list[str]
+                   ) -> tuple[pd.DataFrame, dict[tuple[str, str], methods.IKResult]]:
+    """One row per (method, system) with counts, accuracy, straightness and wall time."""
+    rows, results = [], {}
+    params_of = cfg["comparison"].get("params", {})
+    for name in names:
+        supported = methods.entry(name).systems
+        for kind in cfg["comparison"]["systems"]:
+            if kind not in supported:
+                continue
+            res = sc.solve(name, dict(params_of.get(name, {})), kind)
+            results[name, kind] = res
+            rows.append(_row(sc, res))
+    cols = ["method", "system", "status", "joint_updates", "jacobian_updates", "observations",
+            "secant_updates", "solver_calls", "solver_iterations", "final_error",
+            "max_iterate_deviation", "max_path_deviation", "wall_time_s", "message"]
+    return pd.DataFrame(rows)[cols], results
+
+
+def run_pareto(sc: Scenario, cfg: dict[str, Any], names: list[str]) -> pd.DataFrame:
+    """Each method swept over its own parameter (config ``comparison.sweeps``), known system."""
+    rows = []
+    params_of = cfg["comparison"].get("params", {})
+    for name, sweep in cfg["comparison"].get("sweeps", {}).items():
+        if name not in names:
+            continue
+        for key, values in sweep.items():
+            for v in values:
+                p = {**params_of.get(name, {}), key: v}
+                res = sc.solve(name, p, "known")
+                rows.append({"parameter": key, "value": v, **_row(sc, res)})
+    return pd.DataFrame(rows)

@@ -1,0 +1,85 @@
+"""The paper's four runs (known/unknown x constant/controllable h) and its Tables 1-3."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import pandas as pd
+
+import methods
+
+from .paths import iterate_deviation, path_deviation
+from .scenario import Scenario
+
+#: the paper's Tables 1 and 2: (joint updates, Jacobian updates)
+PAPER_TABLE1 = {"known": (823, 823), "unknown": (815, 815)}
+PAPER_TABLE2 = {"known": (479, 227), "unknown": (482, 233)}
+
+#: Table 3 of the paper: figure -> (system, h mode).  The figure captions printed in the
+#: paper disagree with it (Fig. 4 "unknown, controllable", Fig. 5 "known, constant",
+#: Fig. 6 "unknown, constant", Fig. 7 "known, controllable"); Table 3 is followed here.
+PAPER_TABLE3 = {4: ("known", "constant"), 5: ("unknown", "constant"),
+                6: ("known", "controllable"), 7: ("unknown", "controllable")}
+CAPTIONS = {4: ("unknown", "controllable"), 5: ("known", "constant"),
+            6: ("unknown", "constant"), 7: ("known", "controllable")}
+
+
+@dataclass
+class PaperRun:
+    system: str
+    mode: str
+    result: methods.IKResult
+    iterate_deviation: float
+    path_deviation: float
+
+
+def run_paper(scenario: Scenario, cfg: dict[str, Any]) -> dict[tuple[str, str], PaperRun]:
+    """The four runs of Section 4, keyed by (system, h mode)."""
+    runs = {}
+    for mode in ("constant", "controllable"):
+        for system in ("known", "unknown"):
+            res = scenario.solve_spec(cfg["paper"][mode], system)
+            target = scenario.problem().target
+            runs[system, mode] = PaperRun(
+                system, mode, res, iterate_deviation(res.trace_r, target),
+                path_deviation(scenario.arm, res.trace_q, target),
+            )
+    return runs
+
+
+def count_table(runs: dict[tuple[str, str], PaperRun], mode: str) -> pd.DataFrame:
+    """Table 1 (mode "constant") or Table 2 ("controllable"): ours beside the paper's."""
+    paper = PAPER_TABLE1 if mode == "constant" else PAPER_TABLE2
+    rows = []
+    for system in ("known", "unknown"):
+        c = runs[system, mode].result.counts
+        pj, pJ = paper[system]
+        rows.append({
+            "system": system,
+            "joint_updates": c.joint_updates, "jacobian_updates": c.jacobian_updates,
+            "paper_joint_updates": pj, "paper_jacobian_updates": pJ,
+            "joint_rel_diff": (c.joint_updates - pj) / pj,
+            "jacobian_rel_diff": (c.jacobian_updates - pJ) / pJ,
+            "observations": c.observations,
+            "status": str(runs[system, mode].result.status),
+        })
+    return pd.DataFrame(rows)
+
+
+def figure_table(runs: dict[tuple[str, str], PaperRun]) -> pd.DataFrame:
+    """Table 3 as the mapping of figures to runs, with each orbit's straightness."""
+    rows = []
+    for fig, (system, mode) in PAPER_TABLE3.items():
+        run = runs[system, mode]
+        res = run.result
+        rows.append({
+            "figure": f"fig{fig}.png", "system": system, "h": mode,
+            "method": res.method, "caption_in_paper": "%s, %s" % CAPTIONS[fig],
+            "joint_updates": res.counts.joint_updates,
+            "jacobian_updates": res.counts.jacobian_updates,
+            "final_error_m": res.error,
+            "max_deviation_iterates_m": run.iterate_deviation,
+            "max_deviation_path_m": run.path_deviation,
+        })
+    return pd.DataFrame(rows)
