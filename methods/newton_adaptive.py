@@ -15,6 +15,7 @@ from .system import System
 
 H_GROWTHS = ("add", "mul")
 H_RESETS = ("h_min", "previous", "half")
+ON_LEAVE = ("keep", "reject")
 ORBIT_TESTS = ("line", "local", "predicted")
 
 
@@ -58,6 +59,12 @@ class NewtonAdaptive(Method):
         renewed and the target; "predicted" - distance of g(q) from the end point the held
         J predicted for that step (r + h f).
     orbit_tol : threshold [m] for ``orbit_test``.
+    on_leave : what happens to the step that left the orbit: "keep" (the arm has moved;
+        J is renewed where it stands) or "reject" (the step is only a trial: q stays, J is
+        renewed at q and the step is retried with the reset h).  A rejected trial costs an
+        observation but no joint update; on the unknown system this presumes the plant can be
+        observed at a trial configuration without moving (a simulator, not a real arm).
+        A trial that leaves the orbit right after a renewal is kept (a fresh J cannot do better).
     """
 
     h_min: float = 0.001
@@ -68,6 +75,7 @@ class NewtonAdaptive(Method):
     h_reset: str = "h_min"
     orbit_test: str = "line"
     orbit_tol: float = 0.0108
+    on_leave: str = "keep"
 
     def __post_init__(self) -> None:
         for name in ("h_min", "h_max", "orbit_tol"):
@@ -77,7 +85,7 @@ class NewtonAdaptive(Method):
         if not self.h_factor > 1.0:
             raise InvalidParameter(f"parameter h_factor must be > 1, got {self.h_factor!r}")
         for name, valid in (("h_growth", H_GROWTHS), ("h_reset", H_RESETS),
-                            ("orbit_test", ORBIT_TESTS)):
+                            ("orbit_test", ORBIT_TESTS), ("on_leave", ON_LEAVE)):
             if getattr(self, name) not in valid:
                 raise InvalidParameter(
                     f"parameter {name}={getattr(self, name)!r} is not one of {list(valid)}"
@@ -116,25 +124,34 @@ class NewtonAdaptive(Method):
         G = system.jacobian(q, r)                     # STEP 1
         rec.mark_renewed()
         h = h_before = self.h_min
-        for _ in range(problem.max_iter):
+        trials, fresh = 0, True    # fresh: G was computed at the current q
+        while rec.joint_updates < problem.max_iter and trials < 2 * problem.max_iter:
+            trials += 1
             f = problem.target - r
             e = problem.error_norm(f)
             if problem.stop_test == "before_step" and e < problem.tol:
                 return Status.CONVERGED, ""
             if self.diverged(problem, e, e0):
                 return Status.DIVERGED, f"error {e:.3g} exceeds the divergence bound"
-            q = self.clip(problem, system, q + h * pinv_step(G, f))
-            r_new = system.observe(q)
-            rec.step(q, r_new, h)
-            if problem.stop_test == "after_step" and e < problem.tol:
-                return Status.CONVERGED, ""
-            if self.left_orbit(r_new, r, f, h, r_start, anchor, problem.target):
-                G = system.jacobian(q, r_new)         # STEP 3
+            q_new = self.clip(problem, system, q + h * pinv_step(G, f))
+            r_new = system.observe(q_new)
+            done = problem.stop_test == "after_step" and e < problem.tol
+            left = not done and self.left_orbit(r_new, r, f, h, r_start, anchor, problem.target)
+            if left and self.on_leave == "reject" and not fresh:
+                G = system.jacobian(q, r)             # STEP 3 at the current q; retry
                 rec.mark_renewed()
-                h, anchor = self.former(h, h_before), r_new
+                h, anchor, fresh = self.former(h, h_before), r, True
+                continue
+            q, r, fresh = q_new, r_new, False
+            rec.step(q, r, h)
+            if done:
+                return Status.CONVERGED, ""
+            if left:
+                G = system.jacobian(q, r)             # STEP 3
+                rec.mark_renewed()
+                h, anchor, fresh = self.former(h, h_before), r, True
             else:                                     # STEP 2
                 h_before, h = h, self.enlarged(h)
-            r = r_new
         if problem.stop_test == "before_step" and problem.error_norm(problem.target - r) < problem.tol:
             return Status.CONVERGED, ""
         return Status.MAX_ITER, f"no convergence in {problem.max_iter} joint updates"

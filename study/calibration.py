@@ -96,29 +96,36 @@ def sensitivity_table(sc: Scenario, cfg: dict[str, Any]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-READING_TOLS = np.geomspace(0.001, 0.05, 15)
+READING_TOLS = np.geomspace(0.001, 0.05, 25)
 
 
 def readings_table(sc: Scenario, cfg: dict[str, Any]) -> pd.DataFrame:
-    """Every reading of STEP 2-3 (orbit test x h reset) over a range of orbit_tol:
-    the range of counts it produces and its closest approach to Table 2's known row."""
+    """Every reading of STEP 2-3 (orbit test x h reset x fate of the leaving step) over a
+    range of orbit_tol: the counts it produces and its closest approach to Table 2's known row."""
     name, params = method_params(cfg["paper"]["controllable"])
     pj, pJ = PAPER_TABLE2["known"]
+    default_tol = (methods.parameters(name) | params)["orbit_tol"]
+    tols = np.union1d(READING_TOLS, [default_tol])
     rows = []
-    for test in ("line", "local", "predicted"):
-        for reset in ("h_min", "previous", "half"):
-            runs = []
-            for tol in READING_TOLS:
-                p = {**params, "orbit_test": test, "h_reset": reset, "orbit_tol": float(tol)}
-                c = sc.solve(name, p, "known").counts
-                dist = max(abs(c.joint_updates - pj) / pj, abs(c.jacobian_updates - pJ) / pJ)
-                runs.append((dist, tol, c.joint_updates, c.jacobian_updates))
-            best = min(runs)
-            rows.append({
-                "orbit_test": test, "h_reset": reset,
-                "joint_updates_range": f"{min(r[2] for r in runs)}-{max(r[2] for r in runs)}",
-                "jacobian_updates_range": f"{min(r[3] for r in runs)}-{max(r[3] for r in runs)}",
-                "best_orbit_tol_m": best[1], "best_joint_updates": best[2],
-                "best_jacobian_updates": best[3], "best_max_rel_diff": best[0],
-            })
+    for on_leave in ("keep", "reject"):
+        for test in ("line", "local", "predicted"):
+            for reset in ("h_min", "previous", "half"):
+                runs = []
+                for tol in tols:
+                    p = {**params, "orbit_test": test, "h_reset": reset,
+                         "orbit_tol": float(tol), "on_leave": on_leave}
+                    c = sc.solve(name, p, "known").counts
+                    dist = max(abs(c.joint_updates - pj) / pj,
+                               abs(c.jacobian_updates - pJ) / pJ)
+                    runs.append((dist, tol, c.joint_updates, c.jacobian_updates))
+                best = min(runs)
+                ratios = [r[2] / r[3] for r in runs]
+                rows.append({
+                    "on_leave": on_leave, "orbit_test": test, "h_reset": reset,
+                    "joint_updates_range": f"{min(r[2] for r in runs)}-{max(r[2] for r in runs)}",
+                    "jacobian_updates_range": f"{min(r[3] for r in runs)}-{max(r[3] for r in runs)}",
+                    "joint_per_jacobian_range": f"{min(ratios):.1f}-{max(ratios):.1f}",
+                    "best_orbit_tol_m": best[1], "best_joint_updates": best[2],
+                    "best_jacobian_updates": best[3], "best_max_rel_diff": best[0],
+                })
     return pd.DataFrame(rows)

@@ -16,6 +16,7 @@ import methods
 from .config import method_params
 from .paper import PAPER_TABLE1, PAPER_TABLE2
 from .report import markdown_table
+from .calibration import READING_TOLS
 from .scenario import Scenario
 
 GOAL_JOINT, GOAL_JACOBIAN = 48, 5
@@ -127,7 +128,29 @@ def _figures_section(t3: pd.DataFrame) -> str:
     return "\n".join(out)
 
 
+def _readings_summary(rd: pd.DataFrame) -> str:
+    ranked = rd.sort_values("best_max_rel_diff")
+    label = [f"`{r.on_leave}/{r.orbit_test}/{r.h_reset}`" for r in ranked.itertuples()]
+    close = ranked[ranked.best_max_rel_diff <= 0.02]
+    far = ranked[ranked.orbit_test != "line"]
+    jmax = max(int(x.split("-")[1]) for x in far.jacobian_updates_range)
+    return (
+        f"Within 2 % of 479 / 227 at their best orbit_tol: "
+        + (", ".join(label[: len(close)]) if len(close) else "none")
+        + f"; the next closest is {label[len(close)]} "
+        f"({100 * ranked.best_max_rel_diff.iloc[len(close)]:.0f} % off); h_increment was "
+        "calibrated for the default reading, so the others may do better at another increment.  "
+        "Readings that measure "
+        f"the orbit locally (from the last renewal point, or against the held J's prediction) "
+        f"renew J at most {jmax} times over the whole range, far from the paper's 227: its count "
+        "implies the orbit is measured against the fixed start-target line."
+    )
+
+
 def _calibration_section(tables: dict[str, Any], cfg: dict[str, Any]) -> str:
+    name, params = method_params(cfg["paper"]["controllable"])
+    full = methods.parameters(name) | params
+    chosen = (full["h_increment"], full["orbit_tol"])
     sr = tables["calibration_stop_rule"]
     hits = sr[sr.reproduces_823]
     grid = tables["calibration_grid"]
@@ -135,23 +158,29 @@ def _calibration_section(tables: dict[str, Any], cfg: dict[str, Any]) -> str:
     rd = tables["calibration_readings"]
     n_ok = int(grid.within_2pct.sum())
     kn = sens[sens.parameter == "orbit_tol"]
+    default = grid[(grid.h_increment == chosen[0]) & np.isclose(grid.orbit_tol_m, chosen[1])]
+    in_grid = bool(len(default)) and bool(default.within_2pct.iloc[0])
+    keep_line = rd[(rd.on_leave == "keep") & (rd.orbit_test == "line")]
+    reject = rd[rd.on_leave == "reject"]
     lines = [
         "## Calibration and sensitivity\n",
         "**Stop rule (Table 1, known).** Readings that give exactly 823 joint updates: "
         + (", ".join(f"{r.norm}-norm, {r.stop_test}, tol {r.tol_m:g} m" for r in hits.itertuples())
-           or "none") + f" (of {len(sr)} tried; `calibration_stop_rule.md`).  Round thresholds "
-        "in the 2-norm give 822 (before_step) or 823 (after_step) only at 0.04 m.",
+           or "none") + f" (of {len(sr)} tried):",
         "",
+        markdown_table(sr),
         f"**Controllable h (Table 2).** Over the grid of {len(grid)} (h_increment × orbit_tol) "
         f"points, {n_ok} ({100 * n_ok / len(grid):.1f} %) give both known counts within 2 % of "
         f"479 / 227; joint updates range {grid.joint_updates.min()}–{grid.joint_updates.max()} "
         f"and Jacobian updates {grid.jacobian_updates.min()}–{grid.jacobian_updates.max()}.  "
-        "The counts are a saw-tooth in orbit_tol: a small change decides whether one early "
-        "renewal happens, and that changes the rest of the run.  The default is one of the few "
-        "points within 2 % on both systems; its neighbours are not (table below).  The paper's "
-        "two numbers therefore confirm that *some* reading of STEP 1–4 with these magnitudes "
-        "(h growing by about h_min per kept step, an orbit band of about 1 cm) gives its counts, "
-        "but they cannot pin the parameters down.",
+        f"The default (h_increment = {chosen[0]:g}, orbit_tol = {chosen[1]:g} m, the star) "
+        + ("is one of them" if in_grid else "is not one of them") + ".  "
+        "The counts are a saw-tooth in both parameters: a small change decides whether an early "
+        "renewal happens, and that changes the rest of the run (in `fig6.png` the first held "
+        "Jacobian carries the end point out of the band, and J is then renewed at every step "
+        "until the orbit is back inside it).  The paper's numbers confirm that this reading, with "
+        "h growing by about h_min per kept step and an orbit band of about 1 cm, gives its "
+        "counts; they cannot pin the two parameters down more finely than the map shows.",
         "",
         "![calibration](calibration.png)",
         "",
@@ -162,8 +191,9 @@ def _calibration_section(tables: dict[str, Any], cfg: dict[str, Any]) -> str:
         f"{kn.known_joint_updates.min()}–{kn.known_joint_updates.max()} and the Jacobian updates "
         f"{kn.known_jacobian_updates.min()}–{kn.known_jacobian_updates.max()}.",
         "",
-        "Other readings of STEP 2–3 over orbit_tol ∈ [0.001, 0.05] m (15 values, "
-        "`calibration_readings.md`):",
+        f"**Other readings of STEP 2–3** at h_increment = {chosen[0]:g}, each over "
+        f"{len(READING_TOLS) + 1} values of orbit_tol in [0.001, 0.05] m (the default's included). "
+        + _readings_summary(rd),
         "",
         markdown_table(rd),
         "",

@@ -68,3 +68,15 @@ def test_every_reading_converges(paper_arm, paper_problem, test, reset):
 def test_bad_parameters_are_named(params, match):
     with pytest.raises(methods.InvalidParameter, match=match):
         methods.get("newton-adaptive", **params)
+
+
+def test_reject_keeps_every_iterate_inside_the_band(paper_arm, paper_problem):
+    m = methods.get("newton-adaptive", on_leave="reject", orbit_tol=0.01)
+    res = m.solve(paper_problem, methods.make_system(paper_arm))
+    assert res.converged
+    r0, target = res.trace_r[0], paper_problem.target
+    d = np.array([distance_to_line(r, r0, target) for r in res.trace_r])
+    kept_after_renewal = res.trace_renewed[:-1]     # a step right after a renewal is always kept
+    assert np.all(d[1:][~kept_after_renewal] <= m.orbit_tol)
+    # rejected trials cost observations but no joint update
+    assert res.counts.observations > res.counts.joint_updates + 1
