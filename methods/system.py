@@ -18,7 +18,7 @@ import numpy as np
 
 from models import Arm, Plant
 
-from .errors import InvalidParameter
+from .errors import InvalidParameter, UnsupportedTask
 
 
 @dataclass
@@ -65,6 +65,22 @@ class System:
     def _jacobian(self, q: np.ndarray, r: np.ndarray | None) -> np.ndarray:  # pragma: no cover
         raise NotImplementedError
 
+    def observe_pose(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """End-frame position [m] and rotation matrix at q (pose task); counts one observation."""
+        self.counts.observations += 1
+        return self._forward_pose(q)
+
+    def pose_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """6 x n Jacobian (linear; angular rows), world-aligned, for the pose task. Counted."""
+        self.counts.jacobian_updates += 1
+        return self._pose_jacobian(q)
+
+    def _forward_pose(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        raise UnsupportedTask(f"the {self.kind} system observes the end position only, not a pose")
+
+    def _pose_jacobian(self, q: np.ndarray) -> np.ndarray:
+        raise UnsupportedTask(f"the {self.kind} system observes the end position only, not a pose")
+
     def secant_update(self, G: np.ndarray, dq: np.ndarray, dr: np.ndarray) -> np.ndarray:
         """Broyden's rank-one correction G + (dr - G dq) dq^T / (dq^T dq); no observation."""
         self.counts.secant_updates += 1
@@ -88,6 +104,13 @@ class KnownSystem(System):
 
     def _jacobian(self, q: np.ndarray, r: np.ndarray | None) -> np.ndarray:
         return self.arm.jacobian(q)
+
+    def _forward_pose(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        T = self.arm.placement(q)
+        return T.translation.copy(), T.rotation.copy()
+
+    def _pose_jacobian(self, q: np.ndarray) -> np.ndarray:
+        return self.arm.frame_jacobian(q)
 
 
 class UnknownSystem(System):
@@ -127,7 +150,8 @@ class UnknownSystem(System):
 
 
 def make_system(arm: Arm, kind: str = "known", **params: float | str) -> System:
-    """``known`` -> :class:`KnownSystem`; ``unknown`` -> :class:`UnknownSystem` on a fresh Plant."""
+    """``known`` -> :class:`KnownSystem`; ``unknown`` -> :class:`UnknownSystem` on a fresh Plant;
+    ``broyden`` -> :class:`methods.broyden.BroydenSystem` on a fresh Plant."""
     if kind == "known":
         if params:
             raise InvalidParameter(f"the known system takes no parameters, got {sorted(params)}")
@@ -140,4 +164,14 @@ def make_system(arm: Arm, kind: str = "known", **params: float | str) -> System:
                 f"unknown-system parameter(s) {bad}; valid parameters are: {sorted(valid)}"
             )
         return UnknownSystem(Plant(arm), **params)  # type: ignore[arg-type]
-    raise InvalidParameter(f"system kind {kind!r} is not one of ['known', 'unknown']")
+    if kind == "broyden":
+        from .broyden import BroydenSystem
+
+        valid = {"probe", "scheme", "refresh"}
+        bad = sorted(set(params) - valid)
+        if bad:
+            raise InvalidParameter(
+                f"broyden-system parameter(s) {bad}; valid parameters are: {sorted(valid)}"
+            )
+        return BroydenSystem(Plant(arm), **params)  # type: ignore[arg-type]
+    raise InvalidParameter(f"system kind {kind!r} is not one of ['known', 'unknown', 'broyden']")

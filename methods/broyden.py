@@ -1,0 +1,88 @@
+"""A Jacobian source for the unknown system: finite differences once, then Broyden updates."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from models import Plant
+
+from .errors import InvalidParameter
+from .system import System
+
+
+class BroydenSystem(System):
+    """The unknown system (a :class:`models.Plant`) with a rank-one secant Jacobian estimate.
+
+    The first :meth:`jacobian` call estimates dg/dq by finite differences as
+    :class:`UnknownSystem` does (paper eq. 14-18: one Jacobian update and n probe
+    observations, ``probe`` d [rad], ``scheme`` "forward" or "central").  Every later call
+    at (q, r) makes Broyden's "good" rank-one correction from the previous call's (q', r'):
+
+        G <- G + (dr - G dq) dq^T / (dq^T dq),   dq = q - q',  dr = r - r',
+
+    which makes no observation (when ``r`` is passed) and no analytic evaluation; it is
+    counted in ``counts.secant_updates``, not in ``jacobian_updates``.  (dq = 0 leaves G
+    unchanged and still counts as one secant update.)  ``refresh = k`` re-estimates by
+    finite differences on every k-th call (calls 1, k+1, 2k+1, ...); None never refreshes.
+    So every call is exactly one Jacobian update or one secant update.
+
+    A method sees it as any other :class:`System`; ``reset_counts`` (called at the start of
+    every solve) also forgets the held estimate.
+    """
+
+    kind = "broyden"
+
+    def __init__(self, plant: Plant, probe: float = 1e-6, scheme: str = "forward",
+                 refresh: int | None = None):
+        super().__init__(plant.name, plant.dof, plant.lower, plant.upper)
+        if refresh is not None and not (isinstance(refresh, (int, np.integer)) and refresh >= 1):
+            raise InvalidParameter(f"refresh must be None or an integer >= 1, got {refresh!r}")
+        if not (np.isfinite(probe) and probe != 0.0):
+            raise InvalidParameter(f"probe displacement must be a non-zero number, got {probe}")
+        if scheme not in ("forward", "central"):
+            raise InvalidParameter(f"scheme must be 'forward' or 'central', got {scheme!r}")
+        self.refresh = None if refresh is None else int(refresh)
+        self.plant, self.probe, self.scheme = plant, float(probe), scheme
+        self._forget()
+
+    def _forget(self) -> None:
+        self._G: np.ndarray | None = None
+        self._q: np.ndarray | None = None
+        self._r: np.ndarray | None = None
+        self._calls = 0
+
+    def reset_counts(self) -> None:
+        super().reset_counts()
+        self._forget()
+
+    def _forward(self, q: np.ndarray) -> np.ndarray:
+        return self.plant.observe(q)
+
+    def _finite_differences(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+        d, G = self.probe, np.empty((3, self.dof))
+        for i in range(self.dof):
+            dq = np.zeros(self.dof)
+            dq[i] = d
+            if self.scheme == "forward":
+                G[:, i] = (self.observe(q + dq) - r) / d
+            else:
+                G[:, i] = (self.observe(q + dq) - self.observe(q - dq)) / (2 * d)
+        return G
+
+    def jacobian(self, q: np.ndarray, r: np.ndarray | None = None) -> np.ndarray:
+        """dg/dq estimate at q: finite differences (counted as a Jacobian update with its
+        observations) on the first call and on refresh calls, else a secant update."""
+        q = np.array(q, float)
+        fd = self._G is None or (self.refresh is not None and self._calls % self.refresh == 0)
+        self._calls += 1
+        if fd:
+            self.counts.jacobian_updates += 1
+            if r is None:  # forward differences use g(q); the next secant needs it anyway
+                r = self.observe(q)
+            G = self._finite_differences(q, np.asarray(r, float))
+        else:
+            if r is None:
+                r = self.observe(q)
+            G = self.secant_update(self._G, q - self._q, np.asarray(r, float) - self._r)
+        self._G, self._q, self._r = G, q, np.array(r, float)
+        return G.copy()

@@ -1,0 +1,220 @@
+"""``corridor-qp``: the paper's controllable h (STEP 1-4) recast as a constrained QP.
+
+The paper enlarges its step while the end point moves straight to the target and renews
+the Jacobian only when the end point leaves the straight orbit.  Here every step takes the
+*largest progress along the start-target line* whose predicted end point stays inside a
+corridor around that line; the Jacobian is held until the observed end point departs from
+the prediction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .base import Method, positive
+from .errors import InvalidParameter
+from .problem import Problem
+from .qp_osqp import OsqpQP, SolverFailure, step_bounds, InfeasibleStep
+from .registry import register
+from .result import Recorder, Status
+from .system import System
+
+PRED_TESTS = ("lateral", "full")
+
+
+def plane_directions(u: np.ndarray, sides: int) -> np.ndarray:
+    """``sides`` unit vectors (rows) at angles k pi / sides in the plane orthogonal to u.
+
+    |n_k . w| <= d for all k is a regular 2*sides-gon around the line, circumscribing the
+    circle of radius d; with d = delta cos(pi / (2 sides)) it is inscribed in the circle of
+    radius delta.
+    """
+    a = np.eye(3)[int(np.argmin(np.abs(u)))]
+    e1 = np.cross(u, a)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(u, e1)
+    t = np.pi * np.arange(sides) / sides
+    return np.cos(t)[:, None] * e1 + np.sin(t)[:, None] * e2
+
+
+@register("corridor-qp", description="largest progress along the line in a corridor (QP, OSQP)")
+@dataclass
+class CorridorQp(Method):
+    """The paper's STEP 1-4 as optimisation: progress along the line within a corridor.
+
+    With r_s = g(q_0), u = (r_d - r_s)/||r_d - r_s||, the held Jacobian G and the observed
+    end point r_k = g(q_k), each step solves (variables dq [rad], s [m])
+
+        max   s  - 1/2 mu ||P (r_k + G dq - r_s)||^2 - 1/2 eps ||dq||^2
+        s.t.  s <= u'G dq                            (predicted progress along the line)
+              s <= u'(r_d - r_k)                     (do not pass the target)
+              |n_j'(r_k + G dq - r_s)| <= delta cos(pi/(2 sides)),  j = 1..sides
+                                                     (predicted end point in the corridor)
+              |dq_i| <= rho                          (trust region)
+              lower <= q_k + dq <= upper             (if problem.enforce_limits)
+
+    (P = I - u u', n_j the plane directions of :func:`plane_directions`: the corridor is a
+    regular polygon inscribed in the circle of radius delta around the line.)  Then
+    q_{k+1} = q_k + dq and r_{k+1} = g(q_{k+1}) is observed.
+
+    STEP 1: G is computed at q_0; the trust region is rho.  STEP 2: G is held while the
+    observed end point stays near the prediction, miss_k = ||P (r_{k+1} - (r_k + G dq))||
+    <= pred_tol (``pred_test="lateral"``: only the part across the line, which is what
+    bends the path; "full": the whole 3-vector); with ``aim`` set, the next trust region is
+    rho_{k+1} = min(rho, aim * pred_tol * ||dq||_inf / miss_k), the step whose miss,
+    growing in proportion to the step, would be aim * pred_tol (the paper's controllable h,
+    as a trust region).  STEP 3: when miss_k > pred_tol or rho_{k+1} < rho_min, G is renewed
+    at q_{k+1} and the trust region returns to rho.  STEP 4: repeat until the problem's stop
+    rule.  With ``secant=True`` a held G also gets Broyden's rank-one correction from each
+    observed (dq, dr) (no observation, counted in ``secant_updates``).  One OSQP problem is
+    set up per solve and updated in place (warm-started) at every step.
+
+    Defaults (calibrated on the paper's scenario, see the test module): 5 Jacobian updates,
+    45 joint updates, largest path deviation 11.0 mm (newton-adaptive's default: 229, 478,
+    12.4 mm).
+
+    delta : corridor radius [m] around the start-target line, > 0.
+    rho : largest trust region on every |dq_i| [rad], > 0.
+    pred_tol : departure of the observed end point from the prediction that renews G [m].
+    pred_test : "lateral" or "full", see STEP 2.
+    aim : target fraction (0, 1] of pred_tol for the next step's miss; None keeps rho fixed.
+    rho_min : smallest trust region [rad] before G is renewed instead (with ``aim``).
+    secant : rank-one (Broyden) corrections of the held G between renewals.
+    sides : number of direction pairs of the polygonal corridor (>= 2; 4 = octagon).
+    mu : weight pulling the predicted end point onto the line [1/m], >= 0.
+    eps : regularisation of ||dq||^2 [m/rad^2], > 0 (makes the step unique).
+    eps_abs, eps_rel, polish, solver_max_iter : OSQP settings.
+
+    An infeasible step (the end point has left the corridor farther than the trust region
+    can correct) renews G once and retries; if still infeasible the status is
+    ``infeasible`` with OSQP's status text.
+    """
+
+    delta: float = 0.001
+    rho: float = 0.045
+    pred_tol: float = 0.011
+    pred_test: str = "lateral"
+    aim: float | None = 0.65
+    rho_min: float = 0.015
+    secant: bool = False
+    sides: int = 4
+    mu: float = 10.0
+    eps: float = 1e-4
+    eps_abs: float = 1e-7
+    eps_rel: float = 1e-7
+    polish: bool = True
+    solver_max_iter: int = 10000
+
+    def __post_init__(self) -> None:
+        for name in ("delta", "rho", "pred_tol", "eps", "eps_abs", "eps_rel"):
+            positive(name, getattr(self, name))
+        if not (isinstance(self.mu, (int, float)) and np.isfinite(self.mu) and self.mu >= 0):
+            raise InvalidParameter(f"parameter mu must be >= 0, got {self.mu!r}")
+        if self.aim is not None and not (isinstance(self.aim, (int, float)) and 0 < self.aim <= 1):
+            raise InvalidParameter(f"parameter aim must be None or in (0, 1], got {self.aim!r}")
+        if not (isinstance(self.rho_min, (int, float)) and 0 <= self.rho_min <= self.rho):
+            raise InvalidParameter(
+                f"parameter rho_min must be in [0, rho={self.rho}], got {self.rho_min!r}"
+            )
+        if self.pred_test not in PRED_TESTS:
+            raise InvalidParameter(
+                f"parameter pred_test={self.pred_test!r} is not one of {list(PRED_TESTS)}"
+            )
+        if not (isinstance(self.sides, int) and self.sides >= 2):
+            raise InvalidParameter(f"parameter sides must be an integer >= 2, got {self.sides!r}")
+        if not (isinstance(self.solver_max_iter, int) and self.solver_max_iter >= 1):
+            raise InvalidParameter(
+                f"parameter solver_max_iter must be an integer >= 1, got {self.solver_max_iter!r}"
+            )
+
+    def _solve(self, problem: Problem, system: System, rec: Recorder) -> tuple[Status, str]:
+        q, r = rec.q[-1], rec.r[-1]
+        r_s, target = r.copy(), problem.target
+        n = system.dof
+        e0 = problem.error_norm(target - r)
+        line = target - r_s
+        L = float(np.linalg.norm(line))
+        u = line / L if L > 0 else np.array([1.0, 0.0, 0.0])
+        N = plane_directions(u, self.sides)
+        Pu = np.eye(3) - np.outer(u, u)
+        half = self.delta * np.cos(np.pi / (2 * self.sides))
+        m = 2 + self.sides + n
+        mask = np.zeros((m, n + 1), bool)
+        mask[0, :] = True                  # u'G dq - s >= 0
+        mask[1, n] = True                  # s <= u'(r_d - r)
+        mask[2:2 + self.sides, :n] = True  # corridor
+        mask[2 + self.sides:, :n] = np.eye(n, dtype=bool)
+        qp = OsqpQP(n + 1, mask, system.counts, eps_abs=self.eps_abs, eps_rel=self.eps_rel,
+                    polish=self.polish, max_iter=self.solver_max_iter)
+        G = system.jacobian(q, r)          # STEP 1
+        rec.mark_renewed()
+        fresh, rho = True, self.rho
+        for k in range(problem.max_iter):
+            f = target - r
+            e = problem.error_norm(f)
+            if problem.stop_test == "before_step" and e < problem.tol:
+                return Status.CONVERGED, ""
+            if self.diverged(problem, e, e0):
+                return Status.DIVERGED, f"error {e:.3g} exceeds the divergence bound"
+            try:
+                lo, hi = step_bounds(problem, system, q, rho)
+            except InfeasibleStep as exc:
+                return Status.INFEASIBLE, f"step {k + 1}: {exc}"
+            while True:
+                try:
+                    x = qp.solve(*self._qp(G, r, r_s, target, u, N, Pu, half, lo, hi))
+                    break
+                except SolverFailure as exc:
+                    if exc.status is Status.INFEASIBLE and not fresh:
+                        G = system.jacobian(q, r)  # a stale G may be what cannot correct
+                        rec.mark_renewed()
+                        fresh = True
+                        continue
+                    return exc.status, f"step {k + 1}: {exc}"
+            dq = x[:n]
+            q = self.clip(problem, system, q + dq)
+            r_pred, r_prev = r + G @ dq, r
+            r = system.observe(q)
+            rec.step(q, r)
+            fresh = False
+            if problem.stop_test == "after_step" and e < problem.tol:
+                return Status.CONVERGED, ""
+            miss = r - r_pred
+            if self.pred_test == "lateral":
+                miss = Pu @ miss
+            miss_n = float(np.linalg.norm(miss))
+            if self.aim is not None:   # next trust region: aim its miss at aim * pred_tol
+                step = float(np.max(np.abs(dq)))
+                rho = self.rho if miss_n <= 0 else min(self.rho, self.aim * self.pred_tol * step / miss_n)
+            if miss_n > self.pred_tol or rho < self.rho_min:  # STEP 3
+                G = system.jacobian(q, r)
+                rec.mark_renewed()
+                fresh, rho = True, self.rho
+            elif self.secant:                                 # STEP 2, G corrected for free
+                G = system.secant_update(G, dq, r - r_prev)
+        if problem.stop_test == "before_step" and problem.error_norm(target - r) < problem.tol:
+            return Status.CONVERGED, ""
+        return Status.MAX_ITER, f"no convergence in {problem.max_iter} joint updates"
+
+    def _qp(self, G, r, r_s, target, u, N, Pu, half, lo, hi):
+        """(P, c, A, l, u) of the step's QP in x = (dq, s)."""
+        n = G.shape[1]
+        w0 = Pu @ (r - r_s)                         # lateral offset now
+        PG = Pu @ G
+        P = np.zeros((n + 1, n + 1))
+        P[:n, :n] = self.mu * (PG.T @ PG) + self.eps * np.eye(n)
+        c = np.zeros(n + 1)
+        c[:n] = self.mu * (PG.T @ w0)
+        c[n] = -1.0
+        A = np.zeros((2 + len(N) + n, n + 1))
+        A[0, :n], A[0, n] = u @ G, -1.0
+        A[1, n] = 1.0
+        A[2:2 + len(N), :n] = N @ G
+        A[2 + len(N):, :n] = np.eye(n)
+        off = N @ (r - r_s)
+        inf = np.inf
+        lower = np.concatenate([[0.0, -inf], -half - off, lo])
+        upper = np.concatenate([[inf, u @ (target - r)], half - off, hi])
+        return P, c, A, lower, upper

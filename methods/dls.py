@@ -1,0 +1,68 @@
+"""``dls``: damped least squares with a fixed damping (Wampler 1986)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .base import Method, SingularJacobian, positive
+from .problem import Problem
+from .registry import register
+from .result import Recorder, Status
+from .system import System
+
+
+def damped_step(G: np.ndarray, f: np.ndarray, lam2: float) -> np.ndarray:
+    """G^T (G G^T + lam2 I)^-1 f, the damped least-squares step (m x m solve).
+
+    Equal to (G^T G + lam2 I)^-1 G^T f; it minimises ||G dq - f||^2 + lam2 ||dq||^2.
+    """
+    if not np.all(np.isfinite(G)):
+        raise SingularJacobian("Jacobian has non-finite entries")
+    A = G @ G.T + lam2 * np.eye(G.shape[0])
+    return G.T @ np.linalg.solve(A, f)
+
+
+@register("dls", description="damped least squares, fixed damping lambda (Wampler)")
+@dataclass
+class Dls(Method):
+    """Damped least squares with a fixed damping lambda (Wampler 1986).
+
+    q_{k+1} = q_k + alpha G^T (G G^T + lambda^2 I)^-1 f(q_k),  G = dg/dq(q_k) = -J,
+    f = r_d - g(q_k) (eq. 5): the minimiser of ||G dq - f||^2 + lambda^2 ||dq||^2, scaled by
+    alpha.  lambda -> 0 gives the paper's eq. 13 with h = alpha.  A Jacobian is computed at
+    every iterate (joint updates = Jacobian updates).
+
+    damping : lambda [m/rad] (G G^T has units m^2/rad^2), > 0.  Not the paper's h.
+    alpha : step size, unitless, 0 < alpha <= 1 (1: the full damped step).
+    """
+
+    damping: float = 0.5
+    alpha: float = 1.0
+
+    def __post_init__(self) -> None:
+        positive("damping", self.damping)
+        positive("alpha", self.alpha)
+
+    def _solve(self, problem: Problem, system: System, rec: Recorder) -> tuple[Status, str]:
+        q, r = rec.q[-1], rec.r[-1]
+        e0 = problem.error_norm(problem.target - r)
+        lam2 = self.damping ** 2
+        for _ in range(problem.max_iter):
+            f = problem.target - r
+            e = problem.error_norm(f)
+            if problem.stop_test == "before_step" and e < problem.tol:
+                return Status.CONVERGED, ""
+            if self.diverged(problem, e, e0):
+                return Status.DIVERGED, f"error {e:.3g} exceeds the divergence bound"
+            G = system.jacobian(q, r)
+            rec.mark_renewed()
+            q = self.clip(problem, system, q + self.alpha * damped_step(G, f, lam2))
+            r = system.observe(q)
+            rec.step(q, r, self.alpha)
+            if problem.stop_test == "after_step" and e < problem.tol:
+                return Status.CONVERGED, ""
+        if problem.stop_test == "before_step" and problem.error_norm(problem.target - r) < problem.tol:
+            return Status.CONVERGED, ""
+        return Status.MAX_ITER, f"no convergence in {problem.max_iter} joint updates"

@@ -1,0 +1,80 @@
+"""``lm``: Levenberg-Marquardt with error-dependent damping (Sugihara 2011; Chan-Lawrence 1988)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .base import Method, pinv_step, positive
+from .dls import damped_step
+from .errors import InvalidParameter
+from .problem import Problem
+from .registry import register
+from .result import Recorder, Status
+from .system import System
+
+VARIANTS = ("sugihara", "chan-lawrence")
+
+
+@register("lm", description="Levenberg-Marquardt, error-dependent damping (Sugihara / Chan-Lawrence)")
+@dataclass
+class Lm(Method):
+    """Levenberg-Marquardt with a damping that shrinks with the error.
+
+    q_{k+1} = q_k + alpha (G^T G + lambda_k I)^-1 G^T f(q_k)
+            = q_k + alpha G^T (G G^T + lambda_k I)^-1 f(q_k),   G = dg/dq(q_k),
+    with E_k = 1/2 ||f(q_k)||^2 [m^2] and
+
+    - ``variant="sugihara"`` (Sugihara 2011): lambda_k = w E_k + w_n; w_n > 0 keeps the step
+      defined at singular configurations;
+    - ``variant="chan-lawrence"`` (Chan & Lawrence 1988, error-damped pseudo-inverse):
+      lambda_k = w E_k; at E -> 0 this is the paper's pseudo-inverse step (eq. 12-13), and a
+      singular G G^T with lambda_k = 0 gives status ``singular``.
+
+    A Jacobian is computed at every iterate (joint updates = Jacobian updates).
+
+    variant : "sugihara" or "chan-lawrence".
+    w : weight of E in lambda [1/rad^2] (lambda has the units of G G^T, m^2/rad^2), > 0.
+    w_n : constant damping of the Sugihara variant [m^2/rad^2], > 0 (unused otherwise).
+    alpha : step size, unitless, 0 < alpha <= 1.  Not the paper's h; lambda is a damping.
+    """
+
+    variant: str = "sugihara"
+    w: float = 1.0
+    w_n: float = 1e-3
+    alpha: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise InvalidParameter(f"parameter variant={self.variant!r} is not one of {list(VARIANTS)}")
+        for name in ("w", "w_n", "alpha"):
+            positive(name, getattr(self, name))
+
+    def damping(self, f: np.ndarray) -> float:
+        """lambda_k [m^2/rad^2] for the error f [m]."""
+        E = 0.5 * float(f @ f)
+        return self.w * E + (self.w_n if self.variant == "sugihara" else 0.0)
+
+    def _solve(self, problem: Problem, system: System, rec: Recorder) -> tuple[Status, str]:
+        q, r = rec.q[-1], rec.r[-1]
+        e0 = problem.error_norm(problem.target - r)
+        for _ in range(problem.max_iter):
+            f = problem.target - r
+            e = problem.error_norm(f)
+            if problem.stop_test == "before_step" and e < problem.tol:
+                return Status.CONVERGED, ""
+            if self.diverged(problem, e, e0):
+                return Status.DIVERGED, f"error {e:.3g} exceeds the divergence bound"
+            G = system.jacobian(q, r)
+            rec.mark_renewed()
+            lam = self.damping(f)
+            dq = damped_step(G, f, lam) if lam > 0 else pinv_step(G, f)
+            q = self.clip(problem, system, q + self.alpha * dq)
+            r = system.observe(q)
+            rec.step(q, r, self.alpha)
+            if problem.stop_test == "after_step" and e < problem.tol:
+                return Status.CONVERGED, ""
+        if problem.stop_test == "before_step" and problem.error_norm(problem.target - r) < problem.tol:
+            return Status.CONVERGED, ""
+        return Status.MAX_ITER, f"no convergence in {problem.max_iter} joint updates"

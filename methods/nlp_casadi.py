@@ -1,0 +1,186 @@
+"""``nlp-casadi``: the whole IK as one NLP, solved by IPOPT through ``casadi.nlpsol``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .base import Method, positive
+from .errors import InvalidParameter, MethodError, MethodUnavailable
+from .problem import Problem
+from .registry import register
+from .result import Recorder, Status
+from .symbolic_fk import symbolic_fk
+from .system import System
+
+HESSIANS = ("exact", "limited-memory")
+
+
+class UnsupportedSystem(MethodError):
+    """The method needs the arm's model (symbolic g(q)); the system does not expose one."""
+
+
+class _Iterates(ca.Callback):
+    """IPOPT's intermediate callback: records every accepted iterate, applies the stop rule.
+
+    Returning 1 asks IPOPT to stop (status "User_Requested_Stop").
+    """
+
+    def __init__(self, n: int, visit):
+        ca.Callback.__init__(self)
+        self.n, self.visit = n, visit
+        self.construct("iterates", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        name = ca.nlpsol_out(i)
+        if name in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.n, 1)
+        if name == "f":
+            return ca.Sparsity.dense(1, 1)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        return [1 if self.visit(np.asarray(arg[0], float).ravel()) else 0]
+
+
+@register("nlp-casadi", description="whole IK as one NLP, IPOPT via casadi.nlpsol (symbolic FK)",
+          systems=("known",))
+@dataclass
+class NlpCasadi(Method):
+    """The IK as one nonlinear program, solved by IPOPT through ``casadi.nlpsol``.
+
+        min_q  ||r_d - g(q)||^2 + weight ||q - q0||^2
+        s.t.   lower <= q <= upper   (if problem.enforce_limits)
+
+    g(q) is the CasADi expression of the arm's forward kinematics generated from its
+    Pinocchio model (:mod:`methods.symbolic_fk`); its derivatives are CasADi's algorithmic
+    differentiation.  Needs the model: known system only (another system raises
+    :class:`UnsupportedSystem`).
+
+    Counting: every accepted IPOPT iterate that changes q is one joint update (recorded
+    through IPOPT's intermediate callback; the trace's end points are g at those iterates,
+    points IPOPT has already evaluated).  Jacobian updates = IPOPT's gradient evaluations
+    (``n_call_nlp_grad_f``): one at the start and one at each accepted iterate, each
+    marked renewed in the trace (IPOPT's gradient-based NLP scaling, which would evaluate
+    one more gradient at q0, is switched off; the objective is already in m^2) (the exact Hessian, evaluated at the same points, carries
+    second derivatives of g that are not counted apart).  Observations = the start's plus
+    IPOPT's objective evaluations (``n_call_nlp_f``, trial points of the line search
+    included).  solver calls = 1, solver iterations = IPOPT's ``iter_count``.
+
+    weight : regularisation toward the start [m^2/rad^2], >= 0.
+    hessian : "exact" (Newton, CasADi's exact Hessian of the Lagrangian) or
+        "limited-memory" (IPOPT's L-BFGS).
+    follow_stop_rule : stop IPOPT (user-requested stop) when the problem's stop rule holds at
+        an iterate ("before_step": ||f(q_k)|| < tol; "after_step": ||f(q_(k-1))|| < tol);
+        False lets IPOPT converge to its own ``ipopt_tol``.
+    ipopt_tol : IPOPT's convergence tolerance ``tol`` (on the scaled KKT error), > 0.
+
+    Status: converged when the stop rule holds; IPOPT's own convergence with
+    ||f|| >= tol is ``infeasible`` (a local minimum of ||f||^2 that is not the target: the
+    target is out of reach from here); IPOPT's iteration cap (problem.max_iter) is
+    ``max_iter``; any other IPOPT status is ``solver_failed`` with IPOPT's return status.
+    """
+
+    weight: float = 0.0
+    hessian: str = "exact"
+    follow_stop_rule: bool = True
+    ipopt_tol: float = 1e-10
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.weight, (int, float)) and np.isfinite(self.weight)
+                and self.weight >= 0):
+            raise InvalidParameter(f"parameter weight must be >= 0, got {self.weight!r}")
+        if self.hessian not in HESSIANS:
+            raise InvalidParameter(f"parameter hessian={self.hessian!r} is not one of {list(HESSIANS)}")
+        positive("ipopt_tol", self.ipopt_tol)
+        if not ca.has_nlpsol("ipopt"):
+            raise MethodUnavailable(f"CasADi nlpsol plugin 'ipopt' is not available (casadi {ca.__version__})")
+
+    def _solve(self, problem: Problem, system: System, rec: Recorder) -> tuple[Status, str]:
+        arm = getattr(system, "arm", None)
+        if arm is None:
+            raise UnsupportedSystem(
+                f"nlp-casadi needs the arm's model for its symbolic g(q); system kind "
+                f"{system.kind!r} exposes only observations (use the known system)"
+            )
+        rec.mark_renewed()  # IPOPT's first gradient is at q0
+        q0 = rec.q[0]
+        e0 = problem.error_norm(problem.target - rec.r[0])
+        if problem.stop_test == "before_step" and e0 < problem.tol:
+            system.counts.jacobian_updates = 1
+            return Status.CONVERGED, ""
+        fk = symbolic_fk(arm)
+        n = arm.dof
+        x = ca.SX.sym("q", n)
+        res = problem.target - fk(x)
+        J = ca.dot(res, res) + self.weight * ca.dot(x - q0, x - q0)
+        errors = [e0]
+        state = {"stopped": False}
+
+        def visit(qk: np.ndarray) -> bool:
+            if np.array_equal(qk, rec.q[-1]):
+                return False
+            rk = np.asarray(fk(qk), float).ravel()
+            rec.step(qk, rk)
+            rec.mark_renewed()
+            errors.append(problem.error_norm(problem.target - rk))
+            prev = errors[-2] if problem.stop_test == "after_step" else errors[-1]
+            state["stopped"] = self.follow_stop_rule and prev < problem.tol
+            return state["stopped"] or rec.joint_updates >= problem.max_iter
+
+        callback = _Iterates(n, visit)
+        inf = np.inf
+        lbx = system.lower if problem.enforce_limits else np.full(n, -inf)
+        ubx = system.upper if problem.enforce_limits else np.full(n, inf)
+        opts = {
+            "ipopt": {"print_level": 0, "tol": self.ipopt_tol, "max_iter": int(problem.max_iter),
+                      "hessian_approximation": self.hessian, "sb": "yes",
+                      # gradient-based scaling would evaluate one more gradient at q0
+                      "nlp_scaling_method": "none"},
+            "print_time": False, "iteration_callback": callback, "error_on_fail": False,
+        }
+        solver = ca.nlpsol("ik", "ipopt", {"x": x, "f": J}, opts)
+        out = solver(x0=q0, lbx=lbx, ubx=ubx)
+        st = solver.stats()
+        c = system.counts
+        c.solver_calls += 1
+        c.solver_iterations += int(st.get("iter_count", 0))
+        c.observations += int(st.get("n_call_nlp_f", 0))
+        c.jacobian_updates = int(st.get("n_call_nlp_grad_f", 0))
+        q_final = np.asarray(out["x"], float).ravel()
+        if not np.array_equal(q_final, rec.q[-1]) and np.all(np.isfinite(q_final)):
+            # IPOPT's returned x is its last iterate; if not yet recorded, it is one more move
+            # whose g was evaluated (no new gradient): record it without a renewal mark.
+            rec.step(q_final, np.asarray(fk(q_final), float).ravel())
+        renewed = int(np.sum(rec.renewed))
+        note = "" if c.jacobian_updates == renewed else (
+            f"; IPOPT made {c.jacobian_updates} gradient evaluations for {renewed} recorded "
+            "points")
+        ret = str(st.get("return_status", ""))
+        e = problem.error_norm(problem.target - rec.r[-1])
+        if state["stopped"]:
+            return Status.CONVERGED, note.lstrip("; ")
+        if ret in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+            if e < problem.tol:
+                return Status.CONVERGED, note.lstrip("; ")
+            return Status.INFEASIBLE, (
+                f"IPOPT: {ret} at a local minimum of ||f||^2 with error {e:.4g} m >= tol "
+                f"{problem.tol:g} m: target not reached{note}"
+            )
+        if ret == "Maximum_Iterations_Exceeded" or rec.joint_updates >= problem.max_iter:
+            return Status.MAX_ITER, f"IPOPT: {ret or 'iteration cap'} after {problem.max_iter} iterations{note}"
+        return Status.SOLVER_FAILED, f"IPOPT: {ret or 'unknown return status'}{note}"

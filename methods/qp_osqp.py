@@ -1,0 +1,247 @@
+"""``qp-osqp``: the paper's step as a QP with joint limits and a step bound, solved by OSQP.
+
+Also the pieces the other QP methods share: the tracking QP's data (:func:`tracking_qp`),
+the box on the step (:func:`step_bounds`) and :class:`OsqpQP`, an OSQP problem with fixed
+dense sparsity that is set up once and then updated in place.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from .base import Method, positive
+from .errors import InvalidParameter
+from .problem import Problem
+from .registry import register
+from .result import Recorder, Status
+from .system import Counts, System
+
+_OK = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+_INFEASIBLE = (osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE,
+               osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE)
+
+
+def tracking_qp(G: np.ndarray, f: np.ndarray, h: float, weight: float,
+                damping: float) -> tuple[np.ndarray, np.ndarray]:
+    """(P, c) of  min_dq  1/2 w ||G dq - h f||^2 + 1/2 lambda ||dq||^2  =  1/2 dq'P dq + c'dq.
+
+    P = w G'G + lambda I, c = -w h G'f (the constant 1/2 w h^2 ||f||^2 is dropped).
+    Unconstrained minimiser: dq = (w G'G + lambda I)^-1 w G' h f.
+    """
+    n = G.shape[1]
+    P = weight * (G.T @ G) + damping * np.eye(n)
+    return P, -weight * h * (G.T @ f)
+
+
+def step_bounds(problem: Problem, system: System, q: np.ndarray,
+                dq_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """Box l <= dq <= u: |dq_i| <= dq_max and, when the problem enforces them, the joint
+    limits on q + dq.  Raises :class:`InfeasibleStep` when the box is empty (l_i > u_i)."""
+    n = q.size
+    lo, hi = np.full(n, -dq_max), np.full(n, dq_max)
+    if problem.enforce_limits:
+        lo = np.maximum(lo, system.lower - q)
+        hi = np.minimum(hi, system.upper - q)
+    bad = np.flatnonzero(lo > hi)
+    if bad.size:
+        j = int(bad[0])
+        raise InfeasibleStep(
+            f"step bounds are empty at joint index(es) {bad.tolist()}: "
+            f"q[{j}] = {q[j]:.6g} outside [{system.lower[j]:.6g}, {system.upper[j]:.6g}]"
+        )
+    return lo, hi
+
+
+class InfeasibleStep(Exception):
+    """A step's constraints admit no solution; becomes status ``infeasible``."""
+
+
+class SolverFailure(Exception):
+    """A QP solver did not solve a step; carries the status to return and the solver's text."""
+
+    def __init__(self, status: Status, message: str):
+        self.status = status
+        super().__init__(message)
+
+
+def _dense_csc(mask: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray]:
+    """A CSC matrix holding an explicit (possibly zero) entry at every True of ``mask``.
+
+    Returns the matrix and the (row, col) index arrays of its entries in CSC order, so that
+    ``M[rows, cols]`` of a dense M gives the values to pass to OSQP's ``update``.
+    """
+    cols, rows = np.nonzero(mask.T)  # column-major order = CSC order
+    indptr = np.concatenate([[0], np.cumsum(mask.sum(axis=0))])
+    M = sp.csc_matrix((np.ones(rows.size), rows, indptr), shape=mask.shape)
+    return M, rows, cols
+
+
+class OsqpQP:
+    """min 1/2 x'Px + c'x  s.t.  l <= A x <= u, with OSQP, dense patterns fixed once.
+
+    The first :meth:`solve` calls ``OSQP.setup``; later calls only ``OSQP.update`` the
+    values of P (upper triangle), c, A, l, u in place and solve warm-started from the
+    previous solution.  Every solve is counted in ``counts.solver_calls`` and OSQP's
+    iterations in ``counts.solver_iterations``.
+    """
+
+    def __init__(self, n: int, A_mask: np.ndarray, counts: Counts, *, eps_abs: float = 1e-6,
+                 eps_rel: float = 1e-6, polish: bool = True, max_iter: int = 4000):
+        self.n = n
+        self.counts = counts
+        self._P, self._pr, self._pc = _dense_csc(np.triu(np.ones((n, n), bool)))
+        self._A, self._ar, self._ac = _dense_csc(np.asarray(A_mask, bool))
+        self.settings = dict(eps_abs=eps_abs, eps_rel=eps_rel, polishing=polish,
+                             max_iter=int(max_iter), verbose=False, warm_starting=True)
+        self.solver: osqp.OSQP | None = None
+        self.last_info = None
+
+    def solve(self, P: np.ndarray, c: np.ndarray, A: np.ndarray, l: np.ndarray,
+              u: np.ndarray) -> np.ndarray:
+        """The minimiser x; raises :class:`SolverFailure` unless OSQP reports solved
+        ("solved" or "solved inaccurate"); primal infeasibility becomes ``infeasible``."""
+        l = np.maximum(np.asarray(l, float), -osqp.constant("OSQP_INFTY"))
+        u = np.minimum(np.asarray(u, float), osqp.constant("OSQP_INFTY"))
+        bad = np.flatnonzero(l > u)
+        if bad.size:  # OSQP's update only prints on l > u and keeps the old bounds
+            raise SolverFailure(Status.INFEASIBLE,
+                                f"constraint bounds l > u at row(s) {bad.tolist()}")
+        Px, Ax = P[self._pr, self._pc], A[self._ar, self._ac]
+        if self.solver is None:
+            self.solver = osqp.OSQP()
+            Pm, Am = self._P.copy(), self._A.copy()
+            Pm.data, Am.data = Px.copy(), Ax.copy()
+            self.solver.setup(Pm, c, Am, l, u, **self.settings)
+        else:
+            self.solver.update(q=c, l=l, u=u, Px=Px, Ax=Ax)
+        res = self.solver.solve(raise_error=False)
+        info = self.last_info = res.info
+        self.counts.solver_calls += 1
+        self.counts.solver_iterations += int(info.iter)
+        status = osqp.SolverStatus(info.status_val)
+        if status in _OK and res.x is not None and np.all(np.isfinite(res.x)):
+            return np.asarray(res.x, float)
+        kind = Status.INFEASIBLE if status in _INFEASIBLE else Status.SOLVER_FAILED
+        raise SolverFailure(kind, f"OSQP: {info.status} after {info.iter} iterations")
+
+
+@dataclass
+class TrackingQP(Method):
+    """Shared loop of ``qp-osqp`` and ``qp-casadi``; not registered itself.
+
+    Each iterate k renews G = dg/dq at q_k and solves
+
+        min_dq  1/2 w ||G dq - h f||^2 + 1/2 lambda ||dq||^2,   f = r_d - g(q_k)
+        s.t.    |dq_i| <= dq_max,  lower <= q_k + dq <= upper (if problem.enforce_limits)
+
+    then q_{k+1} = q_k + dq.  Without active bounds dq = (w G'G + lambda I)^-1 w G' h f, the
+    damped form of the paper's step h J^+ f (eq. 13); lambda -> 0 gives eq. 13 itself.
+
+    h : step coefficient, unitless, 0 < h <= 1 (the paper's h; scales the target step).
+    weight : task weight w, unitless (> 0).
+    damping : regularisation lambda on ||dq||^2 [m^2/rad^2] (>= 0; > 0 keeps P definite for
+        a redundant arm).
+    dq_max : per-step bound on every |dq_i| [rad] (a trust region; inf for none).
+    eps_abs, eps_rel : OSQP's absolute / relative tolerances.
+    polish : OSQP's solution polishing (active-set refinement; OSQP 1.1 prints a notice to
+        stdout whenever it finds no active set, whatever ``verbose`` says, so off by default).
+    solver_max_iter : cap on the solver's own iterations per step.
+    """
+
+    h: float = 0.1
+    weight: float = 1.0
+    damping: float = 1e-3
+    dq_max: float = 0.1
+    eps_abs: float = 1e-6
+    eps_rel: float = 1e-6
+    polish: bool = False
+    solver_max_iter: int = 4000
+
+    def __post_init__(self) -> None:
+        for name in ("h", "weight", "dq_max", "eps_abs", "eps_rel"):
+            positive(name, getattr(self, name))
+        if not (isinstance(self.damping, (int, float)) and np.isfinite(self.damping)
+                and self.damping >= 0):
+            raise InvalidParameter(f"parameter damping must be >= 0, got {self.damping!r}")
+        if not (isinstance(self.solver_max_iter, int) and self.solver_max_iter >= 1):
+            raise InvalidParameter(
+                f"parameter solver_max_iter must be an integer >= 1, got {self.solver_max_iter!r}"
+            )
+
+    def make_qp(self, n: int, counts: Counts):
+        """A solver object with ``solve(P, c, l, u) -> dq`` for box constraints l <= dq <= u."""
+        raise NotImplementedError  # pragma: no cover
+
+    def step(self, qp, G: np.ndarray, f: np.ndarray, l: np.ndarray, u: np.ndarray) -> np.ndarray:
+        P, c = tracking_qp(G, f, self.h, self.weight, self.damping)
+        return qp.solve(P, c, l, u)
+
+    def _solve(self, problem: Problem, system: System, rec: Recorder) -> tuple[Status, str]:
+        q, r = rec.q[-1], rec.r[-1]
+        e0 = problem.error_norm(problem.target - r)
+        qp = self.make_qp(system.dof, system.counts)
+        for k in range(problem.max_iter):
+            f = problem.target - r
+            e = problem.error_norm(f)
+            if problem.stop_test == "before_step" and e < problem.tol:
+                return Status.CONVERGED, ""
+            if self.diverged(problem, e, e0):
+                return Status.DIVERGED, f"error {e:.3g} exceeds the divergence bound"
+            G = system.jacobian(q, r)
+            rec.mark_renewed()
+            try:
+                l, u = step_bounds(problem, system, q, self.dq_max)
+                dq = self.step(qp, G, f, l, u)
+            except InfeasibleStep as exc:
+                return Status.INFEASIBLE, f"step {k + 1}: {exc}"
+            except SolverFailure as exc:
+                return exc.status, f"step {k + 1}: {exc}"
+            q = self.clip(problem, system, q + dq)
+            r = system.observe(q)
+            rec.step(q, r, self.h)
+            if problem.stop_test == "after_step" and e < problem.tol:
+                return Status.CONVERGED, ""
+        if problem.stop_test == "before_step" and problem.error_norm(problem.target - r) < problem.tol:
+            return Status.CONVERGED, ""
+        return Status.MAX_ITER, f"no convergence in {problem.max_iter} joint updates"
+
+
+class _OsqpBox:
+    """Box-constrained QP l <= dq <= u on :class:`OsqpQP` (A = I, set up once)."""
+
+    def __init__(self, n: int, counts: Counts, **settings):
+        self.qp = OsqpQP(n, np.eye(n, dtype=bool), counts, **settings)
+        self.eye = np.eye(n)
+
+    def solve(self, P: np.ndarray, c: np.ndarray, l: np.ndarray, u: np.ndarray) -> np.ndarray:
+        return self.qp.solve(P, c, self.eye, l, u)
+
+
+@register("qp-osqp", description="QP step: track h f under joint limits and |dq| bound (OSQP)")
+@dataclass
+class QpOsqp(TrackingQP):
+    """The paper's step h J^+ f (eq. 13) as a QP with joint limits and a step bound (OSQP).
+
+    Each iterate k renews G = dg/dq at q_k (so joint updates = Jacobian updates, as in the
+    paper's Table 1) and solves
+
+        min_dq  1/2 w ||G dq - h f||^2 + 1/2 lambda ||dq||^2,   f = r_d - g(q_k)
+        s.t.    |dq_i| <= dq_max,  lower <= q_k + dq <= upper (if problem.enforce_limits)
+
+    then q_{k+1} = q_k + dq.  With no active bound dq = (w G'G + lambda I)^-1 w G' h f.
+    Parameters (h, weight, damping, dq_max, eps_abs, eps_rel, polish, solver_max_iter) as in
+    :class:`TrackingQP`.
+
+    OSQP's own API: the problem (P dense upper triangle, A = I) is set up at the first step
+    and only updated in place (Px, q, l, u) afterwards, warm-started.  "solved" and "solved
+    inaccurate" are accepted; primal infeasibility returns status ``infeasible``, any other
+    OSQP status ``solver_failed``, each with OSQP's status text.
+    """
+
+    def make_qp(self, n: int, counts: Counts) -> _OsqpBox:
+        return _OsqpBox(n, counts, eps_abs=self.eps_abs, eps_rel=self.eps_rel,
+                        polish=self.polish, max_iter=self.solver_max_iter)
