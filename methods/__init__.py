@@ -9,7 +9,10 @@ Pinocchio; unknown: Jacobian estimated from observations) and returns an
 >>> m = methods.get("newton-const", h=0.005)
 """
 
-from . import newton_adaptive, newton_const  # noqa: F401  (registration)
+from . import (  # noqa: F401  (registration)
+    corridor_qp, dls, lm, newton_adaptive, newton_const, nlp_casadi, qp_casadi, qp_osqp,
+)
+from . import peers  # noqa: F401,E402  (external peers: pink, rtb-lm)
 from .base import Method, pinv_step
 from .errors import (
     InvalidParameter, InvalidProblem, MethodError, MethodUnavailable, UnknownMethod,

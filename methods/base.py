@@ -64,6 +64,10 @@ class Method:
             )
         if problem.target.shape != (3,):
             raise InvalidProblem(f"target must have 3 entries, got shape {problem.target.shape}")
+        if task == "pose" and problem.target_rotation is None:
+            raise InvalidProblem("task 'pose' needs problem.target_rotation (3 x 3)")
+        if task == "position" and problem.target_rotation is not None:
+            problem = dataclasses.replace(problem, target_rotation=None)  # position: ignore R_d
         problem.check_start(system.lower, system.upper)
         system.reset_counts()
         t0 = time.perf_counter()

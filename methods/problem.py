@@ -34,6 +34,9 @@ class Problem:
         2-norm and tol = 0.04 m; "before_step" gives 822.
     max_iter : cap on joint updates; a method stops with status ``max_iter`` there.
     enforce_limits : methods that support joint limits keep q within them.
+    target_rotation : target orientation R_d of the end frame (3 x 3, world frame) for the
+        ``pose`` task; None for the position task.
+    rot_tol : stop threshold [rad] on the orientation error ||log(R_d R(q)^T)|| (pose task).
     """
 
     q0: np.ndarray
@@ -43,8 +46,18 @@ class Problem:
     stop_test: str = "before_step"
     max_iter: int = 5000
     enforce_limits: bool = False
+    target_rotation: np.ndarray | None = None
+    rot_tol: float = 1e-3
 
     def __post_init__(self) -> None:
+        if self.target_rotation is not None:
+            R = np.array(self.target_rotation, dtype=float)
+            if R.shape != (3, 3) or not np.all(np.isfinite(R)) or not np.allclose(
+                    R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) <= 0:
+                raise InvalidProblem(f"target_rotation must be a 3 x 3 rotation matrix, got {R}")
+            self.target_rotation = R
+        if not (self.rot_tol > 0 and np.isfinite(self.rot_tol)):
+            raise InvalidProblem(f"rot_tol must be a positive number, got {self.rot_tol}")
         self.q0 = np.array(self.q0, dtype=float)
         self.target = np.array(self.target, dtype=float)
         if self.q0.ndim != 1:

@@ -211,7 +211,7 @@ def solve_target(label: str, i: int) -> dict[str, Any]:
 
 
 # ----------------------------------------------------------------------------- files
-def _read_rows(path: Path) -> pd.DataFrame:
+def read_rows(path: Path) -> pd.DataFrame:
     """Rows already written; a last line cut by an interruption is removed from the file."""
     if not path.exists():
         return pd.DataFrame(columns=COLUMNS)
@@ -222,7 +222,7 @@ def _read_rows(path: Path) -> pd.DataFrame:
     if not data.strip():
         path.write_bytes(b"")
         return pd.DataFrame(columns=COLUMNS)
-    df = pd.read_csv(path, keep_default_na=False, na_values=[], float_precision="round_trip")
+    df = pd.read_csv(path, dtype=str, keep_default_na=False, na_values=[])  # exact floats below
     if list(df.columns) != COLUMNS:
         raise SweepError(f"{path} has columns {list(df.columns)}, expected {COLUMNS}")
     return _typed(df)
@@ -233,10 +233,10 @@ def _typed(df: pd.DataFrame) -> pd.DataFrame:
     for c in ("success", "within_limits"):
         df[c] = df[c].map(lambda v: v if isinstance(v, bool) else str(v) == "True")
     for c in ("target", "attempts", *COUNT_FIELDS):
-        df[c] = df[c].astype(int)
+        df[c] = df[c].map(int).astype(int)
     for c in ("pos_error", "rot_error", "limit_violation", "wall_time_s",
-              "target_x", "target_y", "target_z"):
-        df[c] = df[c].astype(float)
+              "target_x", "target_y", "target_z"):  # Python's float() round-trips repr exactly
+        df[c] = df[c].map(float).astype(float)
     for c in ("message", "q", "status", "method", "arm", "task"):
         df[c] = df[c].astype(str)
     return df
@@ -338,15 +338,15 @@ def run_sweep(
     out.mkdir(parents=True, exist_ok=True)
     _check_meta(out, cfg)
     path = out / "sweep.csv"
-    done = _read_rows(path)
+    done = read_rows(path)
     have = set(zip(done["method"], done["target"]))
     todo = [(s.label, i) for s in specs for i in range(int(targets)) if (s.label, i) not in have]
     if max_rows is not None:
         todo = todo[: max(0, int(max_rows))]
     jobs = (os.cpu_count() or 1) if jobs is None else max(1, int(jobs))
     new = _execute(cfg, specs, todo, path, jobs, progress)
-    rows = pd.concat([done, _typed(pd.DataFrame(new, columns=COLUMNS))] if new else [done],
-                     ignore_index=True)
+    frames = [f for f in (done, pd.DataFrame(new, columns=COLUMNS)) if len(f)]
+    rows = _typed(pd.concat(frames, ignore_index=True) if frames else done)
     labels = [s.label for s in specs]
     rows = rows[rows["method"].isin(labels) & (rows["target"] < int(targets))]
     rows = rows.sort_values(["method", "target"], key=_method_order(labels)).reset_index(drop=True)
