@@ -23,6 +23,14 @@ class SingularJacobian(Exception):
     """Raised inside a method when J J^T cannot be inverted; becomes status ``singular``."""
 
 
+class StepFailed(Exception):
+    """Raised by a step rule that cannot produce a step; the run ends with ``status``."""
+
+    def __init__(self, status: Status, message: str):
+        self.status = status
+        super().__init__(message)
+
+
 def pinv_step(G: np.ndarray, f: np.ndarray) -> np.ndarray:
     """The minimum-norm step G^+ f with G^+ = G^T (G G^T)^-1 (paper eq. 12).
 
@@ -103,3 +111,50 @@ class Method:
     def clip(problem: Problem, system: System, q: np.ndarray) -> np.ndarray:
         """q clipped to the joint limits when the problem enforces them."""
         return np.clip(q, system.lower, system.upper) if problem.enforce_limits else q
+
+
+class JacobianEveryStep(Method):
+    """Base of the methods that renew the Jacobian at every iterate (joint updates =
+    Jacobian updates, as in the paper's Table 1) and differ only in the step rule:
+
+        f_k = r_d - g(q_k);  stop test;  G_k = dg/dq(q_k);  q_{k+1} = q_k + step(G_k, f_k)
+
+    A subclass implements :meth:`step` (and :meth:`prepare` for per-solve state such as a QP
+    set up once); ``step_coefficient`` is what the trace records as h.
+    """
+
+    step_coefficient: float = float("nan")
+
+    def prepare(self, problem: Problem, system: System) -> Any:
+        """Per-solve state handed to every :meth:`step` call (default: none)."""
+        return None
+
+    def step(self, state: Any, problem: Problem, system: System, q: np.ndarray,
+             G: np.ndarray, f: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _solve(self, problem: Problem, system: System, rec: Recorder) -> tuple[Status, str]:
+        q, r = rec.q[-1], rec.r[-1]
+        e0 = problem.error_norm(problem.target - r)
+        state = self.prepare(problem, system)
+        for k in range(problem.max_iter):
+            f = problem.target - r
+            e = problem.error_norm(f)
+            if problem.stop_test == "before_step" and e < problem.tol:
+                return Status.CONVERGED, ""
+            if self.diverged(problem, e, e0):
+                return Status.DIVERGED, f"error {e:.3g} exceeds the divergence bound"
+            G = system.jacobian(q, r)
+            rec.mark_renewed()
+            try:
+                dq = self.step(state, problem, system, q, G, f)
+            except StepFailed as exc:
+                return exc.status, f"step {k + 1}: {exc}"
+            q = self.clip(problem, system, q + dq)
+            r = system.observe(q)
+            rec.step(q, r, self.step_coefficient)
+            if problem.stop_test == "after_step" and e < problem.tol:
+                return Status.CONVERGED, ""
+        if problem.stop_test == "before_step" and problem.error_norm(problem.target - r) < problem.tol:
+            return Status.CONVERGED, ""
+        return Status.MAX_ITER, f"no convergence in {problem.max_iter} joint updates"

@@ -7,10 +7,10 @@ import numpy as np
 from models import Plant
 
 from .errors import InvalidParameter
-from .system import System
+from .system import UnknownSystem
 
 
-class BroydenSystem(System):
+class BroydenSystem(UnknownSystem):
     """The unknown system (a :class:`models.Plant`) with a rank-one secant Jacobian estimate.
 
     The first :meth:`jacobian` call estimates dg/dq by finite differences as
@@ -34,15 +34,10 @@ class BroydenSystem(System):
 
     def __init__(self, plant: Plant, probe: float = 1e-6, scheme: str = "forward",
                  refresh: int | None = None):
-        super().__init__(plant.name, plant.dof, plant.lower, plant.upper)
+        super().__init__(plant, probe, scheme)
         if refresh is not None and not (isinstance(refresh, (int, np.integer)) and refresh >= 1):
             raise InvalidParameter(f"refresh must be None or an integer >= 1, got {refresh!r}")
-        if not (np.isfinite(probe) and probe != 0.0):
-            raise InvalidParameter(f"probe displacement must be a non-zero number, got {probe}")
-        if scheme not in ("forward", "central"):
-            raise InvalidParameter(f"scheme must be 'forward' or 'central', got {scheme!r}")
         self.refresh = None if refresh is None else int(refresh)
-        self.plant, self.probe, self.scheme = plant, float(probe), scheme
         self._forget()
 
     def _forget(self) -> None:
@@ -55,34 +50,19 @@ class BroydenSystem(System):
         super().reset_counts()
         self._forget()
 
-    def _forward(self, q: np.ndarray) -> np.ndarray:
-        return self.plant.observe(q)
-
-    def _finite_differences(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-        d, G = self.probe, np.empty((3, self.dof))
-        for i in range(self.dof):
-            dq = np.zeros(self.dof)
-            dq[i] = d
-            if self.scheme == "forward":
-                G[:, i] = (self.observe(q + dq) - r) / d
-            else:
-                G[:, i] = (self.observe(q + dq) - self.observe(q - dq)) / (2 * d)
-        return G
-
     def jacobian(self, q: np.ndarray, r: np.ndarray | None = None) -> np.ndarray:
         """dg/dq estimate at q: finite differences (counted as a Jacobian update with its
         observations) on the first call and on refresh calls, else a secant update."""
         q = np.array(q, float)
         fd = self._G is None or (self.refresh is not None and self._calls % self.refresh == 0)
         self._calls += 1
+        if r is None:  # forward differences use g(q); the next secant needs it anyway
+            r = self.observe(q)
+        r = np.array(r, float)
         if fd:
             self.counts.jacobian_updates += 1
-            if r is None:  # forward differences use g(q); the next secant needs it anyway
-                r = self.observe(q)
-            G = self._finite_differences(q, np.asarray(r, float))
+            G = self._jacobian(q, r)
         else:
-            if r is None:
-                r = self.observe(q)
-            G = self.secant_update(self._G, q - self._q, np.asarray(r, float) - self._r)
-        self._G, self._q, self._r = G, q, np.array(r, float)
+            G = self.secant_update(self._G, q - self._q, r - self._r)
+        self._G, self._q, self._r = G, q, r
         return G.copy()

@@ -13,10 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import Method, positive
+from .base import Method, StepFailed, positive
 from .errors import InvalidParameter
 from .problem import Problem
-from .qp_osqp import OsqpQP, SolverFailure, step_bounds, InfeasibleStep
+from .qp_osqp import InfeasibleStep, OsqpQP, step_bounds
 from .registry import register
 from .result import Recorder, Status
 from .system import System
@@ -166,7 +166,7 @@ class CorridorQp(Method):
                 try:
                     x = qp.solve(*self._qp(G, r, r_s, target, u, N, Pu, half, lo, hi))
                     break
-                except SolverFailure as exc:
+                except StepFailed as exc:
                     if exc.status is Status.INFEASIBLE and not fresh:
                         G = system.jacobian(q, r)  # a stale G may be what cannot correct
                         rec.mark_renewed()

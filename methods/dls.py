@@ -6,10 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import Method, SingularJacobian, positive
+from .base import JacobianEveryStep, SingularJacobian, positive
 from .problem import Problem
 from .registry import register
-from .result import Recorder, Status
 from .system import System
 
 
@@ -26,7 +25,7 @@ def damped_step(G: np.ndarray, f: np.ndarray, lam2: float) -> np.ndarray:
 
 @register("dls", description="damped least squares, fixed damping lambda (Wampler)")
 @dataclass
-class Dls(Method):
+class Dls(JacobianEveryStep):
     """Damped least squares with a fixed damping lambda (Wampler 1986).
 
     q_{k+1} = q_k + alpha G^T (G G^T + lambda^2 I)^-1 f(q_k),  G = dg/dq(q_k) = -J,
@@ -45,24 +44,10 @@ class Dls(Method):
         positive("damping", self.damping)
         positive("alpha", self.alpha)
 
-    def _solve(self, problem: Problem, system: System, rec: Recorder) -> tuple[Status, str]:
-        q, r = rec.q[-1], rec.r[-1]
-        e0 = problem.error_norm(problem.target - r)
-        lam2 = self.damping ** 2
-        for _ in range(problem.max_iter):
-            f = problem.target - r
-            e = problem.error_norm(f)
-            if problem.stop_test == "before_step" and e < problem.tol:
-                return Status.CONVERGED, ""
-            if self.diverged(problem, e, e0):
-                return Status.DIVERGED, f"error {e:.3g} exceeds the divergence bound"
-            G = system.jacobian(q, r)
-            rec.mark_renewed()
-            q = self.clip(problem, system, q + self.alpha * damped_step(G, f, lam2))
-            r = system.observe(q)
-            rec.step(q, r, self.alpha)
-            if problem.stop_test == "after_step" and e < problem.tol:
-                return Status.CONVERGED, ""
-        if problem.stop_test == "before_step" and problem.error_norm(problem.target - r) < problem.tol:
-            return Status.CONVERGED, ""
-        return Status.MAX_ITER, f"no convergence in {problem.max_iter} joint updates"
+    @property
+    def step_coefficient(self) -> float:  # type: ignore[override]
+        return self.alpha
+
+    def step(self, state, problem: Problem, system: System, q: np.ndarray, G: np.ndarray,
+             f: np.ndarray) -> np.ndarray:
+        return self.alpha * damped_step(G, f, self.damping ** 2)

@@ -6,12 +6,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import Method, pinv_step, positive
+from .base import JacobianEveryStep, pinv_step, positive
 from .dls import damped_step
 from .errors import InvalidParameter
 from .problem import Problem
 from .registry import register
-from .result import Recorder, Status
 from .system import System
 
 VARIANTS = ("sugihara", "chan-lawrence")
@@ -19,7 +18,7 @@ VARIANTS = ("sugihara", "chan-lawrence")
 
 @register("lm", description="Levenberg-Marquardt, error-dependent damping (Sugihara / Chan-Lawrence)")
 @dataclass
-class Lm(Method):
+class Lm(JacobianEveryStep):
     """Levenberg-Marquardt with a damping that shrinks with the error.
 
     q_{k+1} = q_k + alpha (G^T G + lambda_k I)^-1 G^T f(q_k)
@@ -56,25 +55,11 @@ class Lm(Method):
         E = 0.5 * float(f @ f)
         return self.w * E + (self.w_n if self.variant == "sugihara" else 0.0)
 
-    def _solve(self, problem: Problem, system: System, rec: Recorder) -> tuple[Status, str]:
-        q, r = rec.q[-1], rec.r[-1]
-        e0 = problem.error_norm(problem.target - r)
-        for _ in range(problem.max_iter):
-            f = problem.target - r
-            e = problem.error_norm(f)
-            if problem.stop_test == "before_step" and e < problem.tol:
-                return Status.CONVERGED, ""
-            if self.diverged(problem, e, e0):
-                return Status.DIVERGED, f"error {e:.3g} exceeds the divergence bound"
-            G = system.jacobian(q, r)
-            rec.mark_renewed()
-            lam = self.damping(f)
-            dq = damped_step(G, f, lam) if lam > 0 else pinv_step(G, f)
-            q = self.clip(problem, system, q + self.alpha * dq)
-            r = system.observe(q)
-            rec.step(q, r, self.alpha)
-            if problem.stop_test == "after_step" and e < problem.tol:
-                return Status.CONVERGED, ""
-        if problem.stop_test == "before_step" and problem.error_norm(problem.target - r) < problem.tol:
-            return Status.CONVERGED, ""
-        return Status.MAX_ITER, f"no convergence in {problem.max_iter} joint updates"
+    @property
+    def step_coefficient(self) -> float:  # type: ignore[override]
+        return self.alpha
+
+    def step(self, state, problem: Problem, system: System, q: np.ndarray, G: np.ndarray,
+             f: np.ndarray) -> np.ndarray:
+        lam = self.damping(f)
+        return self.alpha * (damped_step(G, f, lam) if lam > 0 else pinv_step(G, f))

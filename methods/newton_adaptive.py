@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .base import Method, pinv_step, positive
+from .path import line_distances
 from .errors import InvalidParameter
 from .problem import Problem
 from .registry import register
@@ -17,17 +18,6 @@ H_GROWTHS = ("add", "mul")
 H_RESETS = ("h_min", "previous", "half")
 ON_LEAVE = ("keep", "reject")
 ORBIT_TESTS = ("line", "local", "predicted")
-
-
-def distance_to_line(r: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
-    """Euclidean distance [m] of point r from the infinite line through a and b."""
-    u = b - a
-    n = float(np.linalg.norm(u))
-    w = r - a
-    if n == 0.0:
-        return float(np.linalg.norm(w))
-    u = u / n
-    return float(np.linalg.norm(w - (w @ u) * u))
 
 
 @register("newton-adaptive", description="pseudo-inverse Newton, controllable h (STEP 1-4)")
@@ -110,9 +100,9 @@ class NewtonAdaptive(Method):
     def left_orbit(self, r_new: np.ndarray, r: np.ndarray, f: np.ndarray, h: float,
                    r_start: np.ndarray, anchor: np.ndarray, target: np.ndarray) -> bool:
         if self.orbit_test == "line":
-            d = distance_to_line(r_new, r_start, target)
+            d = float(line_distances(r_new, r_start, target)[0])
         elif self.orbit_test == "local":
-            d = distance_to_line(r_new, anchor, target)
+            d = float(line_distances(r_new, anchor, target)[0])
         else:
             d = float(np.linalg.norm(r_new - (r + h * f)))
         return d > self.orbit_tol

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .base import Method, pinv_step, positive
+from .base import JacobianEveryStep, pinv_step, positive
 from .problem import Problem
 from .registry import register
 from .result import Recorder, Status
@@ -17,7 +17,7 @@ from .system import System
 @register("newton-const", description="pseudo-inverse Newton, constant h (paper eq. 12-13)",
           tasks=("position", "pose"))
 @dataclass
-class NewtonConst(Method):
+class NewtonConst(JacobianEveryStep):
     """Pseudo-inverse Newton with a constant step coefficient (paper eq. 13).
 
     Theta^{k+1} = Theta^k - h J^+(Theta^k) f(Theta^k), J^+ = J^T (J J^T)^-1 (eq. 12),
@@ -38,28 +38,19 @@ class NewtonConst(Method):
     def __post_init__(self) -> None:
         positive("h", self.h)
 
+    @property
+    def step_coefficient(self) -> float:  # type: ignore[override]
+        return self.h
+
+    def step(self, state, problem: Problem, system: System, q: np.ndarray, G: np.ndarray,
+             f: np.ndarray) -> np.ndarray:
+        """h G^+ f (eq. 13 with G = -J)."""
+        return self.h * pinv_step(G, f)
+
     def _solve(self, problem: Problem, system: System, rec: Recorder) -> tuple[Status, str]:
         if problem.target_rotation is not None:
             return self._solve_pose(problem, system, rec)
-        q, r = rec.q[-1], rec.r[-1]
-        e0 = problem.error_norm(problem.target - r)
-        for _ in range(problem.max_iter):
-            f = problem.target - r
-            e = problem.error_norm(f)
-            if problem.stop_test == "before_step" and e < problem.tol:
-                return Status.CONVERGED, ""
-            if self.diverged(problem, e, e0):
-                return Status.DIVERGED, f"error {e:.3g} exceeds the divergence bound"
-            G = system.jacobian(q, r)
-            rec.mark_renewed()
-            q = self.clip(problem, system, q + self.h * pinv_step(G, f))
-            r = system.observe(q)
-            rec.step(q, r, self.h)
-            if problem.stop_test == "after_step" and e < problem.tol:
-                return Status.CONVERGED, ""
-        if problem.error_norm(problem.target - r) < problem.tol and problem.stop_test == "before_step":
-            return Status.CONVERGED, ""
-        return Status.MAX_ITER, f"no convergence in {problem.max_iter} joint updates"
+        return super()._solve(problem, system, rec)
 
     def _solve_pose(self, problem: Problem, system: System, rec: Recorder) -> tuple[Status, str]:
         q = rec.q[-1]

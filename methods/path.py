@@ -13,7 +13,8 @@ import numpy as np
 
 
 def line_distances(r: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distances [m] of the points ``r`` (k x 3) from the infinite line through a and b."""
+    """Distances [m] of the points ``r`` (k x 3, or one point) from the infinite line through
+    a and b (from a itself when a = b)."""
     r = np.atleast_2d(np.asarray(r, float))
     u = np.asarray(b, float) - np.asarray(a, float)
     w = r - a
@@ -24,24 +25,39 @@ def line_distances(r: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.linalg.norm(w - np.outer(w @ u, u), axis=1)
 
 
+def _sampled_max(fk: Callable[[np.ndarray], np.ndarray], Q: np.ndarray, a: np.ndarray,
+                 b: np.ndarray, pieces: int) -> float:
+    t = np.linspace(0.0, 1.0, pieces + 1)[1:-1]
+    worst = 0.0
+    for q0, q1 in zip(Q[:-1], Q[1:]):
+        pts = np.array([fk(q0 + s * (q1 - q0)) for s in t])
+        worst = max(worst, float(line_distances(pts, a, b).max()))
+    return worst
+
+
 def path_deviation(
     fk: Callable[[np.ndarray], np.ndarray], trace_q: np.ndarray, a: np.ndarray, b: np.ndarray,
-    samples: int = 32,
+    samples: int | None = None, rel_tol: float = 0.01, max_pieces: int = 256,
 ) -> tuple[float, float]:
-    """(largest deviation along the sampled path, largest deviation at the iterates) [m].
+    """(largest deviation along the path, largest deviation at the iterates) [m].
 
     ``fk`` maps q to the end point (e.g. ``Arm.fk``; not a counted observation), ``trace_q``
     are the iterates q_0..q_K, the line runs through ``a`` and ``b`` (start end point and
-    target).  ``samples`` points per joint-space segment, end points included.
+    target).  With ``samples`` given, each joint-space segment is sampled at that many
+    points, end points included.  Without, each segment is cut into 2, 4, 8, ... pieces until
+    the maximum changes by less than ``rel_tol`` (1 %), at most ``max_pieces``.
     """
     Q = np.asarray(trace_q, float)
     at_iterates = float(line_distances(np.array([fk(q) for q in Q]), a, b).max())
     if len(Q) < 2:
         return at_iterates, at_iterates
-    t = np.linspace(0.0, 1.0, max(int(samples), 2))
-    worst = at_iterates
-    for q0, q1 in zip(Q[:-1], Q[1:]):
-        pts = np.array([fk(q0 + s * (q1 - q0)) for s in t[1:-1]])
-        if len(pts):
-            worst = max(worst, float(line_distances(pts, a, b).max()))
-    return worst, at_iterates
+    if samples is not None:
+        return max(at_iterates, _sampled_max(fk, Q, a, b, max(int(samples), 2) - 1)), at_iterates
+    prev = max(at_iterates, _sampled_max(fk, Q, a, b, 2))
+    pieces = 4
+    while pieces <= max_pieces:
+        cur = max(at_iterates, _sampled_max(fk, Q, a, b, pieces))
+        if abs(cur - prev) <= rel_tol * max(cur, 1e-15):
+            return cur, at_iterates
+        prev, pieces = cur, 2 * pieces
+    return prev, at_iterates

@@ -10,7 +10,8 @@ import casadi as ca
 import numpy as np
 
 from .errors import InvalidParameter, MethodUnavailable
-from .qp_osqp import SolverFailure, TrackingQP
+from .base import StepFailed
+from .qp_osqp import TrackingQP
 from .registry import register
 from .result import Status
 from .system import Counts
@@ -25,7 +26,7 @@ class CasadiBoxQP:
     Counts every call in ``counts.solver_calls`` and, where the plugin reports it
     (qpOASES does, CasADi's OSQP interface reports -1), its iterations in
     ``counts.solver_iterations``.  A call the plugin does not report as successful raises
-    :class:`SolverFailure` (``solver_failed``) with the plugin's return status.
+    :class:`StepFailed` (``solver_failed``) with the plugin's return status.
     """
 
     def __init__(self, n: int, counts: Counts, plugin: str, *, eps_abs: float = 1e-6,
@@ -49,7 +50,7 @@ class CasadiBoxQP:
     def solve(self, P: np.ndarray, c: np.ndarray, l: np.ndarray, u: np.ndarray) -> np.ndarray:
         bad = np.flatnonzero(l > u)
         if bad.size:
-            raise SolverFailure(Status.INFEASIBLE, f"bounds l > u at joint index(es) {bad.tolist()}")
+            raise StepFailed(Status.INFEASIBLE, f"bounds l > u at joint index(es) {bad.tolist()}")
         out = self.solver(h=P, g=c, lbx=l, ubx=u)
         st = self.solver.stats()
         self.counts.solver_calls += 1
@@ -57,7 +58,7 @@ class CasadiBoxQP:
             self.counts.solver_iterations += int(st["iter_count"])
         x = np.asarray(out["x"], float).ravel()
         if not st.get("success", False) or not np.all(np.isfinite(x)):
-            raise SolverFailure(
+            raise StepFailed(
                 Status.SOLVER_FAILED,
                 f"CasADi conic plugin {self.plugin!r}: {st.get('return_status', 'unknown status')}",
             )

@@ -13,11 +13,11 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from .base import Method, positive
+from .base import JacobianEveryStep, StepFailed, positive
 from .errors import InvalidParameter
 from .problem import Problem
 from .registry import register
-from .result import Recorder, Status
+from .result import Status
 from .system import Counts, System
 
 _OK = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
@@ -60,12 +60,6 @@ class InfeasibleStep(Exception):
     """A step's constraints admit no solution; becomes status ``infeasible``."""
 
 
-class SolverFailure(Exception):
-    """A QP solver did not solve a step; carries the status to return and the solver's text."""
-
-    def __init__(self, status: Status, message: str):
-        self.status = status
-        super().__init__(message)
 
 
 def _dense_csc(mask: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray]:
@@ -102,13 +96,13 @@ class OsqpQP:
 
     def solve(self, P: np.ndarray, c: np.ndarray, A: np.ndarray, l: np.ndarray,
               u: np.ndarray) -> np.ndarray:
-        """The minimiser x; raises :class:`SolverFailure` unless OSQP reports solved
+        """The minimiser x; raises :class:`StepFailed` unless OSQP reports solved
         ("solved" or "solved inaccurate"); primal infeasibility becomes ``infeasible``."""
         l = np.maximum(np.asarray(l, float), -osqp.constant("OSQP_INFTY"))
         u = np.minimum(np.asarray(u, float), osqp.constant("OSQP_INFTY"))
         bad = np.flatnonzero(l > u)
         if bad.size:  # OSQP's update only prints on l > u and keeps the old bounds
-            raise SolverFailure(Status.INFEASIBLE,
+            raise StepFailed(Status.INFEASIBLE,
                                 f"constraint bounds l > u at row(s) {bad.tolist()}")
         Px, Ax = P[self._pr, self._pc], A[self._ar, self._ac]
         if self.solver is None:
@@ -126,11 +120,11 @@ class OsqpQP:
         if status in _OK and res.x is not None and np.all(np.isfinite(res.x)):
             return np.asarray(res.x, float)
         kind = Status.INFEASIBLE if status in _INFEASIBLE else Status.SOLVER_FAILED
-        raise SolverFailure(kind, f"OSQP: {info.status} after {info.iter} iterations")
+        raise StepFailed(kind, f"OSQP: {info.status} after {info.iter} iterations")
 
 
 @dataclass
-class TrackingQP(Method):
+class TrackingQP(JacobianEveryStep):
     """Shared loop of ``qp-osqp`` and ``qp-casadi``; not registered itself.
 
     Each iterate k renews G = dg/dq at q_k and solves
@@ -176,38 +170,21 @@ class TrackingQP(Method):
         """A solver object with ``solve(P, c, l, u) -> dq`` for box constraints l <= dq <= u."""
         raise NotImplementedError  # pragma: no cover
 
-    def step(self, qp, G: np.ndarray, f: np.ndarray, l: np.ndarray, u: np.ndarray) -> np.ndarray:
+    @property
+    def step_coefficient(self) -> float:  # type: ignore[override]
+        return self.h
+
+    def prepare(self, problem: Problem, system: System):
+        return self.make_qp(system.dof, system.counts)
+
+    def step(self, qp, problem: Problem, system: System, q: np.ndarray, G: np.ndarray,
+             f: np.ndarray) -> np.ndarray:
+        try:
+            l, u = step_bounds(problem, system, q, self.dq_max)
+        except InfeasibleStep as exc:
+            raise StepFailed(Status.INFEASIBLE, str(exc)) from exc
         P, c = tracking_qp(G, f, self.h, self.weight, self.damping)
         return qp.solve(P, c, l, u)
-
-    def _solve(self, problem: Problem, system: System, rec: Recorder) -> tuple[Status, str]:
-        q, r = rec.q[-1], rec.r[-1]
-        e0 = problem.error_norm(problem.target - r)
-        qp = self.make_qp(system.dof, system.counts)
-        for k in range(problem.max_iter):
-            f = problem.target - r
-            e = problem.error_norm(f)
-            if problem.stop_test == "before_step" and e < problem.tol:
-                return Status.CONVERGED, ""
-            if self.diverged(problem, e, e0):
-                return Status.DIVERGED, f"error {e:.3g} exceeds the divergence bound"
-            G = system.jacobian(q, r)
-            rec.mark_renewed()
-            try:
-                l, u = step_bounds(problem, system, q, self.dq_max)
-                dq = self.step(qp, G, f, l, u)
-            except InfeasibleStep as exc:
-                return Status.INFEASIBLE, f"step {k + 1}: {exc}"
-            except SolverFailure as exc:
-                return exc.status, f"step {k + 1}: {exc}"
-            q = self.clip(problem, system, q + dq)
-            r = system.observe(q)
-            rec.step(q, r, self.h)
-            if problem.stop_test == "after_step" and e < problem.tol:
-                return Status.CONVERGED, ""
-        if problem.stop_test == "before_step" and problem.error_norm(problem.target - r) < problem.tol:
-            return Status.CONVERGED, ""
-        return Status.MAX_ITER, f"no convergence in {problem.max_iter} joint updates"
 
 
 class _OsqpBox:

@@ -149,29 +149,23 @@ class UnknownSystem(System):
         return G
 
 
-def make_system(arm: Arm, kind: str = "known", **params: float | str) -> System:
-    """``known`` -> :class:`KnownSystem`; ``unknown`` -> :class:`UnknownSystem` on a fresh Plant;
-    ``broyden`` -> :class:`methods.broyden.BroydenSystem` on a fresh Plant."""
-    if kind == "known":
-        if params:
-            raise InvalidParameter(f"the known system takes no parameters, got {sorted(params)}")
-        return KnownSystem(arm)
-    if kind == "unknown":
-        valid = {"probe", "scheme"}
-        bad = sorted(set(params) - valid)
-        if bad:
-            raise InvalidParameter(
-                f"unknown-system parameter(s) {bad}; valid parameters are: {sorted(valid)}"
-            )
-        return UnknownSystem(Plant(arm), **params)  # type: ignore[arg-type]
-    if kind == "broyden":
-        from .broyden import BroydenSystem
+def make_system(arm: Arm, kind: str = "known", **params: float | str | None) -> System:
+    """A fresh system of ``kind`` on ``arm``: ``known`` (:class:`KnownSystem`), ``unknown``
+    (:class:`UnknownSystem` on a new Plant) or ``broyden`` (:class:`methods.broyden.
+    BroydenSystem` on a new Plant); ``params`` go to its constructor."""
+    from .broyden import BroydenSystem
 
-        valid = {"probe", "scheme", "refresh"}
-        bad = sorted(set(params) - valid)
-        if bad:
-            raise InvalidParameter(
-                f"broyden-system parameter(s) {bad}; valid parameters are: {sorted(valid)}"
-            )
-        return BroydenSystem(Plant(arm), **params)  # type: ignore[arg-type]
-    raise InvalidParameter(f"system kind {kind!r} is not one of ['known', 'unknown', 'broyden']")
+    kinds: dict[str, tuple[type, tuple[str, ...]]] = {
+        "known": (KnownSystem, ()),
+        "unknown": (UnknownSystem, ("probe", "scheme")),
+        "broyden": (BroydenSystem, ("probe", "scheme", "refresh")),
+    }
+    if kind not in kinds:
+        raise InvalidParameter(f"system kind {kind!r} is not one of {list(kinds)}")
+    cls, valid = kinds[kind]
+    bad = sorted(set(params) - set(valid))
+    if bad:
+        raise InvalidParameter(
+            f"{kind}-system parameter(s) {bad}; valid parameters are: {list(valid) or 'none'}"
+        )
+    return cls(arm, **params) if kind == "known" else cls(Plant(arm), **params)

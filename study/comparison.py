@@ -7,8 +7,8 @@ from typing import Any
 import pandas as pd
 
 import methods
+from methods.path import path_deviation
 
-from .paths import iterate_deviation, path_deviation
 from .scenario import Scenario
 
 
@@ -24,13 +24,10 @@ def comparison_methods(cfg: dict[str, Any], only: list[str] | None = None) -> li
 
 
 def _row(sc: Scenario, res: methods.IKResult) -> dict[str, Any]:
-    target = sc.problem().target
-    return {
-        **res.row(),
-        "max_iterate_deviation": iterate_deviation(res.trace_r, target),
-        "max_path_deviation": path_deviation(sc.arm, res.trace_q, target),
-        "message": res.message,
-    }
+    along, at_iterates = path_deviation(sc.arm.fk, res.trace_q, res.trace_r[0],
+                                        sc.problem().target)
+    return {**res.row(), "max_iterate_deviation": at_iterates, "max_path_deviation": along,
+            "message": res.message}
 
 
 def run_comparison(sc: Scenario, cfg: dict[str, Any], names: list[str]

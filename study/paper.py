@@ -8,8 +8,8 @@ from typing import Any
 import pandas as pd
 
 import methods
+from methods.path import path_deviation
 
-from .paths import iterate_deviation, path_deviation
 from .scenario import Scenario
 
 #: the paper's Tables 1 and 2: (joint updates, Jacobian updates)
@@ -41,10 +41,9 @@ def run_paper(scenario: Scenario, cfg: dict[str, Any]) -> dict[tuple[str, str], 
         for system in ("known", "unknown"):
             res = scenario.solve_spec(cfg["paper"][mode], system)
             target = scenario.problem().target
-            runs[system, mode] = PaperRun(
-                system, mode, res, iterate_deviation(res.trace_r, target),
-                path_deviation(scenario.arm, res.trace_q, target),
-            )
+            along, at_iterates = path_deviation(scenario.arm.fk, res.trace_q, res.trace_r[0],
+                                                target)
+            runs[system, mode] = PaperRun(system, mode, res, at_iterates, along)
     return runs
 
 

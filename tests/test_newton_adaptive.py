@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import methods
-from methods.newton_adaptive import distance_to_line
+from methods.path import line_distances
 
 
 def run(arm, problem, kind="known", **params):
@@ -17,7 +17,7 @@ def test_jacobian_renewed_exactly_when_the_orbit_leaves_the_line(paper_arm, pape
     m = methods.get("newton-adaptive")
     res = m.solve(paper_problem, methods.make_system(paper_arm))
     r0, target = res.trace_r[0], paper_problem.target
-    d = np.array([distance_to_line(r, r0, target) for r in res.trace_r])
+    d = line_distances(res.trace_r, r0, target)
     inner = slice(1, len(d) - 1)          # the last step ends the run before any test
     assert np.all((d[inner] > m.orbit_tol) == res.trace_renewed[inner])
     assert res.trace_renewed[0]           # STEP 1
@@ -75,7 +75,7 @@ def test_reject_keeps_every_iterate_inside_the_band(paper_arm, paper_problem):
     res = m.solve(paper_problem, methods.make_system(paper_arm))
     assert res.converged
     r0, target = res.trace_r[0], paper_problem.target
-    d = np.array([distance_to_line(r, r0, target) for r in res.trace_r])
+    d = line_distances(res.trace_r, r0, target)
     kept_after_renewal = res.trace_renewed[:-1]     # a step right after a renewal is always kept
     assert np.all(d[1:][~kept_after_renewal] <= m.orbit_tol)
     # rejected trials cost observations but no joint update

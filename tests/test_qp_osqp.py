@@ -8,7 +8,8 @@ import osqp
 import pytest
 
 import methods
-from methods.qp_osqp import OsqpQP, SolverFailure
+from methods.base import StepFailed
+from methods.qp_osqp import OsqpQP
 
 from .conftest import PAPER_Q0, PAPER_TARGET
 
@@ -100,12 +101,12 @@ def test_solver_failure_is_a_status_with_osqp_text(paper_arm, paper_problem):
 def test_primal_infeasible_qp_is_infeasible():
     counts = methods.Counts()
     qp = OsqpQP(1, np.ones((2, 1), bool), counts)
-    with pytest.raises(SolverFailure, match="OSQP: primal infeasible") as info:
+    with pytest.raises(StepFailed, match="OSQP: primal infeasible") as info:
         # x >= 1 and x <= 0
         qp.solve(np.eye(1), np.zeros(1), np.array([[1.0], [1.0]]), np.array([1.0, -np.inf]),
                  np.array([np.inf, 0.0]))
     assert info.value.status is methods.Status.INFEASIBLE and counts.solver_calls == 1
-    with pytest.raises(SolverFailure, match=r"l > u at row\(s\) \[0\]"):
+    with pytest.raises(StepFailed, match=r"l > u at row\(s\) \[0\]"):
         qp.solve(np.eye(1), np.zeros(1), np.ones((2, 1)), np.array([2.0, 0.0]), np.array([1.0, 1.0]))
 
 
