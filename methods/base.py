@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import math
 import time
 from typing import Any
 
 import numpy as np
+from scipy.linalg import lapack
 
 from .errors import InvalidParameter, InvalidProblem, UnsupportedTask
 from .problem import Problem
@@ -31,19 +34,33 @@ class StepFailed(Exception):
         super().__init__(message)
 
 
+def solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x = A^-1 b for a symmetric positive definite A (m x m), by Cholesky (LAPACK dposv).
+
+    Raises :class:`SingularJacobian` when A is not numerically positive definite: the
+    factorisation fails, the squared ratio of the smallest to the largest diagonal entry of
+    the factor (an estimate of the reciprocal condition number) is below
+    ``SINGULAR_RCOND``, or the solution is not finite.
+    """
+    c, x, info = lapack.dposv(A, b)
+    if info != 0:
+        raise SingularJacobian(f"J J^T is singular (Cholesky fails at pivot {info})")
+    d = [abs(v) for v in c.diagonal().tolist()]   # m is 3 or 6: plain floats are fastest
+    lo, hi = min(d), max(d)
+    if lo * lo <= SINGULAR_RCOND * hi * hi or not math.isfinite(float(x.sum())):
+        raise SingularJacobian(
+            f"J J^T is numerically singular (Cholesky pivots {lo:.3g} .. {hi:.3g})"
+        )
+    return x
+
+
 def pinv_step(G: np.ndarray, f: np.ndarray) -> np.ndarray:
     """The minimum-norm step G^+ f with G^+ = G^T (G G^T)^-1 (paper eq. 12).
 
     With G = dg/dq = -J this is the paper's -J^+ f of eq. 13.  Raises
-    :class:`SingularJacobian` when G G^T is numerically singular.
+    :class:`SingularJacobian` when G G^T is numerically singular (see :func:`solve_spd`).
     """
-    A = G @ G.T
-    if not np.all(np.isfinite(A)):
-        raise SingularJacobian("Jacobian has non-finite entries")
-    w = np.linalg.eigvalsh(A)
-    if w[0] <= SINGULAR_RCOND * max(w[-1], np.finfo(float).tiny):
-        raise SingularJacobian(f"J J^T is singular (eigenvalues {w[0]:.3g} .. {w[-1]:.3g})")
-    return G.T @ np.linalg.solve(A, f)
+    return G.T @ solve_spd(G @ G.T, f)
 
 
 def positive(name: str, value: float) -> None:
@@ -63,7 +80,8 @@ class Method:
     tasks: tuple[str, ...] = ("position",)
 
     def params(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)  # type: ignore[call-overload]
+        """The method's parameters by name (a shallow dict of its dataclass fields)."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}  # type: ignore[arg-type]
 
     def solve(self, problem: Problem, system: System, task: str = "position") -> IKResult:
         if task not in self.tasks:
@@ -93,7 +111,7 @@ class Method:
             status, message = Status.DIVERGED, message or "non-finite end point"
         return IKResult(
             method=self.name, system=system.kind, status=status, q=q, r=r, error=err,
-            counts=dataclasses.replace(system.counts), trace_q=np.array(rec.q),
+            counts=copy.copy(system.counts), trace_q=np.array(rec.q),
             trace_r=np.array(rec.r), trace_h=np.array(rec.h),
             trace_renewed=np.array(rec.renewed), wall_time_s=wall, message=message,
             params=self.params(),
@@ -105,12 +123,14 @@ class Method:
     # helpers -------------------------------------------------------------
     @staticmethod
     def diverged(problem: Problem, e: float, e0: float) -> bool:
-        return not np.isfinite(e) or e > DIVERGENCE_FACTOR * max(e0, problem.tol)
+        return not math.isfinite(e) or e > DIVERGENCE_FACTOR * max(e0, problem.tol)
 
     @staticmethod
     def clip(problem: Problem, system: System, q: np.ndarray) -> np.ndarray:
         """q clipped to the joint limits when the problem enforces them."""
-        return np.clip(q, system.lower, system.upper) if problem.enforce_limits else q
+        if not problem.enforce_limits:
+            return q
+        return np.minimum(np.maximum(q, system.lower), system.upper)
 
 
 class JacobianEveryStep(Method):

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
-from .base import JacobianEveryStep, SingularJacobian, positive
+from .base import JacobianEveryStep, positive, solve_spd
 from .problem import Problem
 from .registry import register
 from .system import System
@@ -17,10 +18,16 @@ def damped_step(G: np.ndarray, f: np.ndarray, lam2: float) -> np.ndarray:
 
     Equal to (G^T G + lam2 I)^-1 G^T f; it minimises ||G dq - f||^2 + lam2 ||dq||^2.
     """
-    if not np.all(np.isfinite(G)):
-        raise SingularJacobian("Jacobian has non-finite entries")
-    A = G @ G.T + lam2 * np.eye(G.shape[0])
-    return G.T @ np.linalg.solve(A, f)
+    A = G @ G.T
+    A += lam2 * _identity(A.shape[0])
+    return G.T @ solve_spd(A, f)
+
+
+@functools.lru_cache(maxsize=None)
+def _identity(m: int) -> np.ndarray:
+    eye = np.eye(m)
+    eye.flags.writeable = False
+    return eye
 
 
 @register("dls", description="damped least squares, fixed damping lambda (Wampler)")

@@ -7,6 +7,7 @@ that reproduces its Table 1.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -79,6 +80,8 @@ class Problem:
 
     def error_norm(self, f: np.ndarray) -> float:
         """||f|| in the problem's norm."""
+        if self.norm == "2":
+            return math.sqrt(float(f @ f))
         return float(np.linalg.norm(f, NORMS[self.norm]))
 
     def check_start(self, lower: np.ndarray, upper: np.ndarray) -> None:
@@ -86,8 +89,9 @@ class Problem:
         if self.q0.shape != lower.shape:
             raise InvalidProblem(f"q0 has {self.q0.size} entries, the arm has {lower.size} joints")
         if self.enforce_limits:
-            bad = np.flatnonzero((self.q0 < lower - 1e-12) | (self.q0 > upper + 1e-12))
-            if bad.size:
+            outside = (self.q0 < lower - 1e-12) | (self.q0 > upper + 1e-12)
+            if outside.any():
+                bad = np.flatnonzero(outside)
                 j = int(bad[0])
                 raise InvalidProblem(
                     f"start q0 is outside the joint limits at joint index(es) {bad.tolist()}: "

@@ -99,11 +99,13 @@ class KnownSystem(System):
         super().__init__(arm.name, arm.dof, arm.lower, arm.upper)
         self.arm = arm
 
+    # q comes from the method's own arithmetic: no validation (a non-finite q gives a
+    # non-finite r, which the method reports as divergence)
     def _forward(self, q: np.ndarray) -> np.ndarray:
-        return self.arm.fk(q)
+        return self.arm.fk(q, check=False)
 
     def _jacobian(self, q: np.ndarray, r: np.ndarray | None) -> np.ndarray:
-        return self.arm.jacobian(q)
+        return self.arm.jacobian(q, check=False)
 
     def _forward_pose(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         T = self.arm.placement(q)

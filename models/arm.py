@@ -44,6 +44,7 @@ class Arm:
     _to_model: np.ndarray = field(init=False, repr=False)
     _to_user: np.ndarray = field(init=False, repr=False)
     _angles_only: bool = field(init=False, repr=False)
+    _reordered: bool = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         frames = [f.name for f in self.model.frames]
@@ -63,6 +64,7 @@ class Arm:
         # q_model[i] = q_user[_to_model[i]]
         self._to_model = np.array([self.joint_names.index(j) for j in model_joints])
         self._to_user = np.argsort(self._to_model)
+        self._reordered = bool(np.any(self._to_model != np.arange(self._to_model.size)))
         self._angles_only = self.model.nq == self.model.nv
         lo, hi = self.model.lowerPositionLimit, self.model.upperPositionLimit
         if self._angles_only:
@@ -105,10 +107,12 @@ class Arm:
         return bool(np.all(q >= self.lower - tol) and np.all(q <= self.upper + tol))
 
     # ------------------------------------------------------------------ kinematics
-    def model_configuration(self, q: np.ndarray) -> np.ndarray:
-        """Pinocchio's configuration vector for user joint coordinates ``q``."""
-        q = self.check_configuration(q)
-        v = q[self._to_model]
+    def model_configuration(self, q: np.ndarray, check: bool = True) -> np.ndarray:
+        """Pinocchio's configuration vector for user joint coordinates ``q`` (validated
+        unless ``check=False``, for callers that produced q themselves)."""
+        if check:
+            q = self.check_configuration(q)
+        v = q[self._to_model] if self._reordered else q
         if self._angles_only:
             return v
         return pin.integrate(self.model, pin.neutral(self.model), v)
@@ -127,7 +131,7 @@ class Arm:
             raise ConfigurationError(
                 f"{self.name}: configuration has shape {q.shape}, expected ({self.dof},)"
             )
-        if not np.all(np.isfinite(q)):
+        if not np.isfinite(q).all():
             raise ConfigurationError(f"{self.name}: configuration has non-finite entries: {q}")
         return q
 
@@ -150,18 +154,19 @@ class Arm:
                 out.append(p)
         return np.array(out)
 
-    def fk(self, q: np.ndarray) -> np.ndarray:
+    def fk(self, q: np.ndarray, check: bool = True) -> np.ndarray:
         """End-point position r = g(q) in the world frame (paper eq. 3), shape (3,)."""
-        return self.placement(q).translation.copy()
+        pin.forwardKinematics(self.model, self.data, self.model_configuration(q, check))
+        return pin.updateFramePlacement(self.model, self.data, self.frame_id).translation.copy()
 
-    def frame_jacobian(self, q: np.ndarray) -> np.ndarray:
+    def frame_jacobian(self, q: np.ndarray, check: bool = True) -> np.ndarray:
         """6 x n Jacobian of the end frame, rows (linear; angular), LOCAL_WORLD_ALIGNED."""
         J = pin.computeFrameJacobian(
-            self.model, self.data, self.model_configuration(q), self.frame_id,
+            self.model, self.data, self.model_configuration(q, check), self.frame_id,
             pin.ReferenceFrame.LOCAL_WORLD_ALIGNED,
-        )
-        return J[:, self._to_user]
+        ).reshape(6, -1)  # a one-joint arm comes back 1-D
+        return J[:, self._to_user] if self._reordered else J
 
-    def jacobian(self, q: np.ndarray) -> np.ndarray:
+    def jacobian(self, q: np.ndarray, check: bool = True) -> np.ndarray:
         """Position Jacobian dg/dq, shape (3, n), world frame (= -J of paper eq. 8)."""
-        return self.frame_jacobian(q)[:3].copy()
+        return self.frame_jacobian(q, check)[:3]  # a view of a fresh array

@@ -244,6 +244,30 @@ def _comparison_section(tables: dict[str, Any], runs: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _arms_section(spec: dict[str, Any], folders: dict[str, Path], out: Path) -> str:
+    lines = ["## Real arms: random position targets\n",
+             f"Each arm: {spec['targets']} targets, FK of configurations drawn uniformly within "
+             f"the joint limits (seed {spec['seed']}); the same random starts for every method, "
+             f"up to {spec['restarts']} restarts of at most {spec['max_iter']} joint updates; "
+             f"success is judged by the study (independent FK error < {spec['tol']:g} m, q within "
+             "the limits).  Peers (pink, the Robotics Toolbox's C++ ik_LM as `rtb-lm`) run in the "
+             "same process on the same targets.  Larger sweeps: `python -m study sweep`; the "
+             "median-time ratio to ik_LM: `python -m study bench`.", ""]
+    for arm, folder in folders.items():
+        rel = folder.relative_to(out)
+        summary = pd.read_csv(folder / "summary.csv")
+        cols = {"method": "method", "success_rate": "success",
+                "joint_updates_median": "joint updates (median)",
+                "jacobian_updates_median": "Jacobian updates (median)",
+                "wall_time_s_median": "time per solve, median [s]",
+                "wall_time_s_p95": "p95 [s]", "limit_violations": "limit violations"}
+        table = summary[list(cols)].rename(columns=cols)
+        lines += [f"### {arm}\n", markdown_table(table), "",
+                  f"Details: [{rel}/summary.md]({rel}/summary.md), "
+                  f"![success]({rel}/success_vs_budget.png) ![time]({rel}/wall_time.png)", ""]
+    return "\n".join(lines)
+
+
 def write_index(out: Path, cfg: dict[str, Any], sc: Scenario, runs: dict,
                 tables: dict[str, Any], timings: dict[str, float], calibrated: bool) -> Path:
     parts = [
@@ -261,6 +285,8 @@ def write_index(out: Path, cfg: dict[str, Any], sc: Scenario, runs: dict,
     if calibrated:
         parts.append(_calibration_section(tables, cfg))
     parts.append(_comparison_section(tables, runs))
+    if "arms" in tables:
+        parts.append(_arms_section(cfg["arms"], tables["arms"], out))
     parts.append("## Run time\n\n" + "\n".join(
         f"- {k}: {v:.1f} s" for k, v in timings.items()) + "\n")
     path = out / "index.md"

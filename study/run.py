@@ -2,18 +2,21 @@
 
 Writes into ``--out`` (default ``reports/``): table1/table2/table3 (CSV + Markdown),
 fig4-fig7 (the paper's Figures 4-7), convergence.png, the calibration tables and map,
-comparison.csv/md with its orbit and Pareto figures, and index.md linking all of it.
+comparison.csv/md with its orbit and Pareto figures, a small random-target sweep per real
+arm under arms/ARM/, and index.md linking all of it.
 """
 
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import methods
+import models
 
 from . import calibration, comparison, figures
 from .config import ConfigError, load_config, method_params
@@ -21,6 +24,7 @@ from .index import write_index
 from .paper import PAPER_TABLE2, PAPER_TABLE3, count_table, figure_table, run_paper
 from .report import write_table
 from .scenario import Scenario
+from .sweep import SweepError
 
 DEFAULT_OUT = Path("reports")
 
@@ -31,10 +35,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=str(DEFAULT_OUT), help="output folder (default: reports/)")
     p.add_argument("--no-calibration", action="store_true",
                    help="skip the calibration sweeps (their tables and figure are not written)")
+    p.add_argument("--no-arms", action="store_true",
+                   help="skip the per-arm random-target sweeps")
+
+
+def run_arm_sweeps(spec: dict[str, Any], out: Path) -> dict[str, Any]:
+    """A fresh small sweep per real arm (``[arms]`` of the config) into ``out/ARM``."""
+    from .sweep import run_sweep
+
+    results = {}
+    for arm in spec["names"]:
+        folder = out / arm
+        if folder.exists():  # a fresh run: never resume from files an older code wrote
+            shutil.rmtree(folder)
+        run_sweep(arm, "position", spec["targets"], spec["seed"], spec["methods"], folder,
+                  restarts=spec["restarts"], max_iter=spec["max_iter"], tol=spec["tol"])
+        results[arm] = folder
+    return results
 
 
 def run_study(cfg: dict[str, Any], out: Path, only: list[str] | None = None,
-              calibrate: bool = True, log=print) -> dict[str, Any]:
+              calibrate: bool = True, arms: bool = True, log=print) -> dict[str, Any]:
     """Run everything and write ``out``; returns the tables (pandas) by name."""
     out.mkdir(parents=True, exist_ok=True)
     sc = Scenario.from_config(cfg)
@@ -89,6 +110,11 @@ def run_study(cfg: dict[str, Any], out: Path, only: list[str] | None = None,
         figures.pareto_figure(pareto, out / "pareto.png")
     timings["comparison"] = time.perf_counter() - t
 
+    if arms:
+        t = time.perf_counter()
+        tables["arms"] = run_arm_sweeps(cfg["arms"], out / "arms")
+        timings["arm sweeps"] = time.perf_counter() - t
+
     write_index(out, cfg, sc, runs, tables, timings, calibrate)
     for stage, secs in timings.items():
         log(f"  {stage}: {secs:.1f} s")
@@ -101,8 +127,9 @@ def main(args: argparse.Namespace) -> int:
         only = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else None
         out = Path(args.out)
         print(f"ikreform study -> {out}/")
-        tables = run_study(cfg, out, only, calibrate=not args.no_calibration)
-    except (ConfigError, methods.MethodError) as exc:
+        tables = run_study(cfg, out, only, calibrate=not args.no_calibration,
+                           arms=not args.no_arms)
+    except (ConfigError, methods.MethodError, models.ModelError, SweepError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     for key in ("table1", "table2"):
