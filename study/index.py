@@ -256,12 +256,15 @@ def _arms_section(spec: dict[str, Any], folders: dict[str, Path], out: Path) -> 
     for arm, folder in folders.items():
         rel = folder.relative_to(out)
         summary = pd.read_csv(folder / "summary.csv")
-        cols = {"method": "method", "success_rate": "success",
-                "joint_updates_median": "joint updates (median)",
-                "jacobian_updates_median": "Jacobian updates (median)",
-                "wall_time_s_median": "time per solve, median [s]",
-                "wall_time_s_p95": "p95 [s]", "limit_violations": "limit violations"}
-        table = summary[list(cols)].rename(columns=cols)
+        table = pd.DataFrame({
+            "method": summary.method,
+            "success [%]": (100 * summary.success_rate).round(1),
+            "joint updates (median)": summary.joint_updates_median,
+            "Jacobian updates (median)": summary.jacobian_updates_median,
+            "time per solve, median [ms]": (1e3 * summary.wall_time_s_median).round(3),
+            "p95 [ms]": (1e3 * summary.wall_time_s_p95).round(3),
+            "limit violations": summary.limit_violations,
+        })
         lines += [f"### {arm}\n", markdown_table(table), "",
                   f"Details: [{rel}/summary.md]({rel}/summary.md), "
                   f"![success]({rel}/success_vs_budget.png) ![time]({rel}/wall_time.png)", ""]
