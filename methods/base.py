@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import copy
 import dataclasses
+import functools
 import math
 import time
 from typing import Any
@@ -43,11 +43,11 @@ def solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     ``SINGULAR_RCOND``, or the solution is not finite.
     """
     c, x, info = lapack.dposv(A, b)
-    if info != 0:
+    if info != 0:  # also a NaN in A: LAPACK's pivot test fails on it
         raise SingularJacobian(f"J J^T is singular (Cholesky fails at pivot {info})")
-    d = [abs(v) for v in c.diagonal().tolist()]   # m is 3 or 6: plain floats are fastest
+    d = c.diagonal().tolist()   # positive after a successful factorisation; m is 3 or 6
     lo, hi = min(d), max(d)
-    if lo * lo <= SINGULAR_RCOND * hi * hi or not math.isfinite(float(x.sum())):
+    if not lo * lo > SINGULAR_RCOND * hi * hi:  # "not >" is also True for inf / NaN
         raise SingularJacobian(
             f"J J^T is numerically singular (Cholesky pivots {lo:.3g} .. {hi:.3g})"
         )
@@ -69,6 +69,11 @@ def positive(name: str, value: float) -> None:
         raise InvalidParameter(f"parameter {name} must be a positive number, got {value!r}")
 
 
+@functools.lru_cache(maxsize=None)
+def _field_names(cls: type) -> tuple[str, ...]:
+    return tuple(f.name for f in dataclasses.fields(cls))
+
+
 class Method:
     """Base of every method: validation, counting and timing around ``_solve``.
 
@@ -81,7 +86,7 @@ class Method:
 
     def params(self) -> dict[str, Any]:
         """The method's parameters by name (a shallow dict of its dataclass fields)."""
-        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}  # type: ignore[arg-type]
+        return {name: getattr(self, name) for name in _field_names(type(self))}
 
     def solve(self, problem: Problem, system: System, task: str = "position") -> IKResult:
         if task not in self.tasks:
@@ -111,7 +116,7 @@ class Method:
             status, message = Status.DIVERGED, message or "non-finite end point"
         return IKResult(
             method=self.name, system=system.kind, status=status, q=q, r=r, error=err,
-            counts=copy.copy(system.counts), trace_q=np.array(rec.q),
+            counts=system.counts.copy(), trace_q=np.array(rec.q),
             trace_r=np.array(rec.r), trace_h=np.array(rec.h),
             trace_renewed=np.array(rec.renewed), wall_time_s=wall, message=message,
             params=self.params(),
@@ -157,10 +162,11 @@ class JacobianEveryStep(Method):
         q, r = rec.q[-1], rec.r[-1]
         e0 = problem.error_norm(problem.target - r)
         state = self.prepare(problem, system)
+        test_before = problem.stop_test == "before_step"
         for k in range(problem.max_iter):
             f = problem.target - r
             e = problem.error_norm(f)
-            if problem.stop_test == "before_step" and e < problem.tol:
+            if test_before and e < problem.tol:
                 return Status.CONVERGED, ""
             if self.diverged(problem, e, e0):
                 return Status.DIVERGED, f"error {e:.3g} exceeds the divergence bound"
@@ -173,8 +179,8 @@ class JacobianEveryStep(Method):
             q = self.clip(problem, system, q + dq)
             r = system.observe(q)
             rec.step(q, r, self.step_coefficient)
-            if problem.stop_test == "after_step" and e < problem.tol:
+            if not test_before and e < problem.tol:
                 return Status.CONVERGED, ""
-        if problem.stop_test == "before_step" and problem.error_norm(problem.target - r) < problem.tol:
+        if test_before and problem.error_norm(problem.target - r) < problem.tol:
             return Status.CONVERGED, ""
         return Status.MAX_ITER, f"no convergence in {problem.max_iter} joint updates"

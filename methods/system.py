@@ -32,6 +32,9 @@ class Counts:
     solver_calls: int = 0
     solver_iterations: int = 0
 
+    def copy(self) -> "Counts":
+        return Counts(**vars(self))
+
     def as_dict(self) -> dict[str, int]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 

@@ -24,10 +24,17 @@ import models
 from .sweep import SweepError, _nonnegative_int, _positive_float, _positive_int, run_sweep
 
 REFERENCE = "rtb-lm"
+#: methods benchmarked by default: the fast position solvers and the peers.  ``rtb-lm``
+#: restarts through the study (same seeded starts as everyone); ``rtb-lm:slimit=100`` is
+#: ik_LM as users call it, with its own restarts.
+DEFAULT_METHODS = "newton-const:h=1,lm,lm:w=0.1,qp-osqp:h=1:dq_max=0.5,pink,rtb-lm,rtb-lm:slimit=100"
+#: the restart policy of ik_LM's defaults: searches of at most 30 iterations
+DEFAULT_RESTARTS, DEFAULT_MAX_ITER = 20, 30
 
 
 def bench(arms: list[str], targets: int = 50, seed: int = 0, method_specs: list[str] | None = None,
-          restarts: int = 2, max_iter: int = 1000, tol: float = 1e-4, jobs: int = 1,
+          restarts: int = DEFAULT_RESTARTS, max_iter: int = DEFAULT_MAX_ITER, tol: float = 1e-4,
+          jobs: int = 1,
           out: str | Path | None = None, progress: bool = False) -> pd.DataFrame:
     """One row per (arm, method): success rate, median / p95 time per solve, ratio to rtb-lm."""
     lines = []
@@ -66,11 +73,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--arms", default="panda", help="comma-separated catalog names or URDF paths")
     p.add_argument("--targets", type=_positive_int, default=50)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--methods", default=None,
-                   help="comma-separated method specs name[:param=value...] (default: every "
-                        "available method that supports position targets on the arm)")
-    p.add_argument("--restarts", type=_nonnegative_int, default=2)
-    p.add_argument("--max-iter", type=_positive_int, default=1000)
+    p.add_argument("--methods", default=DEFAULT_METHODS,
+                   help=f"comma-separated method specs name[:param=value...] (default: "
+                        f"{DEFAULT_METHODS}; 'all' for every available method)")
+    p.add_argument("--restarts", type=_nonnegative_int, default=DEFAULT_RESTARTS,
+                   help=f"random restarts after a failed attempt (default {DEFAULT_RESTARTS})")
+    p.add_argument("--max-iter", type=_positive_int, default=DEFAULT_MAX_ITER,
+                   help=f"joint-update cap per attempt (default {DEFAULT_MAX_ITER})")
     p.add_argument("--tol", type=_positive_float, default=1e-4)
     p.add_argument("--jobs", type=_positive_int, default=1,
                    help="worker processes (default 1: undisturbed timings)")
@@ -79,7 +88,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     arms = [a for a in args.arms.split(",") if a]
-    specs = None if args.methods is None else [m for m in args.methods.split(",") if m]
+    specs = None if args.methods == "all" else [m for m in args.methods.split(",") if m]
     if REFERENCE not in methods.available():
         print(f"note: {REFERENCE} is unavailable ({methods.unavailable().get(REFERENCE)}); "
               "ratios are nan", file=sys.stderr)
