@@ -5,11 +5,14 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import numbers
 import time
 from typing import Any
 
 import numpy as np
 from scipy.linalg import lapack
+
+from models import ConfigurationError
 
 from .errors import InvalidParameter, InvalidProblem, UnsupportedTask
 from .problem import Problem
@@ -20,6 +23,8 @@ from .system import System
 SINGULAR_RCOND = 1e-12
 #: An error this many times the start error (or non-finite) is divergence.
 DIVERGENCE_FACTOR = 1e3
+STALLED_MESSAGE = ("step {k} leaves q unchanged (zero step, or cut to zero by the joint "
+                   "limits) at error {e:.3g}")
 
 
 class SingularJacobian(Exception):
@@ -43,11 +48,13 @@ def solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     ``SINGULAR_RCOND``, or the solution is not finite.
     """
     c, x, info = lapack.dposv(A, b)
-    if info != 0:  # also a NaN in A: LAPACK's pivot test fails on it
+    if info != 0:
         raise SingularJacobian(f"J J^T is singular (Cholesky fails at pivot {info})")
     d = c.diagonal().tolist()   # positive after a successful factorisation; m is 3 or 6
     lo, hi = min(d), max(d)
-    if not lo * lo > SINGULAR_RCOND * hi * hi:  # "not >" is also True for inf / NaN
+    if not math.isfinite(sum(d)) or not np.isfinite(x).all():
+        raise SingularJacobian("J J^T or the error has non-finite entries")
+    if lo * lo <= SINGULAR_RCOND * hi * hi:
         raise SingularJacobian(
             f"J J^T is numerically singular (Cholesky pivots {lo:.3g} .. {hi:.3g})"
         )
@@ -63,10 +70,15 @@ def pinv_step(G: np.ndarray, f: np.ndarray) -> np.ndarray:
     return G.T @ solve_spd(G @ G.T, f)
 
 
-def positive(name: str, value: float) -> None:
-    """Raise :class:`InvalidParameter` unless ``value`` is a finite positive number."""
-    if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+def positive(name: str, value: float, at_most: float | None = None) -> None:
+    """Raise :class:`InvalidParameter` unless ``value`` is a finite number > 0 (and
+    <= ``at_most`` when given)."""
+    ok = (isinstance(value, numbers.Real) and not isinstance(value, bool)
+          and math.isfinite(value) and value > 0)
+    if not ok:
         raise InvalidParameter(f"parameter {name} must be a positive number, got {value!r}")
+    if at_most is not None and value > at_most:
+        raise InvalidParameter(f"parameter {name} must be at most {at_most}, got {value!r}")
 
 
 @functools.lru_cache(maxsize=None)
@@ -108,6 +120,8 @@ class Method:
             status, message = self._solve(problem, system, rec)
         except SingularJacobian as exc:
             status, message = Status.SINGULAR, str(exc)
+        except ConfigurationError as exc:  # a plant refusing a non-finite q the method made
+            status, message = Status.DIVERGED, str(exc)
         wall = time.perf_counter() - t0
         system.counts.joint_updates = rec.joint_updates
         q, r = rec.q[-1], rec.r[-1]
@@ -118,7 +132,8 @@ class Method:
             method=self.name, system=system.kind, status=status, q=q, r=r, error=err,
             counts=system.counts.copy(), trace_q=np.array(rec.q),
             trace_r=np.array(rec.r), trace_h=np.array(rec.h),
-            trace_renewed=np.array(rec.renewed), wall_time_s=wall, message=message,
+            trace_renewed=np.array(rec.renewed), trace_secant=np.array(rec.secant),
+            wall_time_s=wall, message=message,
             params=self.params(),
         )
 
@@ -171,12 +186,15 @@ class JacobianEveryStep(Method):
             if self.diverged(problem, e, e0):
                 return Status.DIVERGED, f"error {e:.3g} exceeds the divergence bound"
             G = system.jacobian(q, r)
-            rec.mark_renewed()
+            rec.mark_renewed(system.last_jacobian)
             try:
                 dq = self.step(state, problem, system, q, G, f)
             except StepFailed as exc:
                 return exc.status, f"step {k + 1}: {exc}"
-            q = self.clip(problem, system, q + dq)
+            q_new = self.clip(problem, system, q + dq)
+            if not rec.moved(q, q_new):
+                return Status.STALLED, STALLED_MESSAGE.format(k=k + 1, e=e)
+            q = q_new
             r = system.observe(q)
             rec.step(q, r, self.step_coefficient)
             if not test_before and e < problem.tol:

@@ -62,7 +62,9 @@ class BroydenSystem(UnknownSystem):
         if fd:
             self.counts.jacobian_updates += 1
             G = self._jacobian(q, r)
+            self.last_jacobian = "jacobian"
         else:
             G = self.secant_update(self._G, q - self._q, r - self._r)
+            self.last_jacobian = "secant"
         self._G, self._q, self._r = G, q, r
         return G.copy()

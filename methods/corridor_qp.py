@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import Method, StepFailed, positive
+from .base import STALLED_MESSAGE, Method, StepFailed, positive
 from .errors import InvalidParameter
 from .problem import Problem
 from .qp_osqp import InfeasibleStep, OsqpQP, step_bounds
@@ -71,9 +71,9 @@ class CorridorQp(Method):
     observed (dq, dr) (no observation, counted in ``secant_updates``).  One OSQP problem is
     set up per solve and updated in place (warm-started) at every step.
 
-    Defaults (calibrated on the paper's scenario, see the test module): 5 Jacobian updates,
-    45 joint updates, largest path deviation 11.0 mm (newton-adaptive's default: 229, 478,
-    12.4 mm).
+    Defaults were calibrated on the paper's scenario to meet the issue-3 goal (at most 48 joint
+    and 5 Jacobian updates at a path deviation no worse than newton-adaptive's); the study's
+    comparison and Pareto tables (reports/) give the numbers they produce.
 
     delta : corridor radius [m] around the start-target line, > 0.
     rho : largest trust region on every |dq_i| [rad], > 0.
@@ -149,7 +149,7 @@ class CorridorQp(Method):
         qp = OsqpQP(n + 1, mask, system.counts, eps_abs=self.eps_abs, eps_rel=self.eps_rel,
                     polish=self.polish, max_iter=self.solver_max_iter)
         G = system.jacobian(q, r)          # STEP 1
-        rec.mark_renewed()
+        rec.mark_renewed(system.last_jacobian)
         fresh, rho = True, self.rho
         for k in range(problem.max_iter):
             f = target - r
@@ -169,12 +169,14 @@ class CorridorQp(Method):
                 except StepFailed as exc:
                     if exc.status is Status.INFEASIBLE and not fresh:
                         G = system.jacobian(q, r)  # a stale G may be what cannot correct
-                        rec.mark_renewed()
+                        rec.mark_renewed(system.last_jacobian)
                         fresh = True
                         continue
                     return exc.status, f"step {k + 1}: {exc}"
-            dq = x[:n]
-            q = self.clip(problem, system, q + dq)
+            q_new = self.clip(problem, system, q + x[:n])
+            if not rec.moved(q, q_new):
+                return Status.STALLED, STALLED_MESSAGE.format(k=k + 1, e=e)
+            dq, q = q_new - q, q_new
             r_pred, r_prev = r + G @ dq, r
             r = system.observe(q)
             rec.step(q, r)
@@ -190,10 +192,11 @@ class CorridorQp(Method):
                 rho = self.rho if miss_n <= 0 else min(self.rho, self.aim * self.pred_tol * step / miss_n)
             if miss_n > self.pred_tol or rho < self.rho_min:  # STEP 3
                 G = system.jacobian(q, r)
-                rec.mark_renewed()
+                rec.mark_renewed(system.last_jacobian)
                 fresh, rho = True, self.rho
             elif self.secant:                                 # STEP 2, G corrected for free
                 G = system.secant_update(G, dq, r - r_prev)
+                rec.mark_renewed("secant")
         if problem.stop_test == "before_step" and problem.error_norm(target - r) < problem.tol:
             return Status.CONVERGED, ""
         return Status.MAX_ITER, f"no convergence in {problem.max_iter} joint updates"

@@ -49,7 +49,7 @@ class Dls(JacobianEveryStep):
 
     def __post_init__(self) -> None:
         positive("damping", self.damping)
-        positive("alpha", self.alpha)
+        positive("alpha", self.alpha, at_most=1.0)
 
     @property
     def step_coefficient(self) -> float:  # type: ignore[override]

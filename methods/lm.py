@@ -47,8 +47,9 @@ class Lm(JacobianEveryStep):
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
             raise InvalidParameter(f"parameter variant={self.variant!r} is not one of {list(VARIANTS)}")
-        for name in ("w", "w_n", "alpha"):
+        for name in ("w", "w_n"):
             positive(name, getattr(self, name))
+        positive("alpha", self.alpha, at_most=1.0)
 
     def damping(self, f: np.ndarray) -> float:
         """lambda_k [m^2/rad^2] for the error f [m]."""

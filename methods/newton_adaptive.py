@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import Method, pinv_step, positive
+from .base import STALLED_MESSAGE, Method, pinv_step, positive
 from .path import line_distances
 from .errors import InvalidParameter
 from .problem import Problem
@@ -112,7 +112,7 @@ class NewtonAdaptive(Method):
         r_start = anchor = r
         e0 = problem.error_norm(problem.target - r)
         G = system.jacobian(q, r)                     # STEP 1
-        rec.mark_renewed()
+        rec.mark_renewed(system.last_jacobian)
         h = h_before = self.h_min
         trials, fresh = 0, True    # fresh: G was computed at the current q
         while rec.joint_updates < problem.max_iter and trials < 2 * problem.max_iter:
@@ -124,12 +124,14 @@ class NewtonAdaptive(Method):
             if self.diverged(problem, e, e0):
                 return Status.DIVERGED, f"error {e:.3g} exceeds the divergence bound"
             q_new = self.clip(problem, system, q + h * pinv_step(G, f))
+            if not rec.moved(q, q_new):
+                return Status.STALLED, STALLED_MESSAGE.format(k=rec.joint_updates + 1, e=e)
             r_new = system.observe(q_new)
             done = problem.stop_test == "after_step" and e < problem.tol
             left = not done and self.left_orbit(r_new, r, f, h, r_start, anchor, problem.target)
             if left and self.on_leave == "reject" and not fresh:
                 G = system.jacobian(q, r)             # STEP 3 at the current q; retry
-                rec.mark_renewed()
+                rec.mark_renewed(system.last_jacobian)
                 h, anchor, fresh = self.former(h, h_before), r, True
                 continue
             q, r, fresh = q_new, r_new, False
@@ -138,7 +140,7 @@ class NewtonAdaptive(Method):
                 return Status.CONVERGED, ""
             if left:
                 G = system.jacobian(q, r)             # STEP 3
-                rec.mark_renewed()
+                rec.mark_renewed(system.last_jacobian)
                 h, anchor, fresh = self.former(h, h_before), r, True
             else:                                     # STEP 2
                 h_before, h = h, self.enlarged(h)

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .base import JacobianEveryStep, pinv_step, positive
+from .base import STALLED_MESSAGE, JacobianEveryStep, pinv_step, positive
 from .problem import Problem
 from .registry import register
 from .result import Recorder, Status
@@ -36,7 +36,7 @@ class NewtonConst(JacobianEveryStep):
     h: float = 0.005
 
     def __post_init__(self) -> None:
-        positive("h", self.h)
+        positive("h", self.h, at_most=1.0)
 
     @property
     def step_coefficient(self) -> float:  # type: ignore[override]
@@ -56,7 +56,7 @@ class NewtonConst(JacobianEveryStep):
         q = rec.q[-1]
         p, R = system.observe_pose(q)
         e0 = problem.error_norm(problem.target - p)
-        for _ in range(problem.max_iter):
+        for k in range(problem.max_iter):
             f = np.concatenate([problem.target - p, pin.log3(problem.target_rotation @ R.T)])
             e, w = problem.error_norm(f[:3]), float(np.linalg.norm(f[3:]))
             if e < problem.tol and w < problem.rot_tol:
@@ -65,7 +65,10 @@ class NewtonConst(JacobianEveryStep):
                 return Status.DIVERGED, f"error {e:.3g} exceeds the divergence bound"
             G = system.pose_jacobian(q)
             rec.mark_renewed()
-            q = self.clip(problem, system, q + self.h * pinv_step(G, f))
+            q_new = self.clip(problem, system, q + self.h * pinv_step(G, f))
+            if not rec.moved(q, q_new):
+                return Status.STALLED, STALLED_MESSAGE.format(k=k + 1, e=e)
+            q = q_new
             p, R = system.observe_pose(q)
             rec.step(q, p, self.h)
         f_rot = pin.log3(problem.target_rotation @ R.T)

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
+from typing import Any, Callable
 
 import casadi as ca
 import numpy as np
@@ -25,12 +27,14 @@ class UnsupportedSystem(MethodError):
 class _Iterates(ca.Callback):
     """IPOPT's intermediate callback: records every accepted iterate, applies the stop rule.
 
-    Returning 1 asks IPOPT to stop (status "User_Requested_Stop").
+    Returning 1 asks IPOPT to stop (status "User_Requested_Stop").  The solver is built once
+    and cached (see :func:`_build`); ``visit`` is set by each solve to its own closure.
     """
 
-    def __init__(self, n: int, visit):
+    def __init__(self, n: int):
         ca.Callback.__init__(self)
-        self.n, self.visit = n, visit
+        self.n = n
+        self.visit: Callable[[np.ndarray], bool] | None = None
         self.construct("iterates", {})
 
     def get_n_in(self):
@@ -54,7 +58,53 @@ class _Iterates(ca.Callback):
         return ca.Sparsity(0, 0)
 
     def eval(self, arg):
-        return [1 if self.visit(np.asarray(arg[0], float).ravel()) else 0]
+        visit = self.visit
+        return [1 if visit is not None and visit(np.asarray(arg[0], float).ravel()) else 0]
+
+
+@dataclass
+class _Built:
+    """One arm's NLP, built once: ``solver`` takes x0, p = [q0; r_d], lbx, ubx."""
+
+    model: Any              # the Pinocchio model it was built from (kept: identity check)
+    fk: ca.Function         # symbolic g(q), also used to evaluate g at the iterates
+    callback: _Iterates
+    solver: ca.Function
+
+
+#: Built solvers by (model identity, end frame, joint order, weight, IPOPT options); bounded.
+#: An entry holds its model, so the model's id cannot be reused by another arm while cached.
+_CACHE: OrderedDict[tuple, _Built] = OrderedDict()
+CACHE_SIZE = 32
+
+
+def _build(arm: Any, weight: float, ipopt: dict[str, Any]) -> _Built:
+    """IPOPT on min ||r_d - g(q)||^2 + weight ||q - q0||^2 with q0 and r_d as parameters."""
+    fk = symbolic_fk(arm)
+    n = arm.dof
+    x = ca.SX.sym("q", n)
+    p = ca.SX.sym("p", n + 3)  # [q0; r_d]
+    q0, target = p[:n], p[n:]
+    res = target - fk(x)
+    J = ca.dot(res, res) + weight * ca.dot(x - q0, x - q0)
+    callback = _Iterates(n)
+    opts = {"ipopt": dict(ipopt), "print_time": False, "iteration_callback": callback,
+            "error_on_fail": False}
+    solver = ca.nlpsol(f"ik_{arm.name}", "ipopt", {"x": x, "p": p, "f": J}, opts)
+    return _Built(arm.model, fk, callback, solver)
+
+
+def cached_solver(arm: Any, weight: float, ipopt: dict[str, Any]) -> _Built:
+    """The built NLP for this arm (model object, end frame, joint order) and options."""
+    key = (id(arm.model), arm.source, arm.end_frame, tuple(arm.joint_names), float(weight),
+           tuple(sorted(ipopt.items())))
+    built = _CACHE.get(key)
+    if built is None or built.model is not arm.model:
+        built = _CACHE[key] = _build(arm, weight, ipopt)
+        while len(_CACHE) > CACHE_SIZE:
+            _CACHE.popitem(last=False)
+    _CACHE.move_to_end(key)
+    return built
 
 
 @register("nlp-casadi", description="whole IK as one NLP, IPOPT via casadi.nlpsol (symbolic FK)",
@@ -79,7 +129,13 @@ class NlpCasadi(Method):
     one more gradient at q0, is switched off; the objective is already in m^2) (the exact Hessian, evaluated at the same points, carries
     second derivatives of g that are not counted apart).  Observations = the start's plus
     IPOPT's objective evaluations (``n_call_nlp_f``, trial points of the line search
-    included).  solver calls = 1, solver iterations = IPOPT's ``iter_count``.
+    included).  solver calls = 1, solver iterations = IPOPT's ``iter_count``.  A start that
+    already meets the stop rule ("before_step") calls no solver: 0 Jacobian updates, 0 solver
+    calls, nothing marked renewed.
+
+    The NLP (symbolic g and the ``nlpsol`` Function) is built once per arm model object, end
+    frame, joint order, weight and IPOPT options, and cached (:func:`cached_solver`); q0 and
+    r_d are its parameters ``p``, so one Function serves every solve on that arm.
 
     weight : regularisation toward the start [m^2/rad^2], >= 0.
     hessian : "exact" (Newton, CasADi's exact Hessian of the Lagrangian) or
@@ -110,6 +166,15 @@ class NlpCasadi(Method):
         if not ca.has_nlpsol("ipopt"):
             raise MethodUnavailable(f"CasADi nlpsol plugin 'ipopt' is not available (casadi {ca.__version__})")
 
+    def _built(self, arm: Any, max_iter: int) -> _Built:
+        return cached_solver(arm, self.weight, {
+            "print_level": 0, "tol": self.ipopt_tol, "max_iter": max_iter,
+            "hessian_approximation": self.hessian, "sb": "yes",
+            # gradient-based scaling would evaluate one more gradient at q0
+            "nlp_scaling_method": "none",
+            # IPOPT relaxes bounds by 1e-8 by default: iterates would leave the joint limits
+            "bound_relax_factor": 0.0})
+
     def _solve(self, problem: Problem, system: System, rec: Recorder) -> tuple[Status, str]:
         arm = getattr(system, "arm", None)
         if arm is None:
@@ -117,17 +182,14 @@ class NlpCasadi(Method):
                 f"nlp-casadi needs the arm's model for its symbolic g(q); system kind "
                 f"{system.kind!r} exposes only observations (use the known system)"
             )
-        rec.mark_renewed()  # IPOPT's first gradient is at q0
         q0 = rec.q[0]
         e0 = problem.error_norm(problem.target - rec.r[0])
         if problem.stop_test == "before_step" and e0 < problem.tol:
-            system.counts.jacobian_updates = 1
-            return Status.CONVERGED, ""
-        fk = symbolic_fk(arm)
+            return Status.CONVERGED, ""  # no IPOPT call: no gradient, no Jacobian update
+        rec.mark_renewed()  # IPOPT's first gradient is at q0
+        built = self._built(arm, int(problem.max_iter))
+        fk = built.fk
         n = arm.dof
-        x = ca.SX.sym("q", n)
-        res = problem.target - fk(x)
-        J = ca.dot(res, res) + self.weight * ca.dot(x - q0, x - q0)
         errors = [e0]
         state = {"stopped": False}
 
@@ -142,20 +204,15 @@ class NlpCasadi(Method):
             state["stopped"] = self.follow_stop_rule and prev < problem.tol
             return state["stopped"] or rec.joint_updates >= problem.max_iter
 
-        callback = _Iterates(n, visit)
         inf = np.inf
         lbx = system.lower if problem.enforce_limits else np.full(n, -inf)
         ubx = system.upper if problem.enforce_limits else np.full(n, inf)
-        opts = {
-            "ipopt": {"print_level": 0, "tol": self.ipopt_tol, "max_iter": int(problem.max_iter),
-                      "hessian_approximation": self.hessian, "sb": "yes",
-                      # gradient-based scaling would evaluate one more gradient at q0
-                      "nlp_scaling_method": "none"},
-            "print_time": False, "iteration_callback": callback, "error_on_fail": False,
-        }
-        solver = ca.nlpsol("ik", "ipopt", {"x": x, "f": J}, opts)
-        out = solver(x0=q0, lbx=lbx, ubx=ubx)
-        st = solver.stats()
+        built.callback.visit = visit
+        try:
+            out = built.solver(x0=q0, p=np.concatenate([q0, problem.target]), lbx=lbx, ubx=ubx)
+            st = built.solver.stats()
+        finally:
+            built.callback.visit = None  # the cached solver keeps no reference to this solve
         c = system.counts
         c.solver_calls += 1
         c.solver_iterations += int(st.get("iter_count", 0))

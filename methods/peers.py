@@ -20,13 +20,19 @@ Counting (DESIGN.md convention), what each peer exposes:
 - pink: the loop is ours, so every count is measured: joint updates = QP steps taken;
   Jacobian updates = frame Jacobians evaluated (one per QP); observations = forward
   kinematics evaluated (the start, plus one after each update); solver calls = QPs solved.
-  The trace holds every iterate.
+  The trace holds every iterate, marked renewed where a QP evaluated the Jacobian.
 - rtb-lm: the C++ solver returns only ``iterations`` (total over searches), ``searches``
   and the residual.  joint updates = ``iterations``; Jacobian updates = ``iterations``
   (its LM step evaluates one Jacobian per iteration); observations = ``iterations +
   searches`` (one forward kinematics per iteration plus the final check of each search),
   derived from the algorithm, not measured.  solver calls = 1, solver iterations =
-  ``iterations``.  The trace holds only the start and the returned q.
+  ``iterations``.  The trace holds only the start and the returned q (the start's forward
+  kinematics, evaluated for the trace by :meth:`Method.solve`, is not an ik_LM evaluation and
+  is not counted).
+
+Both run under :meth:`methods.base.Method.solve`, so their input is validated exactly as every
+method's (task, target, target rotation, start within the limits) and their trace and result
+are built the same way.
 
 Joint order: both peers are mapped to :attr:`models.Arm.joint_names` by joint name.  The
 paper's arm has mimic joints: pink runs on the same Pinocchio model (mimic supported);
@@ -42,8 +48,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
-import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -52,11 +57,11 @@ import pinocchio as pin
 from models import Arm
 
 from .base import Method, positive
-from .errors import InvalidParameter, InvalidProblem, MethodError, MethodUnavailable, UnsupportedTask
+from .errors import InvalidParameter, InvalidProblem, MethodError, MethodUnavailable
 from .problem import Problem
 from .registry import register, register_unavailable
-from .result import IKResult, Status
-from .system import Counts, KnownSystem, System
+from .result import IKResult, Recorder, Status
+from .system import KnownSystem, System
 
 PINK_INSTALL = "pip install 'pin-pink>=3.1' 'daqp>=0.5' 'qpsolvers>=4.0'  (or pip install -e '.[peers]')"
 RTB_INSTALL = "pip install 'roboticstoolbox-python>=1.1'  (or pip install -e '.[peers]')"
@@ -87,44 +92,24 @@ def rotation_error(R_target: np.ndarray, R: np.ndarray) -> float:
 
 
 class PeerMethod(Method):
-    """Common frame of the peers: validation, the known system's arm, the result."""
+    """Common frame of the peers: they run under :meth:`Method.solve` (its validation,
+    counting, timing and trace); a peer implements :meth:`_run` on the known system's arm.
 
-    def _check(self, problem: Problem, system: System, task: str) -> Arm:
-        if task not in self.tasks:
-            raise UnsupportedTask(
-                f"method {self.name!r} supports task(s) {list(self.tasks)}, not {task!r}"
-            )
+    The task reaches :meth:`_run` as ``pose``: :meth:`Method.solve` requires a target rotation
+    for the pose task and drops it for the position task.
+    """
+
+    def _solve(self, problem: Problem, system: System, rec: Recorder) -> tuple[Status, str]:
         if not isinstance(system, KnownSystem):
             raise InvalidProblem(
                 f"method {self.name!r} is an external peer that needs the arm's model; "
                 f"it runs on the known system only, not on {system.kind!r}"
             )
-        if problem.target.shape != (3,):
-            raise InvalidProblem(f"target must have 3 entries, got shape {problem.target.shape}")
-        R = getattr(problem, "target_rotation", None)
-        if task == "pose" and R is None:
-            raise InvalidProblem("task 'pose' needs problem.target_rotation (3 x 3)")
-        problem.check_start(system.lower, system.upper)
-        system.reset_counts()
-        return system.arm
+        return self._run(problem, system, system.arm, rec, problem.target_rotation is not None)
 
-    def _result(self, problem: Problem, system: System, status: Status, message: str,
-                trace_q: list[np.ndarray], counts: Counts, wall: float) -> IKResult:
-        arm = system.arm  # type: ignore[attr-defined]
-        trace_q = [np.asarray(q, float) for q in trace_q]
-        trace_r = [arm.fk(q) for q in trace_q]
-        q, r = trace_q[-1], trace_r[-1]
-        err = problem.error_norm(problem.target - r)
-        if not np.isfinite(err):
-            status, message = Status.DIVERGED, message or "non-finite end point"
-        system.counts = counts
-        n = len(trace_q)
-        return IKResult(
-            method=self.name, system=system.kind, status=status, q=q, r=r, error=err,
-            counts=replace(counts), trace_q=np.array(trace_q), trace_r=np.array(trace_r),
-            trace_h=np.full(n, np.nan), trace_renewed=np.zeros(n, bool), wall_time_s=wall,
-            message=message, params=self.params(),
-        )
+    def _run(self, problem: Problem, system: KnownSystem, arm: Arm, rec: Recorder,
+             pose: bool) -> tuple[Status, str]:  # pragma: no cover - abstract
+        raise NotImplementedError
 
 
 def _converged(problem: Problem, p: np.ndarray, R: np.ndarray, pose: bool) -> bool:
@@ -171,13 +156,11 @@ else:
             if not (self.damping >= 0 and self.lm_damping >= 0):
                 raise InvalidParameter("parameters damping and lm_damping must be >= 0")
 
-        def solve(self, problem: Problem, system: System, task: str = "position") -> IKResult:
-            arm = self._check(problem, system, task)
+        def _run(self, problem: Problem, system: KnownSystem, arm: Arm, rec: Recorder,
+                 pose: bool) -> tuple[Status, str]:
             pink = _import("pink", self.name, PINK_INSTALL)
             from pink.limits import ConfigurationLimit
 
-            pose = task == "pose"
-            t0 = time.perf_counter()
             config = pink.Configuration(arm.model, arm.model.createData(),
                                         arm.model_configuration(problem.q0))
             frame_task = pink.tasks.FrameTask(
@@ -187,32 +170,27 @@ else:
             R_target = problem.target_rotation if pose else np.eye(3)
             frame_task.set_target(pin.SE3(np.asarray(R_target, float), problem.target))
             limits = [ConfigurationLimit(arm.model)]
-            counts = Counts(observations=1)
-            trace = [problem.q0.copy()]
-            status, message = Status.MAX_ITER, f"no convergence in {problem.max_iter} joint updates"
+            counts = system.counts  # the start's observation is counted by Method.solve
             for _ in range(problem.max_iter):
                 T = config.get_transform_frame_to_world(arm.end_frame)
                 if _converged(problem, T.translation, T.rotation, pose):
-                    status, message = Status.CONVERGED, ""
-                    break
+                    return Status.CONVERGED, ""
                 try:
                     v = pink.solve_ik(config, [frame_task], self.dt, solver=self.solver,
                                       damping=self.damping, limits=limits)
                 except pink.exceptions.PinkError as exc:
-                    status, message = Status.SOLVER_FAILED, f"{type(exc).__name__}: {exc}"
-                    break
-                counts.jacobian_updates += 1
+                    return Status.SOLVER_FAILED, f"{type(exc).__name__}: {exc}"
+                counts.jacobian_updates += 1  # the QP's frame Jacobian, at the current q
                 counts.solver_calls += 1
-                config.integrate_inplace(v, self.dt)
+                rec.mark_renewed()
+                config.integrate_inplace(v, self.dt)  # pink's forward kinematics at the new q
                 counts.observations += 1
-                counts.joint_updates += 1
-                trace.append(arm.user_configuration(config.q))
-            else:
-                T = config.get_transform_frame_to_world(arm.end_frame)
-                if _converged(problem, T.translation, T.rotation, pose):
-                    status, message = Status.CONVERGED, ""
-            wall = time.perf_counter() - t0
-            return self._result(problem, system, status, message, trace, counts, wall)
+                rec.step(arm.user_configuration(config.q),
+                         config.get_transform_frame_to_world(arm.end_frame).translation)
+            T = config.get_transform_frame_to_world(arm.end_frame)
+            if _converged(problem, T.translation, T.rotation, pose):
+                return Status.CONVERGED, ""
+            return Status.MAX_ITER, f"no convergence in {problem.max_iter} joint updates"
 
 
 # --------------------------------------------------------------------------- rtb-lm
@@ -313,9 +291,15 @@ else:
             _rtb_chain(arm, self.name)
 
         def solve(self, problem: Problem, system: System, task: str = "position") -> IKResult:
-            arm = self._check(problem, system, task)
+            res = super().solve(problem, system, task)
+            # every ik_LM iteration moves q, but the trace (start, returned q) holds only the
+            # last of them: joint updates are the iterations, not the trace's single step
+            res.counts.joint_updates = system.counts.joint_updates = res.counts.solver_iterations
+            return res
+
+        def _run(self, problem: Problem, system: KnownSystem, arm: Arm, rec: Recorder,
+                 pose: bool) -> tuple[Status, str]:
             ets, perm, continuous = _rtb_chain(arm, self.name)
-            pose = task == "pose"
             Tep = np.eye(4)
             Tep[:3, 3] = problem.target
             if pose:
@@ -326,7 +310,6 @@ else:
                 mask = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
             ilimit = int(problem.max_iter if self.ilimit is None else
                          min(self.ilimit, problem.max_iter))
-            t0 = time.perf_counter()
             sol = ets.ik_LM(
                 Tep, q0=problem.q0[perm], ilimit=ilimit, slimit=int(self.slimit),
                 tol=0.5 * problem.tol ** 2, mask=mask, joint_limits=self.joint_limits,
@@ -336,14 +319,12 @@ else:
             q[perm] = sol.q
             if continuous.size:
                 q[continuous] = (q[continuous] + np.pi) % (2 * np.pi) - np.pi
-            wall = time.perf_counter() - t0
             it, searches = int(sol.iterations), int(sol.searches)
-            counts = Counts(joint_updates=it, jacobian_updates=it, observations=it + searches,
-                            solver_calls=1, solver_iterations=it)
+            c = system.counts
+            c.jacobian_updates, c.observations = it, it + searches  # derived, see module doc
+            c.solver_calls, c.solver_iterations = 1, it
+            rec.step(q, arm.fk(q, check=False))  # for the trace: not an ik_LM evaluation
             if sol.success:
-                status, message = Status.CONVERGED, ""
-            else:
-                status = Status.MAX_ITER
-                message = (f"ik_LM: no solution in {searches} search(es) of {ilimit} "
-                           f"iterations (residual {sol.residual:.3g})")
-            return self._result(problem, system, status, message, [problem.q0, q], counts, wall)
+                return Status.CONVERGED, ""
+            return Status.MAX_ITER, (f"ik_LM: no solution in {searches} search(es) of {ilimit} "
+                                     f"iterations (residual {sol.residual:.3g})")

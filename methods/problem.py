@@ -8,6 +8,7 @@ that reproduces its Table 1.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,9 +19,10 @@ NORMS = {"2": 2, "inf": np.inf, "1": 1}
 STOP_TESTS = ("before_step", "after_step")
 
 
-@dataclass
+@dataclass(frozen=True)
 class Problem:
-    """Reach ``target`` from ``q0``.
+    """Reach ``target`` from ``q0``; immutable once validated (``dataclasses.replace`` for a
+    variant).
 
     Parameters
     ----------
@@ -51,32 +53,34 @@ class Problem:
     rot_tol: float = 1e-3
 
     def __post_init__(self) -> None:
+        def fix(name: str, value: object) -> None:   # normalise a field of the frozen object
+            object.__setattr__(self, name, value)
+
         if self.target_rotation is not None:
             R = np.array(self.target_rotation, dtype=float)
             if R.shape != (3, 3) or not np.all(np.isfinite(R)) or not np.allclose(
                     R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) <= 0:
                 raise InvalidProblem(f"target_rotation must be a 3 x 3 rotation matrix, got {R}")
-            self.target_rotation = R
-        if not (self.rot_tol > 0 and np.isfinite(self.rot_tol)):
-            raise InvalidProblem(f"rot_tol must be a positive number, got {self.rot_tol}")
-        self.q0 = np.array(self.q0, dtype=float)
-        self.target = np.array(self.target, dtype=float)
-        if self.q0.ndim != 1:
-            raise InvalidProblem(f"q0 must be a vector, got shape {self.q0.shape}")
-        if self.target.ndim != 1:
-            raise InvalidProblem(f"target must be a vector, got shape {self.target.shape}")
-        if not np.all(np.isfinite(self.q0)):
-            raise InvalidProblem(f"q0 has non-finite entries: {self.q0}")
-        if not np.all(np.isfinite(self.target)):
-            raise InvalidProblem(f"target has non-finite entries: {self.target}")
+            R.flags.writeable = False
+            fix("target_rotation", R)
+        for name in ("q0", "target"):
+            v = np.array(getattr(self, name), dtype=float)
+            if v.ndim != 1:
+                raise InvalidProblem(f"{name} must be a vector, got shape {v.shape}")
+            if not np.all(np.isfinite(v)):
+                raise InvalidProblem(f"{name} has non-finite entries: {v}")
+            v.flags.writeable = False
+            fix(name, v)
         if self.norm not in NORMS:
             raise InvalidProblem(f"norm {self.norm!r} is not one of {sorted(NORMS)}")
         if self.stop_test not in STOP_TESTS:
             raise InvalidProblem(f"stop_test {self.stop_test!r} is not one of {STOP_TESTS}")
-        if not (self.tol > 0 and np.isfinite(self.tol)):
-            raise InvalidProblem(f"tol must be a positive number, got {self.tol}")
-        if int(self.max_iter) < 1:
-            raise InvalidProblem(f"max_iter must be >= 1, got {self.max_iter}")
+        for name in ("tol", "rot_tol"):
+            v = getattr(self, name)
+            if not (isinstance(v, numbers.Real) and math.isfinite(v) and v > 0):
+                raise InvalidProblem(f"{name} must be a positive number, got {v!r}")
+        if not (isinstance(self.max_iter, numbers.Integral) and self.max_iter >= 1):
+            raise InvalidProblem(f"max_iter must be an integer >= 1, got {self.max_iter!r}")
 
     def error_norm(self, f: np.ndarray) -> float:
         """||f|| in the problem's norm."""

@@ -156,8 +156,11 @@ class TrackingQP(JacobianEveryStep):
     solver_max_iter: int = 4000
 
     def __post_init__(self) -> None:
-        for name in ("h", "weight", "dq_max", "eps_abs", "eps_rel"):
+        for name in ("weight", "eps_abs", "eps_rel"):
             positive(name, getattr(self, name))
+        positive("h", self.h, at_most=1.0)
+        if not (isinstance(self.dq_max, (int, float)) and self.dq_max > 0):  # inf: no bound
+            raise InvalidParameter(f"parameter dq_max must be > 0 (inf for none), got {self.dq_max!r}")
         if not (isinstance(self.damping, (int, float)) and np.isfinite(self.damping)
                 and self.damping >= 0):
             raise InvalidParameter(f"parameter damping must be >= 0, got {self.damping!r}")

@@ -21,7 +21,7 @@ class Entry:
     description: str = ""
     external: bool = False
     tasks: tuple[str, ...] = ("position",)
-    systems: tuple[str, ...] = ("known", "unknown")
+    systems: tuple[str, ...] = ("known", "unknown", "broyden")
     unavailable: str = ""
 
 
@@ -30,11 +30,15 @@ _REGISTRY: dict[str, Entry] = {}
 
 def register(
     name: str, *, description: str = "", external: bool = False,
-    tasks: tuple[str, ...] = ("position",), systems: tuple[str, ...] = ("known", "unknown"),
+    tasks: tuple[str, ...] = ("position",),
+    systems: tuple[str, ...] = ("known", "unknown", "broyden"),
 ) -> Callable[[type], type]:
     """Class decorator: register a method dataclass under ``name``."""
 
     def deco(cls: type) -> type:
+        if name in _REGISTRY:
+            raise ValueError(f"a method named {name!r} is already registered "
+                             f"({_REGISTRY[name].description}); pick another name")
         if not dataclasses.is_dataclass(cls):
             raise TypeError(f"method {name!r}: {cls.__name__} must be a dataclass")
         cls.name = name  # type: ignore[attr-defined]

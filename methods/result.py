@@ -18,6 +18,7 @@ class Status(str, Enum):
     DIVERGED = "diverged"        # error grew past the divergence bound or became non-finite
     INFEASIBLE = "infeasible"    # the step's constraints admit no solution
     SOLVER_FAILED = "solver_failed"  # an external QP/NLP solver reported failure
+    STALLED = "stalled"          # the step no longer changes q (e.g. cut to zero by limits)
 
     def __str__(self) -> str:
         return self.value
@@ -29,7 +30,9 @@ class IKResult:
 
     ``trace_q[k]``, ``trace_r[k]`` are q_k and r_k = g(q_k) (k = 0 is the start);
     ``trace_h[k]`` is the step coefficient h used to reach q_k (nan at k = 0 and for methods
-    without one); ``trace_renewed[k]`` is True when a Jacobian was computed at q_k.
+    without one); ``trace_renewed[k]`` is True when a Jacobian was computed or estimated at
+    q_k (a Jacobian update), ``trace_secant[k]`` when a held one got a rank-one (Broyden)
+    correction there instead (a secant update).
     ``error`` is ||r_d - g(q)|| in the problem's norm at the final q.
     """
 
@@ -47,6 +50,11 @@ class IKResult:
     wall_time_s: float = 0.0
     message: str = ""
     params: dict[str, Any] = field(default_factory=dict)
+    trace_secant: np.ndarray | None = None  # None: no secant updates (all False)
+
+    def __post_init__(self) -> None:
+        if self.trace_secant is None:
+            self.trace_secant = np.zeros(len(self.trace_renewed), bool)
 
     @property
     def converged(self) -> bool:
@@ -62,23 +70,39 @@ class IKResult:
 
 
 class Recorder:
-    """Builds a trace while a method runs; every :meth:`step` is one joint update."""
+    """Builds a trace while a method runs; every :meth:`step` is one joint update.
 
-    def __init__(self, q0: np.ndarray, r0: np.ndarray, renewed: bool = False):
+    Methods record a step only when q has changed (DESIGN.md: a joint update is a change of q);
+    :meth:`moved` tells them.
+    """
+
+    def __init__(self, q0: np.ndarray, r0: np.ndarray):
         self.q = [np.array(q0, float)]
         self.r = [np.array(r0, float)]
         self.h = [np.nan]
-        self.renewed = [renewed]
+        self.renewed = [False]
+        self.secant = [False]
 
-    def step(self, q: np.ndarray, r: np.ndarray, h: float = np.nan, renewed: bool = False) -> None:
+    @staticmethod
+    def moved(q_old: np.ndarray, q_new: np.ndarray) -> bool:
+        """True unless the step left q exactly where it was."""
+        return not np.array_equal(q_old, q_new)
+
+    def step(self, q: np.ndarray, r: np.ndarray, h: float = np.nan) -> None:
         self.q.append(np.array(q, float))
         self.r.append(np.array(r, float))
         self.h.append(float(h))
-        self.renewed.append(bool(renewed))
+        self.renewed.append(False)
+        self.secant.append(False)
 
-    def mark_renewed(self) -> None:
-        """A Jacobian was computed at the last recorded q."""
-        self.renewed[-1] = True
+    def mark_renewed(self, kind: str = "jacobian") -> None:
+        """At the last recorded q a Jacobian was computed or estimated (``"jacobian"``) or a
+        held one was corrected by a secant update (``"secant"``): pass the system's
+        ``last_jacobian``."""
+        if kind == "secant":
+            self.secant[-1] = True
+        else:
+            self.renewed[-1] = True
 
     @property
     def joint_updates(self) -> int:

@@ -12,6 +12,8 @@ returns G = dg/dq and methods step with +G^+ f, which is the paper's -J^+ f (eq.
 
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -48,6 +50,9 @@ class System:
         self.name, self.dof = name, dof
         self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
         self.counts = Counts()
+        #: what the last :meth:`jacobian` call did: "jacobian" (computed / estimated) or
+        #: "secant" (a held estimate corrected, see BroydenSystem)
+        self.last_jacobian = "jacobian"
 
     def reset_counts(self) -> None:
         self.counts = Counts()
@@ -130,8 +135,8 @@ class UnknownSystem(System):
 
     def __init__(self, plant: Plant, probe: float = 1e-6, scheme: str = "forward"):
         super().__init__(plant.name, plant.dof, plant.lower, plant.upper)
-        if not (np.isfinite(probe) and probe != 0.0):
-            raise InvalidParameter(f"probe displacement must be a non-zero number, got {probe}")
+        if not (isinstance(probe, numbers.Real) and math.isfinite(probe) and probe != 0.0):
+            raise InvalidParameter(f"probe displacement must be a non-zero number, got {probe!r}")
         if scheme not in ("forward", "central"):
             raise InvalidParameter(f"scheme must be 'forward' or 'central', got {scheme!r}")
         self.plant, self.probe, self.scheme = plant, float(probe), scheme

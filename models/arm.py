@@ -52,6 +52,14 @@ class Arm:
             raise FrameNotFound(self.end_frame, self.source or self.name, frames)
         self.frame_id = self.model.getFrameId(self.end_frame)
         self.data = self.model.createData()
+        for j in range(1, self.model.njoints):
+            if self.model.joints[j].nv > 1:
+                raise ModelError(
+                    f"{self.source or self.name}: joint {self.model.names[j]!r} "
+                    f"({self.model.joints[j].shortname()}) has {self.model.joints[j].nv} degrees "
+                    "of freedom; only 1-DoF joints (revolute, continuous, prismatic) are "
+                    "supported: lock it or replace it"
+                )
         model_joints = self.independent_joint_names(self.model)
         for j in self.joint_names:
             if j not in model_joints:

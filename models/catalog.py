@@ -95,16 +95,17 @@ def load_arm(
         locked = list(entry.locked_joints if locked_joints is None else locked_joints)
         order = entry.joint_order
         name = key
+        model = _load_urdf(path)
     else:
         path = Path(key)
         if path.suffix.lower() != ".urdf" and not path.exists():
             raise UnknownArm(key, sorted(CATALOG))
-        model = _load_urdf(path)  # raises UrdfError for a missing or malformed file
+        model = _load_urdf(path)  # raises UrdfError for a missing or malformed file; parsed once
         if end_frame is None:
             frames = [f.name for f in model.frames]
             raise FrameNotFound("<none given>", str(path), frames)
         frame, locked, order, name = end_frame, list(locked_joints or []), None, path.stem
-    model = _lock(_load_urdf(path), locked, str(path))
+    model = _lock(model, locked, str(path))
     joints = list(order) if order else Arm.independent_joint_names(model)
     return Arm(name=name, model=model, end_frame=frame, joint_names=joints, source=str(path))
 

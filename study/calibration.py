@@ -29,6 +29,7 @@ def within(value: int, paper: int, rel: float = REL) -> bool:
 def stop_rule_table(sc: Scenario, cfg: dict[str, Any]) -> pd.DataFrame:
     """Known-system newton-const counts for each (norm, stop_test, tol) reading."""
     name, params = method_params(cfg["paper"]["constant"])
+    paper = PAPER_TABLE1["known"][0]
     rows = []
     for norm in ("2", "inf"):
         for stop_test in ("before_step", "after_step"):
@@ -36,7 +37,7 @@ def stop_rule_table(sc: Scenario, cfg: dict[str, Any]) -> pd.DataFrame:
                 res = sc.solve(name, params, "known", norm=norm, stop_test=stop_test, tol=tol)
                 rows.append({"norm": norm, "stop_test": stop_test, "tol_m": tol,
                              "joint_updates": res.counts.joint_updates,
-                             "reproduces_823": res.counts.joint_updates == 823})
+                             "reproduces_paper": res.counts.joint_updates == paper})
     return pd.DataFrame(rows)
 
 
@@ -52,7 +53,8 @@ def probe_table(sc: Scenario, cfg: dict[str, Any]) -> pd.DataFrame:
                 row[f"{mode}_joint_updates"] = res.counts.joint_updates
                 row[f"{mode}_jacobian_updates"] = res.counts.jacobian_updates
                 row[f"{mode}_status"] = str(res.status)
-            row["table1_unknown_815"] = row["constant_joint_updates"] == 815
+            row["gives_paper_unknown_row"] = (
+                row["constant_joint_updates"] == PAPER_TABLE1["unknown"][0])
             rows.append(row)
     return pd.DataFrame(rows)
 

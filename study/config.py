@@ -27,15 +27,19 @@ class ConfigError(ValueError):
 
 def _merge(base: dict[str, Any], override: dict[str, Any], where: str, source: str,
            free: set[str]) -> dict[str, Any]:
-    """``base`` updated by ``override``; keys of ``override`` must exist in ``base``
-    except under the paths in ``free`` (method-parameter tables)."""
+    """``base`` updated by ``override``.  Keys of ``override`` must exist in ``base``, except
+    directly under a table in ``free`` (method names, method parameters): there a value
+    replaces the default whole (an empty method table removes its default sweep), and the
+    registry checks it later."""
     out = copy.deepcopy(base)
     for key, value in override.items():
         path = f"{where}.{key}" if where else key
-        if key not in base and where not in free:
+        if where in free:
+            out[key] = copy.deepcopy(value)
+        elif key not in base:
             valid = ", ".join(sorted(base)) or "(none)"
             raise ConfigError(f"{source}: unknown key {path!r}; valid keys here are: {valid}")
-        if isinstance(value, dict) and isinstance(base.get(key), dict):
+        elif isinstance(value, dict) and isinstance(base[key], dict):
             out[key] = _merge(base[key], value, path, source, free)
         else:
             out[key] = value

@@ -101,8 +101,9 @@ def calibration_figure(grid: pd.DataFrame, chosen: tuple[float, float],
     for ax, col, ref in zip(axes, ("joint_updates", "jacobian_updates"), paper):
         z = grid.pivot(index="h_increment", columns="orbit_tol_m", values=col)
         z = z.loc[incs, tols].to_numpy(float)
+        half = (tols[1] - tols[0]) / 2 if len(tols) > 1 else 1e-4  # cells centred on values
         im = ax.imshow((z - ref) / ref * 100, origin="lower", aspect="auto", cmap="RdBu_r",
-                       vmin=-60, vmax=60, extent=(tols[0], tols[-1], 0, len(incs)))
+                       vmin=-60, vmax=60, extent=(tols[0] - half, tols[-1] + half, 0, len(incs)))
         ok = grid[grid.within_2pct]
         ax.plot(ok.orbit_tol_m, [np.searchsorted(incs, v) + 0.5 for v in ok.h_increment],
                 "k.", ms=6, label="both counts within 2 % of the paper")

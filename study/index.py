@@ -26,43 +26,67 @@ def _pct(x: float) -> str:
     return f"{100 * x:+.1f} %"
 
 
-def _interpretation(cfg: dict[str, Any], sc: Scenario) -> str:
+GROWTH = {"add": "enlarge h by `h_increment = {inc:g}` (`h_growth = \"add\"`)",
+          "mul": "multiply h by `h_factor = {fac:g}` (`h_growth = \"mul\"`)"}
+RESET = {"h_min": "read as h_min", "previous": "read as its value before the last enlargement",
+         "half": "read as half its value (at least h_min)"}
+ORBIT = {"line": "from the straight line through the start point and the target",
+         "local": "from the line through the point where J was last renewed and the target",
+         "predicted": "from the end point the held J predicted for that step"}
+ON_LEAVE = {"keep": "The step that left the orbit is kept (the plant has moved).",
+            "reject": "The step that left the orbit is rejected: Θ stays, J is renewed there and "
+                      "the step is retried."}
+
+
+def controllable_params(cfg: dict[str, Any]) -> dict[str, Any]:
+    """Every parameter of the controllable-h run: method defaults updated by the config."""
     name, params = method_params(cfg["paper"]["controllable"])
     p = methods.parameters(name) | params
-    inc = p["h_increment"] if p["h_increment"] is not None else p["h_min"]
+    if p.get("h_increment") is None:
+        p["h_increment"] = p["h_min"]
+    return p
+
+
+def constant_h(cfg: dict[str, Any]) -> float:
+    name, params = method_params(cfg["paper"]["constant"])
+    return (methods.parameters(name) | params)["h"]
+
+
+def _interpretation(cfg: dict[str, Any], sc: Scenario, r0: np.ndarray) -> str:
+    p = controllable_params(cfg)
     u = cfg["unknown"]
+    q0 = ", ".join(f"{v:g}°" for v in cfg["scenario"]["q0_deg"])
+    growth = GROWTH[p["h_growth"]].format(inc=p["h_increment"], fac=p["h_factor"])
     return f"""## Interpretation used
 
 The paper leaves several things open; each is a named parameter (config `study/default.toml`,
-method parameters in `methods/`), and the values below are the defaults this page was made with.
+method parameters in `methods/`), and the values below are the ones this page was made with.
 
 1. **Arm.** Section 4's arm as URDF (`models/urdf/paper_arm.urdf`), loaded by Pinocchio with
    mimic joints: link 2's azimuth θ2+θ4 is about the world vertical, which a plain serial chain
    cannot express; two mimic joints of θ1 (multipliers −1, +1) level the elbow frame before θ4
    and re-tilt it after.  The paper prints `sin(θ1+θ2)` in z; only `sin(θ1+θ3)` gives its start
-   point [2.59, 3.14, 4.10] from Θ0 = [30°, 45°, 30°, 15°] (tested), so that is used.
-   Joint limits are not used (the paper has none).
+   point [2.59, 3.14, 4.10] (the URDF gives [{", ".join(f"{v:.4f}" for v in r0)}] from
+   Θ0 = [{q0}]), so that is used.  Joint limits are not used (the paper has none).
 2. **Sign.** The paper's J = ∂f/∂Θ with f = r_d − g(Θ) (eq. 5, 8) is −∂g/∂Θ; eq. 13 is then
    Θ ← Θ + h (∂g/∂Θ)⁺ f with the right pseudo-inverse of eq. 12.
 3. **Stop rule (STEP 4's "evaluation function").** ‖f‖ in the `{sc.norm}`-norm below
-   `tol = {sc.tol}` m, tested with convention `stop_test = "{sc.stop_test}"`: the loop computes
-   f, takes the step computed from it, then tests that f — as a plain
-   `f = r_d − g(Θ); step; if ‖f‖ < tol: break` does.  This reproduces Table 1's known row to
-   the iteration; the stricter "test before stepping" gives one fewer (see the calibration).
+   `tol = {sc.tol:g}` m, tested with convention `stop_test = "{sc.stop_test}"` ("after_step":
+   the loop computes f, takes the step computed from it, then tests that f, as a plain
+   `f = r_d − g(Θ); step; if ‖f‖ < tol: break` does; "before_step" tests before stepping).
+   The calibration below shows which readings reproduce Table 1.
 4. **Counting.** A joint update is every change of Θ; a Jacobian update is every Jacobian
    computed or estimated, the first included; observations count every g(Θ) evaluation,
-   including the n = 4 probes of each finite-difference Jacobian.
-5. **Unknown system (eq. 14–18).** Forward differences with displacement
-   Δθ = `{u['probe']}` rad (`scheme = "{u['scheme']}"`), one probe per joint from the current Θ.
-6. **Controllable h (STEP 1–4).** STEP 1: J at the start, h = h_min = {p['h_min']}.
-   STEP 2: after every step whose end point stays on the target orbit, keep J and enlarge h by
-   `h_increment = {inc}` (`h_growth = "{p['h_growth']}"`).  STEP 3: the end point "leaves the
-   target orbit" when it is farther than `orbit_tol = {p['orbit_tol']}` m from the straight line
-   through the start point and the target (`orbit_test = "{p['orbit_test']}"`); then J is renewed
-   at the new Θ and h "returns to its former value", read as h_min (`h_reset = "{p['h_reset']}"`).
-   The step that left the orbit is kept (the plant has moved).  Other readings (orbit measured from
-   the last renewal point, or against the held J's prediction; h reset to its previous value or
-   halved; multiplicative growth) are parameters too, and the calibration shows what they give.
+   including the n = {sc.arm.dof} probes of each finite-difference Jacobian.
+5. **Unknown system (eq. 14–18).** Differences with displacement Δθ = `{u['probe']:g}` rad
+   (`scheme = "{u['scheme']}"`), one probe per joint from the current Θ.
+6. **Controllable h (STEP 1–4).** STEP 1: J at the start, h = h_min = {p['h_min']:g}.
+   STEP 2: after every step whose end point stays on the target orbit, keep J and {growth}, up
+   to h_max = {p['h_max']:g}.  STEP 3: the end point "leaves the target orbit" when it is
+   farther than `orbit_tol = {p['orbit_tol']:g}` m {ORBIT[p['orbit_test']]}
+   (`orbit_test = "{p['orbit_test']}"`); then J is renewed and h "returns to its former value",
+   {RESET[p['h_reset']]} (`h_reset = "{p['h_reset']}"`).  {ON_LEAVE[p['on_leave']]}  The other
+   readings are parameters too, and the calibration shows what they give.
 7. **Table 3 vs the captions.** The paper's Table 3 maps Fig. 4 → known/constant, 5 →
    unknown/constant, 6 → known/controllable, 7 → unknown/controllable, while the printed figure
    captions say 4 unknown/controllable, 5 known/constant, 6 unknown/constant, 7 known/controllable.
@@ -70,54 +94,63 @@ method parameters in `methods/`), and the values below are the defaults this pag
 """
 
 
-def _table_section(t1: pd.DataFrame, t2: pd.DataFrame, probe: pd.DataFrame | None) -> str:
+def _pair(t: tuple[int, int]) -> str:
+    return f"{t[0]} / {t[1]}"
+
+
+def _table_section(t1: pd.DataFrame, t2: pd.DataFrame, probe: pd.DataFrame | None,
+                   h: float) -> str:
     k1 = t1[t1.system == "known"].iloc[0]
     u1 = t1[t1.system == "unknown"].iloc[0]
-    lines = ["## Table 1 — constant h = 0.005\n", markdown_table(t1.drop(columns=["status"])), ""]
-    same = (k1.joint_updates, k1.jacobian_updates) == PAPER_TABLE1["known"]
+    lines = [f"## Table 1 — constant h = {h:g}\n", markdown_table(t1.drop(columns=["status"])), ""]
+    ours_k = (k1.joint_updates, k1.jacobian_updates)
+    same = ours_k == PAPER_TABLE1["known"]
     lines.append(
-        f"Known row: {k1.joint_updates} / {k1.jacobian_updates} against the paper's 823 / 823 "
+        f"Known row: {_pair(ours_k)} against the paper's {_pair(PAPER_TABLE1['known'])} "
         f"({'reproduced to the iteration' if same else 'NOT reproduced'}).  "
-        f"Unknown row: {u1.joint_updates} / {u1.jacobian_updates} against 815 / 815 "
-        f"({_pct(u1.joint_rel_diff)})."
+        f"Unknown row: {u1.joint_updates} / {u1.jacobian_updates} against "
+        f"{_pair(PAPER_TABLE1['unknown'])} ({_pct(u1.joint_rel_diff)})."
     )
     if probe is not None:
+        paper_u = PAPER_TABLE1["unknown"][0]
         fw = probe[probe.scheme == "forward"]
         small = fw[fw.probe_rad.abs() <= 0.01]
-        hit = fw[fw.table1_unknown_815]
+        lo, hi = int(small.constant_joint_updates.min()), int(small.constant_joint_updates.max())
+        hit = fw[fw.constant_joint_updates == paper_u]
+        relation = (f"exactly the known row's {k1.joint_updates}" if lo == hi == k1.joint_updates
+                    else f"within {max(abs(lo - k1.joint_updates), abs(hi - k1.joint_updates))} "
+                         f"of the known row's {k1.joint_updates}")
         lines.append(
-            f"With any probe |Δθ| ≤ 0.01 rad the constant-h unknown run takes "
-            f"{small.constant_joint_updates.min()}–{small.constant_joint_updates.max()} updates: a "
-            "truly minute displacement makes the estimate equal the analytic Jacobian, and the "
-            "count equals the known row's.  "
-            + (f"815 appears only at Δθ = {', '.join(f'{v:g}' for v in hit.probe_rad)} rad "
-               f"({', '.join(f'{np.degrees(v):.0f}°' for v in hit.probe_rad)}), a backward "
-               "difference far from \"minute\"; "
-               if len(hit) else "No probe in the sweep gives 815; ")
+            f"With forward probes |Δθ| ≤ 0.01 rad the constant-h unknown run takes "
+            f"{lo}–{hi} updates, {relation}: a small displacement makes the estimate close to "
+            "the analytic Jacobian.  "
+            + (f"{paper_u} appears only at Δθ = "
+               + ", ".join(f"{v:g} rad ({np.degrees(v):.0f}°)" for v in hit.probe_rad)
+               + ", far from a \"minute\" displacement; "
+               if len(hit) else f"No probe in the sweep gives {paper_u}; ")
             + "the default keeps a minute probe and reports the gap "
             "(`calibration_probe.md`).  The paper does not say how its unknown run differed."
         )
-    k2 = t2[t2.system == "known"].iloc[0]
-    u2 = t2[t2.system == "unknown"].iloc[0]
-    ok = all(abs(r.joint_rel_diff) <= 0.02 and abs(r.jacobian_rel_diff) <= 0.02
-             for r in t2.itertuples())
+    within = all(abs(r.joint_rel_diff) <= 0.02 and abs(r.jacobian_rel_diff) <= 0.02
+                 for r in t2.itertuples())
+    text = "; ".join(
+        f"{r.system} {r.joint_updates} / {r.jacobian_updates} (paper "
+        f"{_pair(PAPER_TABLE2[r.system])}: {_pct(r.joint_rel_diff)}, {_pct(r.jacobian_rel_diff)})"
+        for r in t2.itertuples())
     lines += ["", "## Table 2 — controllable h\n", markdown_table(t2.drop(columns=["status"])), "",
-              f"Known {k2.joint_updates} / {k2.jacobian_updates} (paper 479 / 227: "
-              f"{_pct(k2.joint_rel_diff)}, {_pct(k2.jacobian_rel_diff)}); unknown "
-              f"{u2.joint_updates} / {u2.jacobian_updates} (paper 482 / 233: "
-              f"{_pct(u2.joint_rel_diff)}, {_pct(u2.jacobian_rel_diff)}) — "
-              + ("both rows within 2 %." if ok else "NOT all within 2 %.")
+              text.capitalize() + " — " + ("both rows within 2 %." if within
+                                           else "NOT all within 2 %.")
               + "  Read the calibration section before trusting the closeness: these counts are "
               "very sensitive to the open parameters.", ""]
     return "\n".join(lines)
 
 
-def _figures_section(t3: pd.DataFrame) -> str:
+def _figures_section(t3: pd.DataFrame, tol: float) -> str:
     out = ["## Table 3 and Figures 4–7\n", markdown_table(t3), ""]
     for r in t3.itertuples():
         out.append(
             f"- `{r.figure}` ({r.system}, {r.h} h): ends {r.final_error_m * 1e3:.1f} mm from the "
-            f"target (stop threshold {40:.0f} mm); largest distance from the straight line "
+            f"target (stop threshold {tol * 1e3:g} mm); largest distance from the straight line "
             f"{r.max_deviation_iterates_m * 1e3:.2f} mm at the iterates, "
             f"{r.max_deviation_path_m * 1e3:.2f} mm along the joint-space path.")
     out.append("")
@@ -129,30 +162,52 @@ def _figures_section(t3: pd.DataFrame) -> str:
 
 
 def _readings_summary(rd: pd.DataFrame) -> str:
-    ranked = rd.sort_values("best_max_rel_diff")
+    pj, pJ = PAPER_TABLE2["known"]
+    ranked = rd.sort_values("best_max_rel_diff").reset_index(drop=True)
     label = [f"`{r.on_leave}/{r.orbit_test}/{r.h_reset}`" for r in ranked.itertuples()]
-    close = ranked[ranked.best_max_rel_diff <= 0.02]
-    far = ranked[ranked.orbit_test != "line"]
-    jmax = max(int(x.split("-")[1]) for x in far.jacobian_updates_range)
-    return (
-        f"Within 2 % of 479 / 227 at their best orbit_tol: "
-        + (", ".join(label[: len(close)]) if len(close) else "none")
-        + f"; the next closest is {label[len(close)]} "
-        f"({100 * ranked.best_max_rel_diff.iloc[len(close)]:.0f} % off); h_increment was "
-        "calibrated for the default reading, so the others may do better at another increment.  "
-        "Readings that measure "
-        f"the orbit locally (from the last renewal point, or against the held J's prediction) "
-        f"renew J at most {jmax} times over the whole range, far from the paper's 227: its count "
-        "implies the orbit is measured against the fixed start-target line."
-    )
+    n_close = int((ranked.best_max_rel_diff <= 0.02).sum())
+    text = (f"Within 2 % of {pj} / {pJ} at their best orbit_tol: "
+            + (", ".join(label[:n_close]) if n_close else "none"))
+    if n_close < len(ranked):
+        text += (f"; the next closest is {label[n_close]} "
+                 f"({100 * ranked.best_max_rel_diff.iloc[n_close]:.0f} % off)")
+    text += ("; h_increment was calibrated for the default reading, so the others may do "
+             "better at another increment.")
+    local = ranked[ranked.orbit_test != "line"]
+    if len(local):
+        jmax = max(int(x.split("-")[1]) for x in local.jacobian_updates_range)
+        text += (f"  Readings that measure the orbit locally (from the last renewal point, or "
+                 f"against the held J's prediction) renew J at most {jmax} times over the whole "
+                 f"range" + (f", far from the paper's {pJ}: its count points to an orbit measured "
+                             "against the fixed start-target line." if jmax < 0.5 * pJ else "."))
+    return text
 
 
-def _calibration_section(tables: dict[str, Any], cfg: dict[str, Any]) -> str:
-    name, params = method_params(cfg["paper"]["controllable"])
-    full = methods.parameters(name) | params
+def _renewal_story(res: methods.IKResult, orbit_tol: float) -> str:
+    """How the controllable run spends its Jacobian updates, read off its trace."""
+    renewed = res.trace_renewed[1:]
+    if not renewed.any():
+        return "the run never renews J"
+    first = int(np.argmax(renewed)) + 1
+    runs, cur = [], 0
+    for flag in renewed:
+        cur = cur + 1 if flag else 0
+        runs.append(cur)
+    longest = max(runs)
+    back_to_back = int(np.sum(renewed[1:] & renewed[:-1]))
+    return (f"in `fig6.png` the first Jacobian is held for {first} steps; then the end point is "
+            f"beyond the {orbit_tol * 1e3:.1f} mm band and J is renewed at up to {longest} "
+            f"consecutive steps; {back_to_back} of the {int(renewed.sum())} renewals follow a "
+            "renewal directly")
+
+
+def _calibration_section(tables: dict[str, Any], cfg: dict[str, Any], runs: dict) -> str:
+    full = controllable_params(cfg)
     chosen = (full["h_increment"], full["orbit_tol"])
+    pj, pJ = PAPER_TABLE2["known"]
+    span = max(abs(v) for v in cfg["calibration"]["perturbations"])
     sr = tables["calibration_stop_rule"]
-    hits = sr[sr.reproduces_823]
+    hits = sr[sr.reproduces_paper]
     grid = tables["calibration_grid"]
     sens = tables["calibration_sensitivity"]
     rd = tables["calibration_readings"]
@@ -160,39 +215,40 @@ def _calibration_section(tables: dict[str, Any], cfg: dict[str, Any]) -> str:
     kn = sens[sens.parameter == "orbit_tol"]
     default = grid[(grid.h_increment == chosen[0]) & np.isclose(grid.orbit_tol_m, chosen[1])]
     in_grid = bool(len(default)) and bool(default.within_2pct.iloc[0])
-    keep_line = rd[(rd.on_leave == "keep") & (rd.orbit_test == "line")]
-    reject = rd[rd.on_leave == "reject"]
     lines = [
         "## Calibration and sensitivity\n",
-        "**Stop rule (Table 1, known).** Readings that give exactly 823 joint updates: "
+        f"**Stop rule (Table 1, known).** Readings that give exactly {PAPER_TABLE1['known'][0]} "
+        "joint updates: "
         + (", ".join(f"{r.norm}-norm, {r.stop_test}, tol {r.tol_m:g} m" for r in hits.itertuples())
            or "none") + f" (of {len(sr)} tried):",
         "",
         markdown_table(sr),
         f"**Controllable h (Table 2).** Over the grid of {len(grid)} (h_increment × orbit_tol) "
         f"points, {n_ok} ({100 * n_ok / len(grid):.1f} %) give both known counts within 2 % of "
-        f"479 / 227; joint updates range {grid.joint_updates.min()}–{grid.joint_updates.max()} "
+        f"{pj} / {pJ}; joint updates range {grid.joint_updates.min()}–{grid.joint_updates.max()} "
         f"and Jacobian updates {grid.jacobian_updates.min()}–{grid.jacobian_updates.max()}.  "
         f"The default (h_increment = {chosen[0]:g}, orbit_tol = {chosen[1]:g} m, the star) "
         + ("is one of them" if in_grid else "is not one of them") + ".  "
         "The counts are a saw-tooth in both parameters: a small change decides whether an early "
-        "renewal happens, and that changes the rest of the run (in `fig6.png` the first held "
-        "Jacobian carries the end point out of the band, and J is then renewed at every step "
-        "until the orbit is back inside it).  The paper's numbers confirm that this reading, with "
-        "h growing by about h_min per kept step and an orbit band of about 1 cm, gives its "
-        "counts; they cannot pin the two parameters down more finely than the map shows.",
+        "renewal happens, and that changes the rest of the run ("
+        + _renewal_story(runs["known", "controllable"].result, chosen[1]) + ").  "
+        f"The paper's numbers are consistent with this reading at h growing by "
+        f"{chosen[0] / full['h_min']:.2f} h_min per kept step and an orbit band of "
+        f"{chosen[1] * 1e3:.1f} mm, but they cannot pin the two parameters down more finely "
+        "than the map shows.",
         "",
         "![calibration](calibration.png)",
         "",
         "Sensitivity of the calibrated point (relative change of one parameter):",
         "",
         markdown_table(sens),
-        f"Over ±10 % of orbit_tol the known joint updates span "
+        f"Over ±{100 * span:g} % of orbit_tol the known joint updates span "
         f"{kn.known_joint_updates.min()}–{kn.known_joint_updates.max()} and the Jacobian updates "
         f"{kn.known_jacobian_updates.min()}–{kn.known_jacobian_updates.max()}.",
         "",
         f"**Other readings of STEP 2–3** at h_increment = {chosen[0]:g}, each over "
-        f"{len(READING_TOLS) + 1} values of orbit_tol in [0.001, 0.05] m (the default's included). "
+        f"{len(READING_TOLS) + 1} values of orbit_tol in [{READING_TOLS[0]:g}, "
+        f"{READING_TOLS[-1]:g}] m (the default's included). "
         + _readings_summary(rd),
         "",
         markdown_table(rd),
@@ -272,21 +328,25 @@ def _arms_section(spec: dict[str, Any], folders: dict[str, Path], out: Path) -> 
 
 
 def write_index(out: Path, cfg: dict[str, Any], sc: Scenario, runs: dict,
-                tables: dict[str, Any], timings: dict[str, float], calibrated: bool) -> Path:
+                tables: dict[str, Any], timings: dict[str, float], calibrated: bool,
+                written: list[Path]) -> Path:
+    """Write ``out/index.md``; ``written`` are the files this run wrote (they are linked)."""
+    r0 = runs["known", "constant"].result.trace_r[0]
     parts = [
         "# ikreform — the paper reproduced, reformulated and measured\n",
         "Generated by `python -m study run` on the embedded default config "
         "(`study/default.toml`); regenerate, never edit.  Paper: *Control Dynamics for Redundant "
         "Manipulator in Three-Dimensional Space* (position IK, pseudo-inverse Newton, "
         "controllable step coefficient h, known and unknown systems).\n",
-        "Files: " + ", ".join(f"[{p.name}]({p.name})" for p in sorted(out.glob("*.md"))
-                              if p.name != "index.md") + ".\n",
-        _interpretation(cfg, sc),
-        _table_section(tables["table1"], tables["table2"], tables.get("calibration_probe")),
-        _figures_section(tables["table3"]),
+        "Files: " + ", ".join(f"[{p.name}]({p.name})" for p in sorted(written)
+                              if p.suffix == ".md" and p.parent == out) + ".\n",
+        _interpretation(cfg, sc, r0),
+        _table_section(tables["table1"], tables["table2"], tables.get("calibration_probe"),
+                       constant_h(cfg)),
+        _figures_section(tables["table3"], sc.tol),
     ]
     if calibrated:
-        parts.append(_calibration_section(tables, cfg))
+        parts.append(_calibration_section(tables, cfg, runs))
     parts.append(_comparison_section(tables, runs))
     if "arms" in tables:
         parts.append(_arms_section(cfg["arms"], tables["arms"], out))

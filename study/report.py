@@ -1,4 +1,4 @@
-"""Writing tables (CSV + Markdown) and the index page of reports/."""
+"""Writing tables (CSV + Markdown), and the manifest of what a study run wrote."""
 
 from __future__ import annotations
 
@@ -31,10 +31,36 @@ def markdown_table(df: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_table(df: pd.DataFrame, out: Path, stem: str, title: str = "", note: str = "") -> str:
-    """Write ``stem.csv`` and ``stem.md``; returns the Markdown table."""
-    df.to_csv(out / f"{stem}.csv", index=False, float_format="%.10g")
-    md = markdown_table(df)
-    text = (f"# {title}\n\n" if title else "") + (note + "\n\n" if note else "") + md
-    (out / f"{stem}.md").write_text(text)
-    return md
+def write_table(df: pd.DataFrame, out: Path, stem: str, title: str = "",
+                note: str = "") -> list[Path]:
+    """Write ``stem.csv`` and ``stem.md``; returns their paths."""
+    paths = [out / f"{stem}.csv", out / f"{stem}.md"]
+    df.to_csv(paths[0], index=False, float_format="%.10g")
+    text = (f"# {title}\n\n" if title else "") + (note + "\n\n" if note else "")
+    paths[1].write_text(text + markdown_table(df))
+    return paths
+
+
+MANIFEST = "MANIFEST.txt"
+
+
+def remove_previous_outputs(out: Path) -> None:
+    """Delete the files a previous run listed in ``out/MANIFEST.txt`` (and nothing else), so
+    that a run never leaves stale tables or figures beside fresh ones."""
+    manifest = out / MANIFEST
+    if not manifest.is_file():
+        return
+    root = out.resolve()
+    for line in manifest.read_text().splitlines():
+        path = (out / line.strip()).resolve()
+        if line.strip() and root in path.parents and path.is_file():
+            path.unlink()
+    manifest.unlink()
+
+
+def write_manifest(out: Path, written: list[Path]) -> Path:
+    """List every file this run wrote, relative to ``out``."""
+    rel = sorted({str(p.relative_to(out)) for p in written})
+    path = out / MANIFEST
+    path.write_text("\n".join(rel) + "\n")
+    return path

@@ -19,10 +19,10 @@ import methods
 import models
 
 from . import calibration, comparison, figures
-from .config import ConfigError, load_config, method_params
-from .index import write_index
+from .config import ConfigError, load_config
+from .index import controllable_params, write_index
 from .paper import PAPER_TABLE2, PAPER_TABLE3, count_table, figure_table, run_paper
-from .report import write_table
+from .report import remove_previous_outputs, write_manifest, write_table
 from .scenario import Scenario
 from .sweep import SweepError
 
@@ -39,7 +39,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="skip the per-arm random-target sweeps")
 
 
-def run_arm_sweeps(spec: dict[str, Any], out: Path) -> dict[str, Any]:
+def run_arm_sweeps(spec: dict[str, Any], out: Path) -> dict[str, Path]:
     """A fresh small sweep per real arm (``[arms]`` of the config) into ``out/ARM``."""
     from .sweep import run_sweep
 
@@ -56,12 +56,18 @@ def run_arm_sweeps(spec: dict[str, Any], out: Path) -> dict[str, Any]:
 
 def run_study(cfg: dict[str, Any], out: Path, only: list[str] | None = None,
               calibrate: bool = True, arms: bool = True, log=print) -> dict[str, Any]:
-    """Run everything and write ``out``; returns the tables (pandas) by name."""
-    out.mkdir(parents=True, exist_ok=True)
+    """Run everything and write ``out``; returns the tables (pandas) by name.
+
+    Files a previous run listed in ``out/MANIFEST.txt`` are removed first, and this run's
+    files are listed there at the end.
+    """
     sc = Scenario.from_config(cfg)
     names = comparison.comparison_methods(cfg, only)  # fail early on a bad name
+    out.mkdir(parents=True, exist_ok=True)
+    remove_previous_outputs(out)
     timings: dict[str, float] = {}
     tables: dict[str, Any] = {}
+    written: list[Path] = []
 
     t = time.perf_counter()
     runs = run_paper(sc, cfg)
@@ -69,16 +75,19 @@ def run_study(cfg: dict[str, Any], out: Path, only: list[str] | None = None,
     tables["table1"] = count_table(runs, "constant")
     tables["table2"] = count_table(runs, "controllable")
     tables["table3"] = figure_table(runs)
-    write_table(tables["table1"], out, "table1", "Table 1: update counts, constant h")
-    write_table(tables["table2"], out, "table2", "Table 2: update counts, controllable h")
-    write_table(tables["table3"], out, "table3", "Table 3: figures and the runs they show")
+    written += write_table(tables["table1"], out, "table1", "Table 1: update counts, constant h")
+    written += write_table(tables["table2"], out, "table2",
+                           "Table 2: update counts, controllable h")
+    written += write_table(tables["table3"], out, "table3",
+                           "Table 3: figures and the runs they show")
     for fig, (system, mode) in PAPER_TABLE3.items():
         run = runs[system, mode]
-        figures.orbit_figure(sc.arm, run.result, target,
-                             f"Fig. {fig}: {system} system, {mode} h", out / f"fig{fig}.png",
-                             run.path_deviation)
-    figures.convergence_figure({f"{s}, {m} h": r.result for (s, m), r in runs.items()},
-                               target, sc.tol, out / "convergence.png")
+        written.append(figures.orbit_figure(
+            sc.arm, run.result, target, f"Fig. {fig}: {system} system, {mode} h",
+            out / f"fig{fig}.png", run.path_deviation))
+    written.append(figures.convergence_figure(
+        {f"{s}, {m} h": r.result for (s, m), r in runs.items()}, target, sc.tol,
+        out / "convergence.png"))
     timings["paper runs and figures"] = time.perf_counter() - t
 
     if calibrate:
@@ -89,33 +98,35 @@ def run_study(cfg: dict[str, Any], out: Path, only: list[str] | None = None,
         tables["calibration_sensitivity"] = calibration.sensitivity_table(sc, cfg)
         tables["calibration_readings"] = calibration.readings_table(sc, cfg)
         for key in ("stop_rule", "probe", "grid", "sensitivity", "readings"):
-            write_table(tables[f"calibration_{key}"], out, f"calibration_{key}")
-        name, params = method_params(cfg["paper"]["controllable"])
-        full = methods.parameters(name) | params
-        figures.calibration_figure(tables["calibration_grid"],
-                                   (full["h_increment"], full["orbit_tol"]),
-                                   PAPER_TABLE2["known"], out / "calibration.png")
+            written += write_table(tables[f"calibration_{key}"], out, f"calibration_{key}")
+        p = controllable_params(cfg)
+        written.append(figures.calibration_figure(
+            tables["calibration_grid"], (p["h_increment"], p["orbit_tol"]),
+            PAPER_TABLE2["known"], out / "calibration.png"))
         timings["calibration sweeps"] = time.perf_counter() - t
 
     t = time.perf_counter()
     comp, results = comparison.run_comparison(sc, cfg, names)
     tables["comparison"] = comp
-    write_table(comp, out, "comparison", "Every method on the paper's scenario")
+    written += write_table(comp, out, "comparison", "Every method on the paper's scenario")
     known = [r for (n, k), r in results.items() if k == "known"]
-    figures.comparison_orbits_figure(sc.arm, known, target, out / "comparison_orbits.png")
+    written.append(figures.comparison_orbits_figure(sc.arm, known, target,
+                                                    out / "comparison_orbits.png"))
     pareto = comparison.run_pareto(sc, cfg, names)
     tables["pareto"] = pareto
     if len(pareto):
-        write_table(pareto, out, "pareto", "Parameter sweeps behind pareto.png")
-        figures.pareto_figure(pareto, out / "pareto.png")
+        written += write_table(pareto, out, "pareto", "Parameter sweeps behind pareto.png")
+        written.append(figures.pareto_figure(pareto, out / "pareto.png"))
     timings["comparison"] = time.perf_counter() - t
 
     if arms:
         t = time.perf_counter()
         tables["arms"] = run_arm_sweeps(cfg["arms"], out / "arms")
+        written += [f for folder in tables["arms"].values() for f in folder.iterdir()]
         timings["arm sweeps"] = time.perf_counter() - t
 
-    write_index(out, cfg, sc, runs, tables, timings, calibrate)
+    written.append(write_index(out, cfg, sc, runs, tables, timings, calibrate, written))
+    write_manifest(out, written)
     for stage, secs in timings.items():
         log(f"  {stage}: {secs:.1f} s")
     return tables

@@ -13,7 +13,10 @@ up over the attempts.
 Success is judged by the study, not the method: an independent forward-kinematics call (a
 fresh load of the arm, not the one the method used) on the returned q gives the position
 error (< ``tol`` [m]) and, for the pose task, the orientation error ||log(R_d R(q)^T)||
-(< ``rot_tol`` [rad]); q must be within the joint limits (1e-9 slack).
+(< ``rot_tol`` [rad]); q must be within the joint limits (1e-9 slack).  An attempt that raises
+a method error ends the row with status ``error``: the row's q is that attempt's start and
+nothing is judged (errors and limit violation NaN, the limit check empty: not applicable, so
+``summary.csv`` counts the row under ``errors``, never under ``limit_violations``).
 
 Output (``out``): ``sweep.json`` (the arguments that fix the numbers), ``sweep.csv`` (one
 row per method and target, appended and flushed as it goes; a rerun with the same arguments
@@ -125,8 +128,13 @@ class Judgement:
     success: bool
     pos_error: float
     rot_error: float
-    within_limits: bool
+    within_limits: bool | None  # None: not applicable (no q was returned: an error row)
     limit_violation: float
+
+
+#: The verdict of an attempt that raised: nothing returned, so nothing judged.  Its limit
+#: check is not applicable (empty in sweep.csv), not a violation; the row counts under errors.
+NOT_JUDGED = Judgement(False, float("nan"), float("nan"), None, float("nan"))
 
 
 def judge(arm: models.Arm, q: np.ndarray, target: np.ndarray, R_target: np.ndarray | None,
@@ -177,7 +185,7 @@ def solve_target(label: str, i: int) -> dict[str, Any]:
     totals = dict.fromkeys(COUNT_FIELDS, 0)
     wall = 0.0
     status, message, q = "error", "", start_configuration(arm, cfg.seed, i, 0)
-    verdict = Judgement(False, np.inf, np.inf, False, np.inf)
+    verdict = NOT_JUDGED
     attempts = 0
     for k in range(cfg.restarts + 1):
         q0 = start_configuration(arm, cfg.seed, i, k)
@@ -189,7 +197,9 @@ def solve_target(label: str, i: int) -> dict[str, Any]:
             res = method.solve(problem, ctx.system, cfg.task)
         except methods.MethodError as exc:  # a method-level failure on this target: a row
             wall += time.perf_counter() - t0
-            status, message = "error", f"{type(exc).__name__}: {exc}"
+            # the row reports this attempt: its status, its start, no verdict (not an
+            # earlier attempt's)
+            status, message, q, verdict = "error", f"{type(exc).__name__}: {exc}", q0, NOT_JUDGED
             break
         wall += time.perf_counter() - t0
         for f in COUNT_FIELDS:
@@ -230,8 +240,8 @@ def read_rows(path: Path) -> pd.DataFrame:
 
 def _typed(df: pd.DataFrame) -> pd.DataFrame:
     df = df.copy()
-    for c in ("success", "within_limits"):
-        df[c] = df[c].map(lambda v: v if isinstance(v, bool) else str(v) == "True")
+    df["success"] = df["success"].map(lambda v: v if isinstance(v, bool) else str(v) == "True")
+    df["within_limits"] = df["within_limits"].map(_bool_or_na).astype("boolean")
     for c in ("target", "attempts", *COUNT_FIELDS):
         df[c] = df[c].map(int).astype(int)
     for c in ("pos_error", "rot_error", "limit_violation", "wall_time_s",
@@ -240,6 +250,15 @@ def _typed(df: pd.DataFrame) -> pd.DataFrame:
     for c in ("message", "q", "status", "method", "arm", "task"):
         df[c] = df[c].astype(str)
     return df
+
+
+def _bool_or_na(v: Any) -> Any:
+    """True / False, or NA for a not-applicable check (None, NA, or "" in the CSV)."""
+    if v is None or v is pd.NA:
+        return pd.NA
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    return {"True": True, "False": False}.get(str(v), pd.NA)
 
 
 def _check_meta(out: Path, cfg: SweepConfig) -> None:
@@ -438,7 +457,8 @@ def summarize(rows: pd.DataFrame) -> pd.DataFrame:
         for c in ("joint_updates", "jacobian_updates", "observations", "wall_time_s"):
             line[f"{c}_median"] = float(np.median(g[c]))
             line[f"{c}_p95"] = float(np.percentile(g[c], 95))
-        line["limit_violations"] = int((~g["within_limits"]).sum())
+        # error rows have no limit check (NA): they count under errors only
+        line["limit_violations"] = int(g["within_limits"].eq(False).fillna(False).sum())
         line["errors"] = int((g["status"] == "error").sum())
         line["mean_attempts"] = float(g["attempts"].mean())
         out.append(line)

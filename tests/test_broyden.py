@@ -56,7 +56,8 @@ def test_newton_const_on_broyden(paper_arm, paper_problem):
     c = res.counts
     assert c.jacobian_updates == 1 and c.secant_updates == c.joint_updates - 1
     assert c.observations == 1 + c.joint_updates + 4    # the n probes of the one FD estimate
-    assert res.trace_renewed.sum() == c.jacobian_updates + c.secant_updates
+    assert res.trace_renewed.sum() == c.jacobian_updates and res.trace_renewed[0]
+    assert res.trace_secant.sum() == c.secant_updates and not res.trace_secant[0]
 
 
 def test_bad_parameters(paper_arm):

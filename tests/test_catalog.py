@@ -3,6 +3,8 @@ bad input to :func:`models.load_arm` is a clear error naming what was wrong."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -83,6 +85,19 @@ def test_urdf_by_path_with_end_frame() -> None:
     by_path = load_arm(named.source, end_frame="tool0")
     q = named.random_configuration(np.random.default_rng(3))
     np.testing.assert_allclose(by_path.fk(q), named.fk(q))
+
+
+
+@pytest.mark.parametrize("by_path", [False, True])
+def test_urdf_is_parsed_once(monkeypatch, by_path: bool) -> None:
+    import models.catalog as catalog
+
+    source = load_arm("ur5").source
+    parsed = []
+    real = catalog._load_urdf
+    monkeypatch.setattr(catalog, "_load_urdf", lambda path: parsed.append(path) or real(path))
+    arm = load_arm(source, end_frame="tool0") if by_path else load_arm("ur5")
+    assert arm.dof == 6 and parsed == [Path(source)]
 
 
 # ---------------------------------------------------------------------- bad input

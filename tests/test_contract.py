@@ -16,7 +16,7 @@ import models
 from .conftest import PAPER_Q0, PAPER_TARGET
 
 OWN_METHODS = [m for m in methods.available() if not methods.entry(m).external]
-CASES = [(m, s) for m in OWN_METHODS for s in methods.entry(m).systems if s in ("known", "unknown")]
+CASES = [(m, s) for m in OWN_METHODS for s in methods.entry(m).systems]
 
 
 @pytest.mark.parametrize("name,kind", CASES)
@@ -34,9 +34,15 @@ def test_counts_equal_the_trace(paper_arm, paper_problem, name, kind):
     moves = int(np.sum(np.any(np.diff(res.trace_q, axis=0) != 0, axis=1)))
     assert res.counts.joint_updates == len(res.trace_q) - 1 == moves
     assert res.counts.jacobian_updates == int(res.trace_renewed.sum())
+    assert res.counts.secant_updates == int(res.trace_secant.sum())
     assert len(res.trace_r) == len(res.trace_h) == len(res.trace_renewed) == len(res.trace_q)
     assert np.allclose(res.trace_r[-1], res.r) and np.allclose(res.trace_q[-1], res.q)
-    assert res.counts.observations >= 1
+    c, n = res.counts, paper_arm.dof
+    assert c.observations >= 1 + c.joint_updates      # every iterate is observed
+    if kind != "known":                                # + the n forward-difference probes
+        assert c.observations >= 1 + c.joint_updates + n * c.jacobian_updates
+    else:
+        assert c.secant_updates == 0
 
 
 @pytest.mark.parametrize("name", OWN_METHODS)
@@ -49,10 +55,22 @@ def test_honest_status_on_unreachable_target(paper_arm, name):
     assert res.counts.joint_updates <= problem.max_iter
 
 
-@pytest.mark.parametrize("name", OWN_METHODS)
-def test_nan_target_is_an_error(name):
+def test_nan_target_is_an_error():
     with pytest.raises(methods.InvalidProblem, match="target"):
         methods.Problem(PAPER_Q0, [np.nan, 0, 0])
+
+
+@pytest.mark.parametrize("name", OWN_METHODS)
+def test_honest_status_when_the_limits_stop_the_arm(paper_arm, name):
+    system = methods.make_system(paper_arm, "known")
+    system.lower, system.upper = PAPER_Q0 - 0.02, PAPER_Q0 + 0.02   # a box the target is outside
+    problem = methods.Problem(PAPER_Q0, PAPER_TARGET, tol=1e-3, max_iter=200, enforce_limits=True)
+    res = methods.get(name).solve(problem, system)
+    assert res.status is not methods.Status.CONVERGED
+    assert np.all(np.isfinite(res.q)) and res.error > 1.0
+    assert np.all(res.trace_q >= system.lower - 1e-9) and np.all(res.trace_q <= system.upper + 1e-9)
+    moves = int(np.sum(np.any(np.diff(res.trace_q, axis=0) != 0, axis=1)))
+    assert res.counts.joint_updates == moves
 
 
 def test_unknown_method_lists_the_registered_names():
@@ -105,3 +123,13 @@ def test_unavailable_method_says_why():
     finally:
         from methods import registry
         registry._REGISTRY.pop("test-missing")
+
+
+def test_a_name_cannot_be_registered_twice():
+    from dataclasses import dataclass
+
+    with pytest.raises(ValueError, match="already registered"):
+        @methods.register("newton-const")
+        @dataclass
+        class Impostor(methods.Method):
+            pass

@@ -85,3 +85,11 @@ def test_configuration_shape_and_nan_are_errors(paper_arm):
         paper_arm.fk(np.zeros(3))
     with pytest.raises(models.ConfigurationError, match="non-finite"):
         paper_arm.fk(np.array([0, np.nan, 0, 0]))
+
+
+def test_a_multi_dof_joint_is_named(tmp_path):
+    path = tmp_path / "planar.urdf"
+    path.write_text("""<robot name="p"><link name="a"/><link name="b"/>
+      <joint name="slide" type="planar"><parent link="a"/><child link="b"/></joint></robot>""")
+    with pytest.raises(models.ModelError, match="joint 'slide'.*3 degrees of freedom"):
+        models.load_arm(path, end_frame="b")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -42,8 +44,8 @@ def test_table1_known_row(paper_arm, paper_problem):
 
 
 def test_before_step_counts_one_less(paper_arm, paper_problem):
-    paper_problem.stop_test = "before_step"
-    res = methods.get("newton-const", h=0.005).solve(paper_problem, methods.make_system(paper_arm))
+    problem = dataclasses.replace(paper_problem, stop_test="before_step")
+    res = methods.get("newton-const", h=0.005).solve(problem, methods.make_system(paper_arm))
     assert res.counts.joint_updates == 822
 
 

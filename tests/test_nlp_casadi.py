@@ -82,3 +82,68 @@ def test_needs_the_known_system(paper_arm, paper_problem):
 def test_invalid_parameters(params, match):
     with pytest.raises(methods.InvalidParameter, match=match):
         methods.get("nlp-casadi", **params)
+
+
+def test_start_meeting_the_stop_rule_computes_no_jacobian(paper_arm):
+    # "before_step" with the start already within tol: IPOPT is not called, no gradient exists
+    problem = methods.Problem(PAPER_Q0, paper_arm.fk(PAPER_Q0), tol=1e-6, stop_test="before_step")
+    res = methods.get("nlp-casadi").solve(problem, methods.make_system(paper_arm))
+    assert res.converged
+    c = res.counts
+    assert c.solver_calls == 0 and c.joint_updates == 0
+    assert c.jacobian_updates == 0 == res.trace_renewed.sum()
+
+
+def test_solver_is_built_once_per_arm_and_options(monkeypatch):
+    import casadi
+
+    import models
+
+    arm = models.load_arm("paper")  # a fresh model object: not in the cache yet
+    built = []
+    real = casadi.nlpsol
+    monkeypatch.setattr(casadi, "nlpsol", lambda *a, **k: built.append(a[0]) or real(*a, **k))
+    system = methods.make_system(arm)
+    solver = methods.get("nlp-casadi")
+    rng = np.random.default_rng(0)
+    results = []
+    for _ in range(3):  # q0 and the target change: they are NLP parameters, not rebuilt
+        q0, qt = arm.random_configuration(rng), arm.random_configuration(rng)
+        problem = methods.Problem(q0, arm.fk(qt), tol=1e-6, max_iter=200)
+        res = solver.solve(problem, system)
+        results.append(res)
+        assert res.converged, res.message
+        assert np.linalg.norm(arm.fk(res.q) - problem.target) < 1e-6
+        assert res.counts.jacobian_updates == res.trace_renewed.sum() == res.counts.joint_updates + 1
+    assert len(built) == 1
+    methods.get("nlp-casadi", weight=0.01).solve(problem, system)   # other options: new build
+    methods.get("nlp-casadi", hessian="limited-memory").solve(problem, system)
+    assert len(built) == 3
+    # the cached solver gives the numbers a fresh build gives
+    from methods import nlp_casadi
+
+    nlp_casadi._CACHE.clear()
+    again = solver.solve(problem, system)
+    np.testing.assert_array_equal(again.trace_q, results[-1].trace_q)
+    assert again.counts == results[-1].counts
+
+
+def test_cache_does_not_leak_between_arms():
+    import models
+
+    # two arms from the same URDF, same end frame and joint order, different link lengths
+    short = models.load_arm("paper")
+    long_ = models.load_arm("paper")
+    j = long_.model.getJointId("el2")
+    M = long_.model.jointPlacements[j]
+    M.translation = 2.0 * M.translation
+    long_.model.jointPlacements[j] = M
+    q0 = PAPER_Q0
+    q_target = PAPER_Q0 + 0.2
+    for arm in (short, long_, short, long_):
+        target = arm.fk(q_target)
+        res = methods.get("nlp-casadi").solve(methods.Problem(q0, target, tol=1e-6, max_iter=200),
+                                              methods.make_system(arm))
+        assert res.converged, res.message
+        assert np.linalg.norm(arm.fk(res.q) - target) < 1e-6
+        np.testing.assert_allclose(res.trace_r, [arm.fk(q) for q in res.trace_q], atol=1e-9)

@@ -115,8 +115,9 @@ def test_rtb_lm_refuses_mimic_joints_clearly():
 def test_peers_need_the_known_system(panda, name):
     if name not in methods.available():
         pytest.skip(f"{name} unavailable")
-    problem = methods.Problem(np.zeros(7) + 0.1 * np.arange(7) - 0.3, [0.3, 0.2, 0.5])
-    problem.q0[3] = -1.0
+    q0 = np.zeros(7) + 0.1 * np.arange(7) - 0.3
+    q0[3] = -1.0
+    problem = methods.Problem(q0, [0.3, 0.2, 0.5])
     with pytest.raises(methods.InvalidProblem, match="known system"):
         methods.get(name).solve(problem, methods.make_system(panda, "unknown"))
 
@@ -128,3 +129,39 @@ def test_pose_needs_a_target_rotation(panda):
     with pytest.raises(methods.InvalidProblem, match="target_rotation"):
         methods.get("pink").solve(methods.Problem(q0, [0.3, 0.2, 0.5]), methods.make_system(panda),
                                   "pose")
+
+
+@pytest.mark.parametrize("name", ["pink", "rtb-lm"])
+def test_peers_are_validated_by_method_solve(panda, name, monkeypatch):
+    # one validation path for every method: the peers run under methods.base.Method.solve
+    if name not in methods.available():
+        pytest.skip(f"{name} unavailable")
+    calls = []
+    real = methods.Method.solve
+
+    def spy(self, problem, system, task="position"):
+        calls.append(self.name)
+        return real(self, problem, system, task)
+
+    monkeypatch.setattr(methods.Method, "solve", spy)
+    system = methods.make_system(panda)
+    q0, T = next(_targets(panda, 1, seed=3))
+    res = methods.get(name).solve(methods.Problem(q0, T.translation, max_iter=100), system)
+    assert calls == [name]
+    assert res.counts == system.counts and len(res.trace_renewed) == len(res.trace_q)
+    with pytest.raises(methods.InvalidProblem, match="outside|limit"):
+        methods.get(name).solve(
+            methods.Problem(panda.upper + 0.5, T.translation, enforce_limits=True), system)
+    assert calls == [name, name]
+
+
+def test_pink_trace_marks_every_jacobian(panda):
+    pytest.importorskip("pink")
+    q0, T = next(_targets(panda, 1, seed=7))
+    res = methods.get("pink").solve(methods.Problem(q0, T.translation, max_iter=200),
+                                    methods.make_system(panda))
+    assert res.converged, res.message
+    c = res.counts
+    assert c.jacobian_updates == res.trace_renewed.sum() == c.joint_updates >= 1
+    assert not res.trace_renewed[-1]  # converged there: no QP, no Jacobian
+    np.testing.assert_allclose(res.trace_r, [panda.fk(q) for q in res.trace_q], atol=1e-12)

@@ -57,7 +57,8 @@ def test_joint_limits_are_kept(paper_arm, paper_problem):
     system.lower = PAPER_Q0 - 0.05
     problem = methods.Problem(PAPER_Q0, PAPER_TARGET, tol=0.04, max_iter=50, enforce_limits=True)
     res = methods.get("qp-osqp").solve(problem, system)
-    assert res.status is methods.Status.MAX_ITER   # the target needs more than the box allows
+    # the target needs more than the box allows: q ends pinned at the box, the step cut to zero
+    assert res.status is methods.Status.STALLED and res.counts.joint_updates < problem.max_iter
     assert np.all(res.trace_q <= system.upper + 1e-9) and np.all(res.trace_q >= system.lower - 1e-9)
     assert np.isclose(res.trace_q[1:], system.upper).any() or np.isclose(res.trace_q[1:], system.lower).any()
 

@@ -28,6 +28,11 @@ h = [0.05, 0.5]
 
 [comparison.sweeps.newton-adaptive]
 orbit_tol = [0.0108]
+
+[arms]
+names = ["panda"]
+targets = 2
+methods = ["newton-const:h=1", "pink", "rtb-lm"]
 """
 
 EXPECTED = [
@@ -35,7 +40,8 @@ EXPECTED = [
     "fig4.png", "fig5.png", "fig6.png", "fig7.png", "convergence.png", "calibration.png",
     "calibration_stop_rule.csv", "calibration_probe.csv", "calibration_grid.csv",
     "calibration_sensitivity.csv", "calibration_readings.csv", "comparison.csv",
-    "comparison.md", "comparison_orbits.png", "pareto.csv", "pareto.png",
+    "comparison.md", "comparison_orbits.png", "pareto.csv", "pareto.png", "MANIFEST.txt",
+    "arms/panda/summary.md", "arms/panda/sweep.csv", "arms/panda/success_vs_budget.png",
 ]
 
 
@@ -129,3 +135,33 @@ def test_malformed_config_is_named(tmp_path):
 def test_cli_reports_bad_method_with_exit_code_2(tmp_path, capsys):
     assert main(["run", "--methods", "nope", "--out", str(tmp_path), "--no-calibration"]) == 2
     assert "unknown method 'nope'" in capsys.readouterr().err
+
+
+def test_a_sweep_table_replaces_the_default_and_is_checked(tmp_path):
+    path = tmp_path / "sweep.toml"
+    path.write_text("[comparison.sweeps.newton-adaptive]\nh_min = [0.001, 0.002]\n")
+    cfg = load_config(path)
+    assert cfg["comparison"]["sweeps"]["newton-adaptive"] == {"h_min": [0.001, 0.002]}
+    path.write_text("[comparison.sweeps.newton-adaptive]\nh_mini = [0.001]\n")
+    with pytest.raises(methods.UnknownParameter, match="valid parameters are: h_min"):
+        load_config(path)
+
+
+def test_index_quotes_the_tables(small_run):
+    index = (small_run / "index.md").read_text()
+    for name in ("table1.csv", "table2.csv"):
+        for r in pd.read_csv(small_run / name).itertuples():
+            assert f"{r.joint_updates} / {r.jacobian_updates}" in index
+
+
+def test_a_rerun_removes_what_it_no_longer_writes(tmp_path, small_config):
+    cfg = load_config(small_config)
+    run_study(cfg, tmp_path, arms=False, log=lambda *_: None)
+    assert (tmp_path / "calibration_grid.csv").is_file()
+    (tmp_path / "notes.txt").write_text("mine")          # not the study's: must survive
+    run_study(cfg, tmp_path, calibrate=False, arms=False, log=lambda *_: None)
+    assert not (tmp_path / "calibration_grid.csv").exists()
+    assert "calibration_grid" not in (tmp_path / "index.md").read_text()
+    assert (tmp_path / "notes.txt").read_text() == "mine"
+    listed = (tmp_path / "MANIFEST.txt").read_text().split()
+    assert "index.md" in listed and "table1.csv" in listed

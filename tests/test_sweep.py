@@ -7,6 +7,7 @@ import subprocess
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import pandas as pd
 import pytest
@@ -99,6 +100,51 @@ def test_success_is_judged_by_the_study(tmp_path):
     assert (liar["status"] == "converged").all()
     assert not liar["success"].any() and (liar["pos_error"] > 1e-4).all()
     assert liar["attempts"].eq(2).all()  # judged failed, so the restart policy tried again
+
+
+@dataclass
+class _FailsThenRaises(methods.Method):
+    """First attempt on a target: claims convergence at its start (judged failed); any later
+    attempt raises a method error.  ``always`` raises at once."""
+
+    always = False
+    seen: ClassVar[set] = set()
+
+    def _solve(self, problem, system, rec):
+        key = tuple(problem.target)
+        if self.always or key in self.seen:
+            raise methods.MethodError("boom")
+        self.seen.add(key)
+        return methods.Status.CONVERGED, ""
+
+
+@dataclass
+class _AlwaysRaises(_FailsThenRaises):
+    always = True
+
+
+def test_error_rows_are_errors_not_limit_violations(tmp_path):
+    _FailsThenRaises.seen.clear()
+    methods.register("test-late-error", description="fails, then raises")(_FailsThenRaises)
+    methods.register("test-error", description="always raises")(_AlwaysRaises)
+    try:
+        rows = run_sweep(methods=["test-late-error", "test-error"], out=tmp_path, **SMALL)
+    finally:
+        registry._REGISTRY.pop("test-late-error")
+        registry._REGISTRY.pop("test-error")
+    assert (rows["status"] == "error").all() and not rows["success"].any()
+    assert rows["message"].str.contains("boom").all()
+    late = rows[rows["method"] == "test-late-error"]
+    assert late["attempts"].eq(2).all()
+    # the verdict is the erroring attempt's (none), not the first attempt's judged miss
+    assert rows["pos_error"].isna().all() and rows["limit_violation"].isna().all()
+    assert rows["within_limits"].isna().all()
+    summary = pd.read_csv(tmp_path / "summary.csv")
+    assert summary["limit_violations"].eq(0).all()
+    assert summary["errors"].eq(SMALL["targets"]).all()
+    # the same when read back from sweep.csv (the limit check is written empty)
+    written = read_rows(tmp_path / "sweep.csv")
+    assert written["within_limits"].isna().all() and (written["status"] == "error").all()
 
 
 def test_missing_peer_is_reported_unavailable(tmp_path):

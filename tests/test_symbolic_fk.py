@@ -70,6 +70,6 @@ def test_prismatic_and_unaligned_joints():
 
 
 def test_unsupported_joint_type_names_the_joint():
-    arm = _two_joint_arm(pin.JointModelSpherical())
-    with pytest.raises(SymbolicModelError, match=r"joint 'j' has type JointModelSpherical"):
+    arm = _two_joint_arm(pin.JointModelHX(0.01))           # helical: 1 DoF, not supported here
+    with pytest.raises(SymbolicModelError, match=r"joint 'j' has type JointModelH"):
         symbolic_fk(arm)
