@@ -86,7 +86,7 @@ class Recorder:
     @staticmethod
     def moved(q_old: np.ndarray, q_new: np.ndarray) -> bool:
         """True unless the step left q exactly where it was."""
-        return not np.array_equal(q_old, q_new)
+        return bool((q_old != q_new).any())
 
     def step(self, q: np.ndarray, r: np.ndarray, h: float = np.nan) -> None:
         self.q.append(np.array(q, float))

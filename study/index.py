@@ -212,6 +212,10 @@ def _calibration_section(tables: dict[str, Any], cfg: dict[str, Any], runs: dict
     sens = tables["calibration_sensitivity"]
     rd = tables["calibration_readings"]
     n_ok = int(grid.within_2pct.sum())
+    orbit_step = cfg["calibration"]["orbit_tol_step"]
+    jumps = (grid.sort_values(["h_increment", "orbit_tol_m"]).groupby("h_increment")
+             .jacobian_updates.apply(lambda v: (v.diff().abs() / v.shift()).dropna())
+             .reset_index(drop=True))
     kn = sens[sens.parameter == "orbit_tol"]
     default = grid[(grid.h_increment == chosen[0]) & np.isclose(grid.orbit_tol_m, chosen[1])]
     in_grid = bool(len(default)) and bool(default.within_2pct.iloc[0])
@@ -229,8 +233,11 @@ def _calibration_section(tables: dict[str, Any], cfg: dict[str, Any], runs: dict
         f"and Jacobian updates {grid.jacobian_updates.min()}–{grid.jacobian_updates.max()}.  "
         f"The default (h_increment = {chosen[0]:g}, orbit_tol = {chosen[1]:g} m, the star) "
         + ("is one of them" if in_grid else "is not one of them") + ".  "
-        "The counts are a saw-tooth in both parameters: a small change decides whether an early "
-        "renewal happens, and that changes the rest of the run ("
+        "The counts are a saw-tooth in both parameters (between neighbouring orbit_tol cells, "
+        f"{orbit_step:g} m apart, the known Jacobian updates change by "
+        f"{100 * jumps.median():.0f} % at the median and up to {100 * jumps.max():.0f} %): a "
+        "small change decides whether an early renewal happens, and that changes the rest of "
+        "the run ("
         + _renewal_story(runs["known", "controllable"].result, chosen[1]) + ").  "
         f"The paper's numbers are consistent with this reading at h growing by "
         f"{chosen[0] / full['h_min']:.2f} h_min per kept step and an orbit band of "
@@ -281,6 +288,8 @@ def _comparison_section(tables: dict[str, Any], runs: dict) -> str:
         f"controllable-h run ({ref * 1e3:.2f} mm), reach the target with ≤ {GOAL_JOINT} joint "
         f"updates and ≤ {GOAL_JACOBIAN} Jacobian updates on the known system.")
     if len(good):
+        good = good.drop_duplicates(["method", "joint_updates", "jacobian_updates",
+                                     "max_path_deviation"])   # a sweep point = the default
         best = good.sort_values(["jacobian_updates", "joint_updates"]).iloc[0]
         met = good[(good.joint_updates <= GOAL_JOINT) & (good.jacobian_updates <= GOAL_JACOBIAN)]
         setting = "" if best.parameter == "default" else f" ({best.parameter} = {best.value:g})"
@@ -288,9 +297,10 @@ def _comparison_section(tables: dict[str, Any], runs: dict) -> str:
             f"Fewest Jacobian updates within that deviation: `{best.method}`{setting} with "
             f"{best.joint_updates} joint / {best.jacobian_updates} Jacobian updates at "
             f"{best.max_path_deviation * 1e3:.2f} mm.  "
-            + (f"{len(met)} run(s) meet the goal: "
-               + ", ".join(sorted(set(met.method))) + "." if len(met) else
-               "No run meets the goal yet."))
+            + (f"{len(met)} distinct run(s) meet the goal: " + ", ".join(
+                f"`{r.method}`" + ("" if r.parameter == "default" else f" ({r.parameter} = {r.value:g})")
+                + f" {r.joint_updates} / {r.jacobian_updates} at {r.max_path_deviation * 1e3:.2f} mm"
+                for r in met.itertuples()) + "." if len(met) else "No run meets the goal yet."))
     unk = comp[(comp.system != "known") & (comp.status == "converged")]
     if len(unk):
         cheapest = unk.sort_values("observations").iloc[0]

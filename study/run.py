@@ -49,7 +49,8 @@ def run_arm_sweeps(spec: dict[str, Any], out: Path) -> dict[str, Path]:
         if folder.exists():  # a fresh run: never resume from files an older code wrote
             shutil.rmtree(folder)
         run_sweep(arm, "position", spec["targets"], spec["seed"], spec["methods"], folder,
-                  restarts=spec["restarts"], max_iter=spec["max_iter"], tol=spec["tol"])
+                  restarts=spec["restarts"], max_iter=spec["max_iter"], tol=spec["tol"],
+                  jobs=1)  # one process: undisturbed times per solve
         results[arm] = folder
     return results
 

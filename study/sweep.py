@@ -538,34 +538,22 @@ def plot(rows: pd.DataFrame, cfg: SweepConfig, out: Path) -> None:
 
 
 # ----------------------------------------------------------------------------- CLI
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from exc
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
-    return v
+def _cli_number(cast, ok, what: str):
+    """An argparse type: ``cast(text)`` that must satisfy ``ok``, else an error naming ``what``."""
+    def parse(text: str):
+        try:
+            v = cast(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from exc
+        if not ok(v):
+            raise argparse.ArgumentTypeError(f"expected {what}, got {v}")
+        return v
+    return parse
 
 
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from exc
-    if not (v > 0 and np.isfinite(v)):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {v}")
-    return v
-
-
-def _nonnegative_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from exc
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {v}")
-    return v
+_positive_int = _cli_number(int, lambda v: v >= 1, "a positive integer")
+_nonnegative_int = _cli_number(int, lambda v: v >= 0, "an integer >= 0")
+_positive_float = _cli_number(float, lambda v: v > 0 and np.isfinite(v), "a positive number")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
