@@ -359,7 +359,9 @@ def run_sweep(
     path = out / "sweep.csv"
     done = read_rows(path)
     have = set(zip(done["method"], done["target"]))
-    todo = [(s.label, i) for s in specs for i in range(int(targets)) if (s.label, i) not in have]
+    # target-major order: every method meets a slow spell of the machine on the same targets,
+    # so time ratios between methods measured in one run stay fair
+    todo = [(s.label, i) for i in range(int(targets)) for s in specs if (s.label, i) not in have]
     if max_rows is not None:
         todo = todo[: max(0, int(max_rows))]
     jobs = (os.cpu_count() or 1) if jobs is None else max(1, int(jobs))
