@@ -10,6 +10,7 @@ import time
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 from scipy.linalg import lapack
 
 from models import ConfigurationError
@@ -161,7 +162,14 @@ class JacobianEveryStep(Method):
 
     A subclass implements :meth:`step` (and :meth:`prepare` for per-solve state such as a QP
     set up once); ``step_coefficient`` is what the trace records as h.
+
+    Pose task (known system only): the same loop with f = [p_d - p(q); log(R_d R(q)^T)]
+    (SO(3) log, world frame) and the 6 x n world-aligned frame Jacobian in place of eq. 5
+    and eq. 8; it stops when ||p_d - p|| < tol and ||log(R_d R^T)|| < rot_tol (tested before
+    each step).  It observes the pose once more at the start (the base observed the position).
     """
+
+    tasks = ("position", "pose")
 
     step_coefficient: float = float("nan")
 
@@ -174,6 +182,8 @@ class JacobianEveryStep(Method):
         raise NotImplementedError
 
     def _solve(self, problem: Problem, system: System, rec: Recorder) -> tuple[Status, str]:
+        if problem.target_rotation is not None:
+            return self._solve_pose(problem, system, rec)
         q, r = rec.q[-1], rec.r[-1]
         e0 = problem.error_norm(problem.target - r)
         state = self.prepare(problem, system)
@@ -200,5 +210,34 @@ class JacobianEveryStep(Method):
             if not test_before and e < problem.tol:
                 return Status.CONVERGED, ""
         if test_before and problem.error_norm(problem.target - r) < problem.tol:
+            return Status.CONVERGED, ""
+        return Status.MAX_ITER, f"no convergence in {problem.max_iter} joint updates"
+
+    def _solve_pose(self, problem: Problem, system: System, rec: Recorder) -> tuple[Status, str]:
+        q = rec.q[-1]
+        state = self.prepare(problem, system)
+        p, R = system.observe_pose(q)
+        e0 = problem.error_norm(problem.target - p)
+        for k in range(problem.max_iter):
+            f = np.concatenate([problem.target - p, pin.log3(problem.target_rotation @ R.T)])
+            e, w = problem.error_norm(f[:3]), math.sqrt(float(f[3:] @ f[3:]))
+            if e < problem.tol and w < problem.rot_tol:
+                return Status.CONVERGED, ""
+            if self.diverged(problem, e, e0):
+                return Status.DIVERGED, f"error {e:.3g} exceeds the divergence bound"
+            G = system.pose_jacobian(q)
+            rec.mark_renewed()
+            try:
+                dq = self.step(state, problem, system, q, G, f)
+            except StepFailed as exc:
+                return exc.status, f"step {k + 1}: {exc}"
+            q_new = self.clip(problem, system, q + dq)
+            if not rec.moved(q, q_new):
+                return Status.STALLED, STALLED_MESSAGE.format(k=k + 1, e=e)
+            q = q_new
+            p, R = system.observe_pose(q)
+            rec.step(q, p, self.step_coefficient)
+        w = float(np.linalg.norm(pin.log3(problem.target_rotation @ R.T)))
+        if problem.error_norm(problem.target - p) < problem.tol and w < problem.rot_tol:
             return Status.CONVERGED, ""
         return Status.MAX_ITER, f"no convergence in {problem.max_iter} joint updates"

@@ -30,7 +30,7 @@ _REGISTRY: dict[str, Entry] = {}
 
 def register(
     name: str, *, description: str = "", external: bool = False,
-    tasks: tuple[str, ...] = ("position",),
+    tasks: tuple[str, ...] | None = None,
     systems: tuple[str, ...] = ("known", "unknown", "broyden"),
 ) -> Callable[[type], type]:
     """Class decorator: register a method dataclass under ``name``."""
@@ -42,9 +42,10 @@ def register(
         if not dataclasses.is_dataclass(cls):
             raise TypeError(f"method {name!r}: {cls.__name__} must be a dataclass")
         cls.name = name  # type: ignore[attr-defined]
-        cls.tasks = tasks  # type: ignore[attr-defined]
+        kinds = tuple(tasks or getattr(cls, "tasks", ("position",)))  # default: the class's
+        cls.tasks = kinds  # type: ignore[attr-defined]
         doc = description or (cls.__doc__ or "").strip().splitlines()[0]
-        _REGISTRY[name] = Entry(name, cls, doc, external, tasks, systems)
+        _REGISTRY[name] = Entry(name, cls, doc, external, kinds, systems)
         return cls
 
     return deco

@@ -62,7 +62,7 @@ def orbit_figure(arm: Arm, res: methods.IKResult, target: np.ndarray, title: str
     dist = np.linalg.norm(w - np.outer(along, u), axis=1)
     ax2.plot(along, dist * 1e3, color="tab:red", lw=1, label="end point at the iterates")
     renew = res.trace_renewed
-    if 1 < renew.sum() < len(r):
+    if 1 < renew.sum() < len(r) - 1:   # not when every step renews (constant h)
         ax2.plot(along[renew], dist[renew] * 1e3, ".", color="tab:blue", ms=3,
                  label="Jacobian renewed")
     ax2.axhline(path_deviation * 1e3, color="k", ls=":", lw=1,

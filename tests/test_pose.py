@@ -1,5 +1,6 @@
-"""The pose task: newton-const and the peers solve it on the known system; every other
-method says it cannot (UnsupportedTask); the sweep judges the orientation too."""
+"""The pose task: the every-step-Jacobian methods (newton-const, dls, lm, the QP steps) and
+the peers solve it on the known system; every other method says it cannot (UnsupportedTask);
+the sweep judges the orientation too."""
 
 from __future__ import annotations
 
@@ -17,16 +18,30 @@ def panda():
     return models.load_arm("panda")
 
 
-def _pose_problem(arm, seed=3, **kw):
+def _pose_problem(arm, seed=3, near=None, **kw):
+    """A reachable pose (FK of a random configuration); the start is random, or within
+    ``near`` [rad] of the target configuration (a single local solve must then succeed)."""
     rng = np.random.default_rng(seed)
-    T = arm.placement(arm.random_configuration(rng))
-    q0 = arm.random_configuration(rng)
+    q_t = arm.random_configuration(rng)
+    T = arm.placement(q_t)
+    q0 = arm.random_configuration(rng) if near is None else np.clip(
+        q_t + rng.uniform(-near, near, arm.dof), arm.lower, arm.upper)
     return methods.Problem(q0, T.translation, target_rotation=T.rotation, **kw), T
 
 
-def test_newton_const_pose(panda):
-    problem, T = _pose_problem(panda, max_iter=200)
-    res = methods.get("newton-const", h=1.0).solve(problem, methods.make_system(panda), "pose")
+POSE_METHODS = {"newton-const": {"h": 1.0}, "dls": {"damping": 0.05}, "lm": {"w": 0.1},
+                "qp-osqp": {"h": 1.0, "dq_max": 0.5}, "qp-casadi": {"h": 1.0, "dq_max": 0.5}}
+
+
+def test_pose_capable_methods_are_the_every_step_ones():
+    own = {m for m in methods.available() if not methods.entry(m).external}
+    assert {m for m in own if "pose" in methods.entry(m).tasks} == set(POSE_METHODS)
+
+
+@pytest.mark.parametrize("name", sorted(POSE_METHODS))
+def test_pose(panda, name):
+    problem, T = _pose_problem(panda, near=0.4, max_iter=300, enforce_limits=True)
+    res = methods.get(name, **POSE_METHODS[name]).solve(problem, methods.make_system(panda), "pose")
     assert res.converged, res.message
     P = models.load_arm("panda").placement(res.q)
     assert np.linalg.norm(P.translation - T.translation) < 1e-4
