@@ -126,8 +126,9 @@ class NlpCasadi(Method):
     points IPOPT has already evaluated).  Jacobian updates = IPOPT's gradient evaluations
     (``n_call_nlp_grad_f``): one at the start and one at each accepted iterate, each
     marked renewed in the trace (IPOPT's gradient-based NLP scaling, which would evaluate
-    one more gradient at q0, is switched off; the objective is already in m^2) (the exact Hessian, evaluated at the same points, carries
-    second derivatives of g that are not counted apart).  Observations = the start's plus
+    one more gradient at q0, is switched off; the objective is already in m^2).  The exact
+    Hessian, evaluated at the same points, carries second derivatives of g that are not
+    counted apart.  Observations = the start's plus
     IPOPT's objective evaluations (``n_call_nlp_f``, trial points of the line search
     included).  solver calls = 1, solver iterations = IPOPT's ``iter_count``.  A start that
     already meets the stop rule ("before_step") calls no solver: 0 Jacobian updates, 0 solver
@@ -164,7 +165,8 @@ class NlpCasadi(Method):
             raise InvalidParameter(f"parameter hessian={self.hessian!r} is not one of {list(HESSIANS)}")
         positive("ipopt_tol", self.ipopt_tol)
         if not ca.has_nlpsol("ipopt"):
-            raise MethodUnavailable(f"CasADi nlpsol plugin 'ipopt' is not available (casadi {ca.__version__})")
+            raise MethodUnavailable(
+                f"CasADi nlpsol plugin 'ipopt' is not available (casadi {ca.__version__})")
 
     def _built(self, arm: Any, max_iter: int) -> _Built:
         return cached_solver(arm, self.weight, {
@@ -239,5 +241,6 @@ class NlpCasadi(Method):
                 f"{problem.tol:g} m: target not reached{note}"
             )
         if ret == "Maximum_Iterations_Exceeded" or rec.joint_updates >= problem.max_iter:
-            return Status.MAX_ITER, f"IPOPT: {ret or 'iteration cap'} after {problem.max_iter} iterations{note}"
+            return Status.MAX_ITER, (f"IPOPT: {ret or 'iteration cap'} after {problem.max_iter} "
+                                     f"iterations{note}")
         return Status.SOLVER_FAILED, f"IPOPT: {ret or 'unknown return status'}{note}"

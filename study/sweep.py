@@ -44,6 +44,8 @@ import pinocchio as pin
 import methods
 import models
 
+from .sweep_report import plot, summarize, summary_markdown
+
 TASKS = ("position", "pose")
 COUNT_FIELDS = ("joint_updates", "jacobian_updates", "observations", "secant_updates",
                 "solver_calls", "solver_iterations")
@@ -446,97 +448,6 @@ class _Progress:
         if self.enabled:
             sys.stderr.write("\n")
             sys.stderr.flush()
-
-
-# ----------------------------------------------------------------------------- summary
-def summarize(rows: pd.DataFrame) -> pd.DataFrame:
-    """One line per (arm, task, method): success rate and median / p95 of the counts and
-    the wall time per solve (all targets, failures included), limit violations."""
-    out = []
-    for (arm, task, method), g in rows.groupby(["arm", "task", "method"], sort=False):
-        line: dict[str, Any] = {"arm": arm, "task": task, "method": method, "targets": len(g),
-                                "success_rate": float(g["success"].mean())}
-        for c in ("joint_updates", "jacobian_updates", "observations", "wall_time_s"):
-            line[f"{c}_median"] = float(np.median(g[c]))
-            line[f"{c}_p95"] = float(np.percentile(g[c], 95))
-        # error rows have no limit check (NA): they count under errors only
-        line["limit_violations"] = int(g["within_limits"].eq(False).fillna(False).sum())
-        line["errors"] = int((g["status"] == "error").sum())
-        line["mean_attempts"] = float(g["attempts"].mean())
-        out.append(line)
-    return pd.DataFrame(out)
-
-
-def summary_markdown(summary: pd.DataFrame, cfg: SweepConfig, targets: int,
-                     specs: list[MethodSpec], skipped: dict[str, str]) -> str:
-    lines = [
-        f"# Sweep: {cfg.arm}, {cfg.task} targets",
-        "",
-        f"{targets} targets (FK of configurations drawn uniformly within the joint limits), "
-        f"seed {cfg.seed}, {cfg.system} system; up to {cfg.restarts} random restart(s) of "
-        f"at most {cfg.max_iter} joint updates each.  Success: independent FK error < "
-        f"{cfg.tol:g} m" + (f" and orientation error < {cfg.rot_tol:g} rad" if cfg.task == "pose"
-                           else "") + " with q within the joint limits.  Counts and times are "
-        "per target, summed over attempts, failures included.",
-        "",
-        "| method | success | joint updates median / p95 | Jacobian updates median / p95 "
-        "| observations median / p95 | time per solve median / p95 [ms] | limit violations |",
-        "|---|---:|---:|---:|---:|---:|---:|",
-    ]
-    for _, s in summary.iterrows():
-        lines.append(
-            f"| {s['method']} | {100 * s['success_rate']:.1f} % "
-            f"| {s['joint_updates_median']:g} / {s['joint_updates_p95']:g} "
-            f"| {s['jacobian_updates_median']:g} / {s['jacobian_updates_p95']:g} "
-            f"| {s['observations_median']:g} / {s['observations_p95']:g} "
-            f"| {1e3 * s['wall_time_s_median']:.3g} / {1e3 * s['wall_time_s_p95']:.3g} "
-            f"| {s['limit_violations']} |"
-        )
-    lines += ["", "Parameters: " + "; ".join(
-        f"`{s.label}` = {methods.get(s.name, **dict(s.params)).params()}" for s in specs)]
-    if skipped:
-        lines += ["", "Not run:", ""] + [f"- `{k}`: {v}" for k, v in skipped.items()]
-    lines += ["", "Figures: `success_vs_budget.png`, `wall_time.png`.", ""]
-    return "\n".join(lines)
-
-
-def plot(rows: pd.DataFrame, cfg: SweepConfig, out: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    labels = list(dict.fromkeys(rows["method"]))
-    budget_max = max(cfg.max_iter * (cfg.restarts + 1), 2)
-    budgets = np.unique(np.geomspace(1, budget_max, 200).astype(int))
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    for m in labels:
-        g = rows[rows["method"] == m]
-        ju = g["joint_updates"].to_numpy()[g["success"].to_numpy()]
-        ax.plot(budgets, [100.0 * np.sum(ju <= b) / len(g) for b in budgets], label=m)
-    ax.set_xscale("log")
-    ax.set_xlabel("iteration budget [joint updates, summed over restarts]")
-    ax.set_ylabel("targets solved [%]")
-    ax.set_ylim(0, 100)
-    ax.set_title(f"{cfg.arm}, {cfg.task}: success against iteration budget")
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(out / "success_vs_budget.png", dpi=120)
-    plt.close(fig)
-
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    data = [1e3 * np.maximum(rows.loc[rows["method"] == m, "wall_time_s"].to_numpy(), 1e-9)
-            for m in labels]
-    ax.boxplot(data, whis=(5, 95), showfliers=True)
-    ax.set_xticks(range(1, len(labels) + 1), labels, rotation=20)
-    ax.set_yscale("log")
-    ax.set_ylabel("wall time per solve [ms]")
-    ax.set_title(f"{cfg.arm}, {cfg.task}: time per solve (whiskers 5-95 %)")
-    ax.grid(True, axis="y", alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out / "wall_time.png", dpi=120)
-    plt.close(fig)
 
 
 # ----------------------------------------------------------------------------- CLI
