@@ -53,7 +53,7 @@ def solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray:
         raise SingularJacobian(f"J J^T is singular (Cholesky fails at pivot {info})")
     d = c.diagonal().tolist()   # positive after a successful factorisation; m is 3 or 6
     lo, hi = min(d), max(d)
-    if not math.isfinite(sum(d)) or not np.isfinite(x).all():
+    if not math.isfinite(sum(d) + sum(x.tolist())):   # plain floats: cheaper than numpy here
         raise SingularJacobian("J J^T or the error has non-finite entries")
     if lo * lo <= SINGULAR_RCOND * hi * hi:
         raise SingularJacobian(
