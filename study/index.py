@@ -301,12 +301,22 @@ def _comparison_section(tables: dict[str, Any], runs: dict) -> str:
                 f"`{r.method}`" + ("" if r.parameter == "default" else f" ({r.parameter} = {r.value:g})")
                 + f" {r.joint_updates} / {r.jacobian_updates} at {r.max_path_deviation * 1e3:.2f} mm"
                 for r in met.itertuples()) + "." if len(met) else "No run meets the goal yet."))
-    unk = comp[(comp.system != "known") & (comp.status == "converged")]
-    if len(unk):
+    for kind, what in (("unknown", "finite differences at every Jacobian update"),
+                       ("broyden", "finite differences once, then secant updates")):
+        unk = comp[(comp.system == kind) & (comp.status == "converged")]
+        if not len(unk):
+            continue
         cheapest = unk.sort_values("observations").iloc[0]
-        lines.append(
-            f"\nOn the unknown system the cheapest converged run is `{cheapest.method}` "
-            f"({cheapest.system}) with {cheapest.observations} observations.")
+        text = (f"\nOn the `{kind}` system ({what}) the fewest observations are "
+                f"`{cheapest.method}`'s {cheapest.observations} (path deviation "
+                f"{cheapest.max_path_deviation * 1e3:.0f} mm)")
+        within = unk[unk.max_path_deviation <= ref * (1 + 1e-9)].sort_values("observations")
+        if len(within):
+            b = within.iloc[0]
+            text += (f"; within the {ref * 1e3:.2f} mm deviation, `{b.method}` with "
+                     f"{b.observations} observations ({b.joint_updates} joint, "
+                     f"{b.jacobian_updates} Jacobian, {b.secant_updates} secant updates)")
+        lines.append(text + ".")
     return "\n".join(lines) + "\n"
 
 
