@@ -326,12 +326,13 @@ def _arms_section(spec: dict[str, Any], folders: dict[str, Path], out: Path) -> 
              f"the joint limits (seed {spec['seed']}); the same random starts for every method, "
              f"up to {spec['restarts']} restarts of at most {spec['max_iter']} joint updates; "
              f"success is judged by the study (independent FK error < {spec['tol']:g} m, q within "
-             "the limits).  Peers (pink, the Robotics Toolbox's C++ ik_LM as `rtb-lm`) run in the "
-             "same process on the same targets.  Larger sweeps: `python -m study sweep`; the "
+             "the limits).  The peers in the list (pink; the Robotics Toolbox's C++ ik_LM as "
+             "`rtb-lm`) run, when installed, in the same process on the same targets.  Larger sweeps: `python -m study sweep`; the "
              "median-time ratio to ik_LM: `python -m study bench`.", ""]
     for arm, folder in folders.items():
         rel = folder.relative_to(out)
         summary = pd.read_csv(folder / "summary.csv")
+        missing = [m for m in spec["methods"] if m not in set(summary.method)]
         table = pd.DataFrame({
             "method": summary.method,
             "success [%]": (100 * summary.success_rate).round(1),
@@ -341,8 +342,11 @@ def _arms_section(spec: dict[str, Any], folders: dict[str, Path], out: Path) -> 
             "p95 [ms]": (1e3 * summary.wall_time_s_p95).round(3),
             "limit violations": summary.limit_violations,
         })
-        lines += [f"### {arm}\n", markdown_table(table), "",
-                  f"Details: [{rel}/summary.md]({rel}/summary.md), "
+        lines += [f"### {arm}\n", markdown_table(table), ""]
+        if missing:
+            lines += [f"Not run here: {', '.join(f'`{m}`' for m in missing)} (why: "
+                      f"[{rel}/summary.md]({rel}/summary.md)).", ""]
+        lines += [f"Details: [{rel}/summary.md]({rel}/summary.md), "
                   f"![success]({rel}/success_vs_budget.png) ![time]({rel}/wall_time.png)", ""]
     return "\n".join(lines)
 
