@@ -327,8 +327,9 @@ def _arms_section(spec: dict[str, Any], folders: dict[str, Path], out: Path) -> 
              f"up to {spec['restarts']} restarts of at most {spec['max_iter']} joint updates; "
              f"success is judged by the study (independent FK error < {spec['tol']:g} m, q within "
              "the limits).  The peers in the list (pink; the Robotics Toolbox's C++ ik_LM as "
-             "`rtb-lm`) run, when installed, in the same process on the same targets.  Larger sweeps: `python -m study sweep`; the "
-             "median-time ratio to ik_LM: `python -m study bench`.", ""]
+             "`rtb-lm`) run, when installed, in the same process on the same targets.  Larger "
+             "sweeps: `python -m study sweep`; the median-time ratio to ik_LM: "
+             "`python -m study bench`.", ""]
     for arm, folder in folders.items():
         rel = folder.relative_to(out)
         summary = pd.read_csv(folder / "summary.csv")
