@@ -352,6 +352,27 @@ def _arms_section(spec: dict[str, Any], folders: dict[str, Path], out: Path) -> 
     return "\n".join(lines)
 
 
+def _headline(tables: dict[str, Any], runs: dict) -> str:
+    """The first numbers a visitor wants, each read from a table below."""
+    lines = ["## In short\n"]
+    for key, paper, title in (("table1", PAPER_TABLE1, "Table 1 (constant h)"),
+                              ("table2", PAPER_TABLE2, "Table 2 (controllable h)")):
+        rows = "; ".join(f"{r.system} {r.joint_updates} / {r.jacobian_updates} (paper "
+                         f"{_pair(paper[r.system])})" for r in tables[key].itertuples())
+        lines.append(f"- {title}, joint / Jacobian updates: {rows}.")
+    comp = tables["comparison"]
+    ref = runs["known", "controllable"].path_deviation
+    known = comp[(comp.system == "known") & (comp.status == "converged")
+                 & (comp.max_path_deviation <= ref * (1 + 1e-9))]
+    if len(known):
+        b = known.sort_values(["jacobian_updates", "joint_updates"]).iloc[0]
+        lines.append(f"- Straight to the target (deviation ≤ {ref * 1e3:.2f} mm, the paper's "
+                     f"controllable h) with the fewest Jacobian updates: `{b.method}`, "
+                     f"{b.joint_updates} joint / {b.jacobian_updates} Jacobian updates at "
+                     f"{b.max_path_deviation * 1e3:.2f} mm.")
+    return "\n".join(lines) + "\n"
+
+
 def write_index(out: Path, cfg: dict[str, Any], sc: Scenario, runs: dict,
                 tables: dict[str, Any], timings: dict[str, float], calibrated: bool,
                 written: list[Path]) -> Path:
@@ -365,6 +386,7 @@ def write_index(out: Path, cfg: dict[str, Any], sc: Scenario, runs: dict,
         "controllable step coefficient h, known and unknown systems).\n",
         "Files: " + ", ".join(f"[{p.name}]({p.name})" for p in sorted(written)
                               if p.suffix == ".md" and p.parent == out) + ".\n",
+        _headline(tables, runs),
         _interpretation(cfg, sc, r0),
         _table_section(tables["table1"], tables["table2"], tables.get("calibration_probe"),
                        constant_h(cfg)),
