@@ -21,15 +21,16 @@ import pandas as pd
 import methods
 import models
 
-from .sweep import SweepError, _nonnegative_int, _positive_float, _positive_int, run_sweep
+from .sweep import (
+    DEFAULT_MAX_ITER, DEFAULT_RESTARTS, SweepError, _nonnegative_int, _positive_float, _positive_int,
+    run_sweep,
+)
 
 REFERENCE = "rtb-lm"
 #: methods benchmarked by default: the fast position solvers and the peers.  ``rtb-lm``
 #: restarts through the study (same seeded starts as everyone); ``rtb-lm:slimit=100`` is
 #: ik_LM as users call it, with its own restarts.
 DEFAULT_METHODS = "newton-const:h=1,lm,lm:w=0.1,qp-osqp:h=1:dq_max=0.5,pink,rtb-lm,rtb-lm:slimit=100"
-#: the restart policy of ik_LM's defaults: searches of at most 30 iterations
-DEFAULT_RESTARTS, DEFAULT_MAX_ITER = 20, 30
 
 
 def bench(arms: list[str], targets: int = 50, seed: int = 0, method_specs: list[str] | None = None,

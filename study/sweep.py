@@ -54,6 +54,8 @@ COLUMNS = (["arm", "task", "method", "target", "attempts", "success", "status",
            + list(COUNT_FIELDS)
            + ["wall_time_s", "target_x", "target_y", "target_z", "q", "message"])
 LIMIT_SLACK = 1e-9
+#: the default restart policy, ik_LM's own: many short searches from random starts
+DEFAULT_RESTARTS, DEFAULT_MAX_ITER = 20, 30
 
 
 class SweepError(Exception):
@@ -104,8 +106,8 @@ class SweepConfig:
     seed: int = 0
     tol: float = 1e-4
     rot_tol: float = 1e-3
-    max_iter: int = 1000
-    restarts: int = 2
+    max_iter: int = DEFAULT_MAX_ITER
+    restarts: int = DEFAULT_RESTARTS
 
     def load_arm(self) -> models.Arm:
         locked = None if self.locked_joints is None else list(self.locked_joints)
@@ -326,8 +328,9 @@ def run_sweep(
     arm: str, task: str = "position", targets: int = 20, seed: int = 0,
     methods_: Iterable[str] | None = None, out: str | Path = "sweep-out", *,
     end_frame: str | None = None, locked_joints: Iterable[str] | None = None,
-    system: str = "known", restarts: int = 2, tol: float = 1e-4, rot_tol: float = 1e-3,
-    max_iter: int = 1000, jobs: int | None = None, max_rows: int | None = None,
+    system: str = "known", restarts: int = DEFAULT_RESTARTS, tol: float = 1e-4,
+    rot_tol: float = 1e-3, max_iter: int = DEFAULT_MAX_ITER, jobs: int | None = None,
+    max_rows: int | None = None,
     progress: bool = False, figures: bool = True, **kwargs: Any,
 ) -> pd.DataFrame:
     """Run (or resume) a sweep into ``out``; returns the per-target rows as a DataFrame.
@@ -476,16 +479,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lock", default=None,
                    help="comma-separated joints to lock at their neutral value")
     p.add_argument("--task", choices=TASKS, default="position")
-    p.add_argument("--system", choices=("known", "unknown"), default="known")
+    p.add_argument("--system", choices=("known", "unknown", "broyden"), default="known")
     p.add_argument("--targets", type=_positive_int, default=20)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--methods", default=None,
                    help="comma-separated method specs name[:param=value...] "
                         "(default: every available method that supports the task and arm)")
-    p.add_argument("--restarts", type=_nonnegative_int, default=2,
-                   help="random restarts after a failed attempt (default 2)")
-    p.add_argument("--max-iter", type=_positive_int, default=1000,
-                   help="joint-update cap per attempt (default 1000)")
+    p.add_argument("--restarts", type=_nonnegative_int, default=DEFAULT_RESTARTS,
+                   help=f"random restarts after a failed attempt (default {DEFAULT_RESTARTS})")
+    p.add_argument("--max-iter", type=_positive_int, default=DEFAULT_MAX_ITER,
+                   help=f"joint-update cap per attempt (default {DEFAULT_MAX_ITER})")
     p.add_argument("--tol", type=_positive_float, default=1e-4, help="position tolerance [m]")
     p.add_argument("--rot-tol", type=_positive_float, default=1e-3,
                    help="orientation tolerance [rad] (pose)")
