@@ -181,6 +181,19 @@ class JacobianEveryStep(Method):
              G: np.ndarray, f: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def _next_q(self, state: Any, problem: Problem, system: System, rec: Recorder,
+                q: np.ndarray, G: np.ndarray, f: np.ndarray, k: int, e: float) -> np.ndarray:
+        """q_{k+1} = clip(q_k + step(G, f)); raises :class:`StepFailed` (message naming the
+        step) when the step rule fails or leaves q unchanged (status ``stalled``)."""
+        try:
+            dq = self.step(state, problem, system, q, G, f)
+        except StepFailed as exc:
+            raise StepFailed(exc.status, f"step {k + 1}: {exc}") from exc
+        q_new = self.clip(problem, system, q + dq)
+        if not rec.moved(q, q_new):
+            raise StepFailed(Status.STALLED, STALLED_MESSAGE.format(k=k + 1, e=e))
+        return q_new
+
     def _solve(self, problem: Problem, system: System, rec: Recorder) -> tuple[Status, str]:
         if problem.target_rotation is not None:
             return self._solve_pose(problem, system, rec)
@@ -198,13 +211,9 @@ class JacobianEveryStep(Method):
             G = system.jacobian(q, r)
             rec.mark_renewed(system.last_jacobian)
             try:
-                dq = self.step(state, problem, system, q, G, f)
+                q = self._next_q(state, problem, system, rec, q, G, f, k, e)
             except StepFailed as exc:
-                return exc.status, f"step {k + 1}: {exc}"
-            q_new = self.clip(problem, system, q + dq)
-            if not rec.moved(q, q_new):
-                return Status.STALLED, STALLED_MESSAGE.format(k=k + 1, e=e)
-            q = q_new
+                return exc.status, str(exc)
             r = system.observe(q)
             rec.step(q, r, self.step_coefficient)
             if not test_before and e < problem.tol:
@@ -228,13 +237,9 @@ class JacobianEveryStep(Method):
             G = system.pose_jacobian(q)
             rec.mark_renewed()
             try:
-                dq = self.step(state, problem, system, q, G, f)
+                q = self._next_q(state, problem, system, rec, q, G, f, k, e)
             except StepFailed as exc:
-                return exc.status, f"step {k + 1}: {exc}"
-            q_new = self.clip(problem, system, q + dq)
-            if not rec.moved(q, q_new):
-                return Status.STALLED, STALLED_MESSAGE.format(k=k + 1, e=e)
-            q = q_new
+                return exc.status, str(exc)
             p, R = system.observe_pose(q)
             rec.step(q, p, self.step_coefficient)
         w = float(np.linalg.norm(pin.log3(problem.target_rotation @ R.T)))
