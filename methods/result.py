@@ -19,6 +19,8 @@ class Status(str, Enum):
     INFEASIBLE = "infeasible"    # the step's constraints admit no solution
     SOLVER_FAILED = "solver_failed"  # an external QP/NLP solver reported failure
     STALLED = "stalled"          # the step no longer changes q (e.g. cut to zero by limits)
+    NO_PROGRESS = "no_progress"  # the error stopped decreasing (no-progress test)
+    TIME_LIMIT = "time_limit"    # the problem's wall-clock time_limit was reached
 
     def __str__(self) -> str:
         return self.value
