@@ -17,6 +17,7 @@ import methods
 
 from .config import method_params
 from .paper import PAPER_TABLE1, PAPER_TABLE2
+from .progress import NoProgress, Progress
 from .scenario import Scenario
 
 REL = 0.02  # "within 2 %"
@@ -26,7 +27,16 @@ def within(value: int, paper: int, rel: float = REL) -> bool:
     return abs(value - paper) <= rel * paper
 
 
-def stop_rule_table(sc: Scenario, cfg: dict[str, Any]) -> pd.DataFrame:
+def solve_count(cfg: dict[str, Any]) -> int:
+    """How many solves the five calibration tables make (for a progress report)."""
+    c = cfg["calibration"]
+    return (2 * 2 * len(c["stop_tols"]) + 2 * len(c["probes"]) * 2
+            + len(c["h_increments"]) * len(orbit_tols(cfg)) + 2 * len(c["perturbations"]) * 2
+            + 2 * 3 * 3 * (len(READING_TOLS) + 1))
+
+
+def stop_rule_table(sc: Scenario, cfg: dict[str, Any], progress: Progress | None = None
+                    ) -> pd.DataFrame:
     """Known-system newton-const counts for each (norm, stop_test, tol) reading."""
     name, params = method_params(cfg["paper"]["constant"])
     paper = PAPER_TABLE1["known"][0]
@@ -35,14 +45,21 @@ def stop_rule_table(sc: Scenario, cfg: dict[str, Any]) -> pd.DataFrame:
         for stop_test in ("before_step", "after_step"):
             for tol in cfg["calibration"]["stop_tols"]:
                 res = sc.solve(name, params, "known", norm=norm, stop_test=stop_test, tol=tol)
+                (progress or NoProgress()).step()
                 rows.append({"norm": norm, "stop_test": stop_test, "tol_m": tol,
                              "joint_updates": res.counts.joint_updates,
                              "reproduces_paper": res.counts.joint_updates == paper})
     return pd.DataFrame(rows)
 
 
-def probe_table(sc: Scenario, cfg: dict[str, Any]) -> pd.DataFrame:
-    """Unknown-system counts of both paper runs against the probe displacement."""
+def probe_table(sc: Scenario, cfg: dict[str, Any], progress: Progress | None = None
+                ) -> pd.DataFrame:
+    """Unknown-system counts of both paper runs against the probe displacement.
+
+    ``table1_unknown_exact``: the constant-h run gives Table 1's unknown row exactly;
+    ``table2_unknown_within_2pct``: the controllable-h run is within 2 % of Table 2's unknown
+    row; ``gives_paper_unknown_rows``: both at once (one probe for both runs, as the paper has
+    one unknown system)."""
     rows = []
     for scheme in ("forward", "central"):
         for d in cfg["calibration"]["probes"]:
@@ -53,8 +70,15 @@ def probe_table(sc: Scenario, cfg: dict[str, Any]) -> pd.DataFrame:
                 row[f"{mode}_joint_updates"] = res.counts.joint_updates
                 row[f"{mode}_jacobian_updates"] = res.counts.jacobian_updates
                 row[f"{mode}_status"] = str(res.status)
-            row["gives_paper_unknown_row"] = (
-                row["constant_joint_updates"] == PAPER_TABLE1["unknown"][0])
+                (progress or NoProgress()).step()
+            t1 = (row["constant_joint_updates"], row["constant_jacobian_updates"])
+            t2j, t2J = PAPER_TABLE2["unknown"]
+            row["table1_unknown_exact"] = t1 == PAPER_TABLE1["unknown"]
+            row["table2_unknown_within_2pct"] = (within(row["controllable_joint_updates"], t2j)
+                                                 and within(row["controllable_jacobian_updates"],
+                                                            t2J))
+            row["gives_paper_unknown_rows"] = (row["table1_unknown_exact"]
+                                               and row["table2_unknown_within_2pct"])
             rows.append(row)
     return pd.DataFrame(rows)
 
@@ -65,7 +89,8 @@ def orbit_tols(cfg: dict[str, Any]) -> np.ndarray:
     return np.round(c["orbit_tol_start"] + c["orbit_tol_step"] * np.arange(n), 10)
 
 
-def table2_grid(sc: Scenario, cfg: dict[str, Any]) -> pd.DataFrame:
+def table2_grid(sc: Scenario, cfg: dict[str, Any], progress: Progress | None = None
+                ) -> pd.DataFrame:
     """Known-system counts of the controllable run over (h_increment x orbit_tol)."""
     name, params = method_params(cfg["paper"]["controllable"])
     pj, pJ = PAPER_TABLE2["known"]
@@ -74,13 +99,15 @@ def table2_grid(sc: Scenario, cfg: dict[str, Any]) -> pd.DataFrame:
         for tol in orbit_tols(cfg):
             p = {**params, "h_increment": float(inc), "orbit_tol": float(tol)}
             res = sc.solve(name, p, "known")
+            (progress or NoProgress()).step()
             nq, nj = res.counts.joint_updates, res.counts.jacobian_updates
             rows.append({"h_increment": inc, "orbit_tol_m": tol, "joint_updates": nq,
                          "jacobian_updates": nj, "within_2pct": within(nq, pj) and within(nj, pJ)})
     return pd.DataFrame(rows)
 
 
-def sensitivity_table(sc: Scenario, cfg: dict[str, Any]) -> pd.DataFrame:
+def sensitivity_table(sc: Scenario, cfg: dict[str, Any], progress: Progress | None = None
+                      ) -> pd.DataFrame:
     """Counts on both systems when orbit_tol or h_increment moves by a relative amount."""
     name, params = method_params(cfg["paper"]["controllable"])
     full = methods.parameters(name) | params
@@ -92,6 +119,7 @@ def sensitivity_table(sc: Scenario, cfg: dict[str, Any]) -> pd.DataFrame:
             row: dict[str, Any] = {"parameter": key, "relative_change": rel, "value": p[key]}
             for system in ("known", "unknown"):
                 c = sc.solve(name, p, system).counts
+                (progress or NoProgress()).step()
                 row[f"{system}_joint_updates"] = c.joint_updates
                 row[f"{system}_jacobian_updates"] = c.jacobian_updates
             rows.append(row)
@@ -101,7 +129,8 @@ def sensitivity_table(sc: Scenario, cfg: dict[str, Any]) -> pd.DataFrame:
 READING_TOLS = np.geomspace(0.001, 0.05, 25)
 
 
-def readings_table(sc: Scenario, cfg: dict[str, Any]) -> pd.DataFrame:
+def readings_table(sc: Scenario, cfg: dict[str, Any], progress: Progress | None = None
+                   ) -> pd.DataFrame:
     """Every reading of STEP 2-3 (orbit test x h reset x fate of the leaving step) over a
     range of orbit_tol: the counts it produces and its closest approach to Table 2's known row."""
     name, params = method_params(cfg["paper"]["controllable"])
@@ -117,6 +146,7 @@ def readings_table(sc: Scenario, cfg: dict[str, Any]) -> pd.DataFrame:
                     p = {**params, "orbit_test": test, "h_reset": reset,
                          "orbit_tol": float(tol), "on_leave": on_leave}
                     c = sc.solve(name, p, "known").counts
+                    (progress or NoProgress()).step()
                     dist = max(abs(c.joint_updates - pj) / pj,
                                abs(c.jacobian_updates - pJ) / pJ)
                     runs.append((dist, tol, c.joint_updates, c.jacobian_updates))

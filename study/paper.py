@@ -24,6 +24,19 @@ PAPER_TABLE3 = {4: ("known", "constant"), 5: ("unknown", "constant"),
 CAPTIONS = {4: ("unknown", "controllable"), 5: ("known", "constant"),
             6: ("unknown", "constant"), 7: ("known", "controllable")}
 
+#: the paper's Section 4 scenario: arm, start Theta0 [deg], target r_d [m].  Its Tables 1-3
+#: are compared with ours only when the config's scenario is this one.
+PAPER_SCENARIO = {"arm": "paper", "q0_deg": (30.0, 45.0, 30.0, 15.0), "target": (2.0, 2.0, 2.0)}
+
+
+def is_paper_scenario(cfg: dict[str, Any]) -> bool:
+    """True when the config's arm, start and target are the paper's Section 4 (the stop rule
+    and the method parameters may differ: they are readings of what the paper leaves open)."""
+    s = cfg["scenario"]
+    return (s["arm"] == PAPER_SCENARIO["arm"]
+            and tuple(map(float, s["q0_deg"])) == PAPER_SCENARIO["q0_deg"]
+            and tuple(map(float, s["target"])) == PAPER_SCENARIO["target"])
+
 
 @dataclass
 class PaperRun:
@@ -47,34 +60,37 @@ def run_paper(scenario: Scenario, cfg: dict[str, Any]) -> dict[tuple[str, str], 
     return runs
 
 
-def count_table(runs: dict[tuple[str, str], PaperRun], mode: str) -> pd.DataFrame:
-    """Table 1 (mode "constant") or Table 2 ("controllable"): ours beside the paper's."""
+def count_table(runs: dict[tuple[str, str], PaperRun], mode: str,
+                with_paper: bool = True) -> pd.DataFrame:
+    """Table 1 (mode "constant") or Table 2 ("controllable"): ours beside the paper's
+    (``with_paper=False``, for a scenario that is not the paper's: ours only)."""
     paper = PAPER_TABLE1 if mode == "constant" else PAPER_TABLE2
     rows = []
     for system in ("known", "unknown"):
         c = runs[system, mode].result.counts
-        pj, pJ = paper[system]
-        rows.append({
-            "system": system,
-            "joint_updates": c.joint_updates, "jacobian_updates": c.jacobian_updates,
-            "paper_joint_updates": pj, "paper_jacobian_updates": pJ,
-            "joint_rel_diff": (c.joint_updates - pj) / pj,
-            "jacobian_rel_diff": (c.jacobian_updates - pJ) / pJ,
-            "observations": c.observations,
-            "status": str(runs[system, mode].result.status),
-        })
+        row: dict[str, Any] = {"system": system, "joint_updates": c.joint_updates,
+                               "jacobian_updates": c.jacobian_updates}
+        if with_paper:
+            pj, pJ = paper[system]
+            row |= {"paper_joint_updates": pj, "paper_jacobian_updates": pJ,
+                    "joint_rel_diff": (c.joint_updates - pj) / pj,
+                    "jacobian_rel_diff": (c.jacobian_updates - pJ) / pJ}
+        row |= {"observations": c.observations, "status": str(runs[system, mode].result.status)}
+        rows.append(row)
     return pd.DataFrame(rows)
 
 
-def figure_table(runs: dict[tuple[str, str], PaperRun]) -> pd.DataFrame:
-    """Table 3 as the mapping of figures to runs, with each orbit's straightness."""
+def figure_table(runs: dict[tuple[str, str], PaperRun], with_paper: bool = True) -> pd.DataFrame:
+    """Table 3 as the mapping of figures to runs, with each orbit's straightness (and the
+    paper's printed caption when ``with_paper``)."""
     rows = []
     for fig, (system, mode) in PAPER_TABLE3.items():
         run = runs[system, mode]
         res = run.result
         rows.append({
             "figure": f"fig{fig}.png", "system": system, "h": mode,
-            "method": res.method, "caption_in_paper": "%s, %s" % CAPTIONS[fig],
+            "method": res.method,
+            **({"caption_in_paper": "%s, %s" % CAPTIONS[fig]} if with_paper else {}),
             "joint_updates": res.counts.joint_updates,
             "jacobian_updates": res.counts.jacobian_updates,
             "final_error_m": res.error,

@@ -9,6 +9,7 @@ arm under arms/ARM/, and index.md linking all of it.
 from __future__ import annotations
 
 import argparse
+import copy
 import shutil
 import sys
 import time
@@ -20,26 +21,66 @@ import models
 
 from . import calibration, comparison, figures
 from .config import ConfigError, load_config
-from .index import controllable_params, write_index
-from .paper import PAPER_TABLE2, PAPER_TABLE3, count_table, figure_table, run_paper
+from .index import IndexContext, controllable_params, write_index
+from .paper import (
+    PAPER_TABLE2, PAPER_TABLE3, count_table, figure_table, is_paper_scenario, run_paper,
+)
+from .progress import Progress
+from .provenance import write_config
 from .report import remove_previous_outputs, write_manifest, write_table
 from .scenario import Scenario
-from .sweep import SweepError
+from .sweep import MethodSpec, SweepError
 
 DEFAULT_OUT = Path("reports")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", help="TOML file overriding the embedded default (study/default.toml)")
-    p.add_argument("--methods", help="comma-separated methods for the comparison (default: all)")
-    p.add_argument("--out", default=str(DEFAULT_OUT), help="output folder (default: reports/)")
+    p.add_argument("--config", metavar="FILE",
+                   help="TOML file whose keys override the embedded default study/default.toml "
+                        "(default: none, the embedded default alone)")
+    p.add_argument("--methods", metavar="SPECS",
+                   help="comma-separated methods for the comparison, each name or "
+                        "name:param=value[:param=value...], e.g. lm:w=0.1,newton-const "
+                        "(default: the config's comparison.methods, else every registered "
+                        "non-peer method)")
+    p.add_argument("--out", default=str(DEFAULT_OUT), metavar="DIR",
+                   help=f"output folder (default: {DEFAULT_OUT}/)")
     p.add_argument("--no-calibration", action="store_true",
-                   help="skip the calibration sweeps (their tables and figure are not written)")
+                   help="skip the calibration sweeps; their tables, figure and section are "
+                        "not written (default: run them)")
     p.add_argument("--no-arms", action="store_true",
-                   help="skip the per-arm random-target sweeps")
+                   help="skip the per-arm random-target sweeps (default: run them)")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress lines on stderr (default: progress per stage)")
 
 
-def run_arm_sweeps(spec: dict[str, Any], out: Path) -> dict[str, Path]:
+def apply_method_specs(cfg: dict[str, Any], specs: list[str]) -> dict[str, Any]:
+    """``cfg`` with ``comparison.methods`` set to the specs' names and each spec's parameters
+    merged into ``comparison.params.NAME`` (so the written config reproduces the run).
+    A spec is ``name`` or ``name:param=value:...`` (:meth:`study.sweep.MethodSpec.parse`);
+    one name with two different parameter sets is an error."""
+    cfg = copy.deepcopy(cfg)
+    params = cfg["comparison"].setdefault("params", {})
+    names: list[str] = []
+    seen: dict[str, tuple] = {}
+    for raw in specs:
+        spec = MethodSpec.parse(raw)
+        methods.get(spec.name, **dict(spec.params))   # unknown name / parameter -> named error
+        if spec.name in seen and seen[spec.name] != spec.params:
+            raise ConfigError(f"--methods: {spec.name!r} is given twice with different "
+                              f"parameters ({seen[spec.name]} and {spec.params}); the comparison "
+                              "runs one setting per method")
+        seen[spec.name] = spec.params
+        if spec.params:
+            params[spec.name] = {**params.get(spec.name, {}), **dict(spec.params)}
+        if spec.name not in names:
+            names.append(spec.name)
+    cfg["comparison"]["methods"] = names
+    return cfg
+
+
+def run_arm_sweeps(spec: dict[str, Any], out: Path, progress: Progress | None = None
+                   ) -> dict[str, Path]:
     """A fresh small sweep per real arm (``[arms]`` of the config) into ``out/ARM``."""
     from .sweep import run_sweep
 
@@ -52,84 +93,121 @@ def run_arm_sweeps(spec: dict[str, Any], out: Path) -> dict[str, Path]:
                   restarts=spec["restarts"], max_iter=spec["max_iter"], tol=spec["tol"],
                   jobs=1)  # one process: undisturbed times per solve
         results[arm] = folder
+        if progress:
+            progress.step()
     return results
 
 
 def run_study(cfg: dict[str, Any], out: Path, only: list[str] | None = None,
-              calibrate: bool = True, arms: bool = True, log=print) -> dict[str, Any]:
+              calibrate: bool = True, arms: bool = True, log=print, progress: bool = False,
+              source: str = "the embedded default config (`study/default.toml`)"
+              ) -> dict[str, Any]:
     """Run everything and write ``out``; returns the tables (pandas) by name.
 
-    Files a previous run listed in ``out/MANIFEST.txt`` are removed first, and this run's
-    files are listed there at the end.
+    ``only``: method specs for the comparison (``name`` or ``name:param=value...``).
+    The calibration (fitting the paper's open parameters to its Tables 1-2) runs only on
+    the paper's scenario.  ``progress``: one line per stage on stderr.  Files a previous run
+    listed in ``out/MANIFEST.txt`` are removed first, and this run's files are listed there
+    at the end, beside ``config.toml``, the resolved config.
     """
+    if only:
+        cfg = apply_method_specs(cfg, only)
     sc = Scenario.from_config(cfg)
-    names = comparison.comparison_methods(cfg, only)  # fail early on a bad name
+    names = comparison.comparison_methods(cfg)  # fail early on a bad name
+    paper = is_paper_scenario(cfg)
+    if calibrate and not paper:
+        log("  calibration skipped: it fits Tables 1-2 of the paper, and this scenario is not "
+            "the paper's")
+        calibrate = False
     out.mkdir(parents=True, exist_ok=True)
     remove_previous_outputs(out)
     timings: dict[str, float] = {}
     tables: dict[str, Any] = {}
-    written: list[Path] = []
+    written: list[Path] = [write_config(out, cfg)]
+
+    def stage(name: str, total: int, unit: str = "solves") -> Progress:
+        return Progress(name, total, unit, enabled=progress)
 
     t = time.perf_counter()
+    bar = stage("paper runs", 4, "runs")
     runs = run_paper(sc, cfg)
+    bar.step(4)
     target = sc.problem().target
-    tables["table1"] = count_table(runs, "constant")
-    tables["table2"] = count_table(runs, "controllable")
-    tables["table3"] = figure_table(runs)
-    written += write_table(tables["table1"], out, "table1", "Table 1: update counts, constant h")
+    tables["table1"] = count_table(runs, "constant", paper)
+    tables["table2"] = count_table(runs, "controllable", paper)
+    tables["table3"] = figure_table(runs, paper)
+    what = "Table 1: update counts" if paper else "Update counts"
+    written += write_table(tables["table1"], out, "table1", f"{what}, constant h")
     written += write_table(tables["table2"], out, "table2",
-                           "Table 2: update counts, controllable h")
+                           f"{'Table 2: update counts' if paper else 'Update counts'}, "
+                           "controllable h")
     written += write_table(tables["table3"], out, "table3",
-                           "Table 3: figures and the runs they show")
+                           "Table 3: figures and the runs they show" if paper
+                           else "The figures and the runs they show")
+    orbit_tol = controllable_params(cfg)["orbit_tol"]
     for fig, (system, mode) in PAPER_TABLE3.items():
         run = runs[system, mode]
         written.append(figures.orbit_figure(
             sc.arm, run.result, target, f"Fig. {fig}: {system} system, {mode} h",
-            out / f"fig{fig}.png", run.path_deviation))
+            out / f"fig{fig}.png", run.path_deviation,
+            orbit_tol if mode == "controllable" else None))
     written.append(figures.convergence_figure(
         {f"{s}, {m} h": r.result for (s, m), r in runs.items()}, target, sc.tol,
         out / "convergence.png"))
+    bar.close()
     timings["paper runs and figures"] = time.perf_counter() - t
 
     if calibrate:
         t = time.perf_counter()
-        tables["calibration_stop_rule"] = calibration.stop_rule_table(sc, cfg)
-        tables["calibration_probe"] = calibration.probe_table(sc, cfg)
-        tables["calibration_grid"] = calibration.table2_grid(sc, cfg)
-        tables["calibration_sensitivity"] = calibration.sensitivity_table(sc, cfg)
-        tables["calibration_readings"] = calibration.readings_table(sc, cfg)
+        bar = stage("calibration", calibration.solve_count(cfg))
+        tables["calibration_stop_rule"] = calibration.stop_rule_table(sc, cfg, bar)
+        tables["calibration_probe"] = calibration.probe_table(sc, cfg, bar)
+        tables["calibration_grid"] = calibration.table2_grid(sc, cfg, bar)
+        tables["calibration_sensitivity"] = calibration.sensitivity_table(sc, cfg, bar)
+        tables["calibration_readings"] = calibration.readings_table(sc, cfg, bar)
         for key in ("stop_rule", "probe", "grid", "sensitivity", "readings"):
             written += write_table(tables[f"calibration_{key}"], out, f"calibration_{key}")
         p = controllable_params(cfg)
         written.append(figures.calibration_figure(
             tables["calibration_grid"], (p["h_increment"], p["orbit_tol"]),
             PAPER_TABLE2["known"], out / "calibration.png"))
+        bar.close()
         timings["calibration sweeps"] = time.perf_counter() - t
 
     t = time.perf_counter()
+    bar = stage("comparison", len(names), "methods")
     comp, results = comparison.run_comparison(sc, cfg, names)
+    bar.step(len(names))
     tables["comparison"] = comp
-    written += write_table(comp, out, "comparison", "Every method on the paper's scenario")
+    written += write_table(comp, out, "comparison",
+                           "Every method on the paper's scenario" if paper
+                           else "Every method on the scenario of this run")
     known = [r for (n, k), r in results.items() if k == "known"]
-    written.append(figures.comparison_orbits_figure(sc.arm, known, target,
-                                                    out / "comparison_orbits.png"))
+    if known:
+        written.append(figures.comparison_orbits_figure(sc.arm, known, target,
+                                                        out / "comparison_orbits.png"))
     pareto = comparison.run_pareto(sc, cfg, names)
     tables["pareto"] = pareto
     if len(pareto):
         written += write_table(pareto, out, "pareto", "Parameter sweeps behind pareto.png")
         written.append(figures.pareto_figure(pareto, out / "pareto.png"))
+    bar.close()
     timings["comparison"] = time.perf_counter() - t
 
     if arms:
         t = time.perf_counter()
-        tables["arms"] = run_arm_sweeps(cfg["arms"], out / "arms")
+        bar = stage("real-arm sweeps", len(cfg["arms"]["names"]), "arms")
+        tables["arms"] = run_arm_sweeps(cfg["arms"], out / "arms", bar)
         written += [f for folder in tables["arms"].values() for f in folder.iterdir()]
+        bar.close()
         timings["arm sweeps"] = time.perf_counter() - t
 
-    written.append(write_index(out, cfg, sc, runs, tables, timings, calibrate, written))
+    ctx = IndexContext(out=out, cfg=cfg, default_cfg=load_config(None), source=source, sc=sc,
+                       runs=runs, tables=tables, timings=timings, written=written)
+    written.append(write_index(ctx))
     write_manifest(out, written)
-    for stage, secs in timings.items():
-        log(f"  {stage}: {secs:.1f} s")
+    for name, secs in timings.items():
+        log(f"  {name}: {secs:.1f} s")
     return tables
 
 
@@ -139,15 +217,18 @@ def main(args: argparse.Namespace) -> int:
         only = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else None
         out = Path(args.out)
         print(f"ikreform study -> {out}/")
+        source = (f"the config `{Path(args.config).name}` over the embedded default"
+                  if args.config else "the embedded default config (`study/default.toml`)")
         tables = run_study(cfg, out, only, calibrate=not args.no_calibration,
-                           arms=not args.no_arms)
+                           arms=not args.no_arms, progress=not args.quiet, source=source)
     except (ConfigError, methods.MethodError, models.ModelError, SweepError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     for key in ("table1", "table2"):
         t = tables[key]
         print(f"{key}: " + "; ".join(
-            f"{r.system} {r.joint_updates}/{r.jacobian_updates} "
-            f"(paper {r.paper_joint_updates}/{r.paper_jacobian_updates})" for r in t.itertuples()))
+            f"{r.system} {r.joint_updates}/{r.jacobian_updates}"
+            + (f" (paper {r.paper_joint_updates}/{r.paper_jacobian_updates})"
+               if "paper_joint_updates" in t.columns else "") for r in t.itertuples()))
     print(f"wrote {out / 'index.md'}")
     return 0

@@ -65,40 +65,67 @@ def summary_markdown(summary: pd.DataFrame, cfg: SweepConfig, targets: int,
     return "\n".join(lines)
 
 
+#: below this many targets per method the time figure shows every sample (a strip plot)
+#: instead of a box plot: percentiles of a handful of samples say little
+STRIP_BELOW = 30
+
+
 def plot(rows: pd.DataFrame, cfg: SweepConfig, out: Path) -> None:
+    """``success_vs_budget.png`` (targets solved [%] against the iteration budget) and
+    ``wall_time.png`` (time per solve [ms], one horizontal row per method: every sample when
+    there are fewer than ``STRIP_BELOW`` targets, else a box of the quartiles with whiskers
+    at 5 and 95 %).  Colours and markers from :func:`study.style.style`."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from .style import style
+
     labels = list(dict.fromkeys(rows["method"]))
     budget_max = max(cfg.max_iter * (cfg.restarts + 1), 2)
     budgets = np.unique(np.geomspace(1, budget_max, 200).astype(int))
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    fig, ax = plt.subplots(figsize=(6.8, 4.4))
     for m in labels:
         g = rows[rows["method"] == m]
         ju = g["joint_updates"].to_numpy()[g["success"].to_numpy()]
-        ax.plot(budgets, [100.0 * np.sum(ju <= b) / len(g) for b in budgets], label=m)
+        st = style(m)
+        ax.plot(budgets, [100.0 * np.sum(ju <= b) / len(g) for b in budgets], label=m,
+                color=st["color"], ls=st["linestyle"], marker=st["marker"], markevery=20, ms=4)
     ax.set_xscale("log")
     ax.set_xlabel("iteration budget [joint updates, summed over restarts]")
     ax.set_ylabel("targets solved [%]")
-    ax.set_ylim(0, 100)
-    ax.set_title(f"{cfg.arm}, {cfg.task}: success against iteration budget")
+    ax.set_ylim(0, 102)
+    ax.set_title(f"{cfg.arm}, {cfg.task}: success against iteration budget", fontsize=10)
     ax.grid(True, alpha=0.3)
-    ax.legend()
+    ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(out / "success_vs_budget.png", dpi=120)
+    fig.savefig(out / "success_vs_budget.png", dpi=120, metadata={"Software": None})
     plt.close(fig)
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    data = [1e3 * np.maximum(rows.loc[rows["method"] == m, "wall_time_s"].to_numpy(), 1e-9)
-            for m in labels]
-    ax.boxplot(data, whis=(5, 95), showfliers=True)
-    ax.set_xticks(range(1, len(labels) + 1), labels, rotation=20)
-    ax.set_yscale("log")
-    ax.set_ylabel("wall time per solve [ms]")
-    ax.set_title(f"{cfg.arm}, {cfg.task}: time per solve (whiskers 5-95 %)")
-    ax.grid(True, axis="y", alpha=0.3)
+    n = int(rows.groupby("method").size().max()) if len(rows) else 0
+    fig, ax = plt.subplots(figsize=(7.2, 0.5 * len(labels) + 1.6))
+    ys = np.arange(len(labels))[::-1]   # first method on top
+    rng = np.random.default_rng(0)      # jitter only: the same picture every run
+    for y, m in zip(ys, labels):
+        t = 1e3 * np.maximum(rows.loc[rows["method"] == m, "wall_time_s"].to_numpy(), 1e-9)
+        st = style(m)
+        if n < STRIP_BELOW:
+            ax.scatter(t, y + rng.uniform(-0.18, 0.18, len(t)), s=14, color=st["color"],
+                       marker=st["marker"], alpha=0.8)
+            ax.plot([np.median(t)] * 2, [y - 0.32, y + 0.32], color="k", lw=1.6)
+        else:
+            ax.boxplot([t], positions=[y], vert=False, whis=(5, 95), widths=0.6,
+                       patch_artist=True, boxprops={"facecolor": st["color"], "alpha": 0.5},
+                       medianprops={"color": "k"}, flierprops={"markersize": 3})
+    ax.set_yticks(ys, labels, fontsize=8)
+    ax.set_ylim(-0.6, len(labels) - 0.4)
+    ax.set_xscale("log")
+    ax.set_xlabel("wall time per solve [ms] (log), summed over restarts")
+    how = (f"every target shown ({n} per method), bar = median" if n < STRIP_BELOW
+           else "box: quartiles, whiskers 5-95 %")
+    ax.set_title(f"{cfg.arm}, {cfg.task}: time per solve ({how})", fontsize=9)
+    ax.grid(True, axis="x", which="both", alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out / "wall_time.png", dpi=120)
+    fig.savefig(out / "wall_time.png", dpi=120, metadata={"Software": None})
     plt.close(fig)

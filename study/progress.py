@@ -1,0 +1,51 @@
+"""A one-line progress report on stderr for the stages of ``python -m study run``.
+
+``[calibration] 120/1004 solves, 3.1 s`` is rewritten in place (at most 5 times a second) on
+a terminal; when stderr is not a terminal (a log file, a test) only the start and the end of
+each stage are written, one line each, so logs stay short.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import TextIO
+
+
+class Progress:
+    """Counts ``total`` units of work of one stage; :meth:`step` after each, :meth:`close`
+    at the end.  ``enabled=False`` writes nothing."""
+
+    def __init__(self, stage: str, total: int, unit: str = "solves", enabled: bool = True,
+                 stream: TextIO | None = None):
+        self.stage, self.total, self.unit, self.enabled = stage, max(int(total), 1), unit, enabled
+        self.stream = stream if stream is not None else sys.stderr
+        self.live = enabled and hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.n, self.t0, self.last = 0, time.perf_counter(), 0.0
+        if enabled and not self.live:
+            self.stream.write(f"[{stage}] {self.total} {unit} ...\n")
+            self.stream.flush()
+
+    def step(self, k: int = 1) -> None:
+        self.n += k
+        now = time.perf_counter()
+        if self.live and (now - self.last > 0.2 or self.n >= self.total):
+            self.last = now
+            self.stream.write(f"\r[{self.stage}] {self.n}/{self.total} {self.unit}, "
+                              f"{now - self.t0:.1f} s")
+            self.stream.flush()
+
+    def close(self) -> None:
+        if not self.enabled:
+            return
+        secs = time.perf_counter() - self.t0
+        end = "\n" if self.live else ""
+        self.stream.write(f"{end}[{self.stage}] done: {self.n} {self.unit} in {secs:.1f} s\n")
+        self.stream.flush()
+
+
+class NoProgress(Progress):
+    """A progress that writes nothing (the default of library calls)."""
+
+    def __init__(self) -> None:
+        super().__init__("", 1, enabled=False)
