@@ -170,7 +170,7 @@ def headline_section(ctx: IndexContext) -> str:
         rows = "; ".join(f"{r.system} {r.joint_updates} / {r.jacobian_updates}"
                          + (f" (paper {_pair(paper[r.system])})" if ctx.paper else "")
                          for r in t[key].itertuples())
-        what = title if ctx.paper else title.split(" (")[1].rstrip(")") + " run"
+        what = title if ctx.paper else title.split(" (")[1].rstrip(")").capitalize() + " run"
         lines.append(f"- {what}, joint / Jacobian updates: {rows}.")
     comp = t.get("comparison")
     if comp is not None:

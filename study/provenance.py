@@ -72,7 +72,7 @@ def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     out: dict[str, Any] = {}
     for k, v in d.items():
         path = f"{prefix}.{k}" if prefix else k
-        if isinstance(v, dict) and v:
+        if isinstance(v, dict):   # an empty table adds no key
             out |= _flat(v, path)
         else:
             out[path] = v

@@ -112,13 +112,15 @@ def plot(rows: pd.DataFrame, cfg: SweepConfig, out: Path) -> None:
         st = style(m)
         if n < STRIP_BELOW:
             ax.scatter(t, y + rng.uniform(-0.18, 0.18, len(t)), s=14, color=st["color"],
-                       marker=st["marker"], alpha=0.8)
+                       marker=st["marker"], alpha=0.8, label=m)
             ax.plot([np.median(t)] * 2, [y - 0.32, y + 0.32], color="k", lw=1.6)
         else:
-            ax.boxplot([t], positions=[y], vert=False, whis=(5, 95), widths=0.6,
-                       patch_artist=True, boxprops={"facecolor": st["color"], "alpha": 0.5},
-                       medianprops={"color": "k"}, flierprops={"markersize": 3})
+            box = ax.boxplot([t], positions=[y], vert=False, whis=(5, 95), widths=0.6,
+                             patch_artist=True, boxprops={"facecolor": st["color"], "alpha": 0.5},
+                             medianprops={"color": "k"}, flierprops={"markersize": 3})
+            box["boxes"][0].set_label(m)
     ax.set_yticks(ys, labels, fontsize=8)
+    ax.set_ylabel("method")
     ax.set_ylim(-0.6, len(labels) - 0.4)
     ax.set_xscale("log")
     ax.set_xlabel("wall time per solve [ms] (log), summed over restarts")
