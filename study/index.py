@@ -582,26 +582,31 @@ def _external(label: str) -> bool:
         return True
 
 
-def _arm_verdict(arm: str, table: pd.DataFrame, ref: str = "rtb-lm") -> tuple[str, str | None]:
-    """A sentence computed from one arm's table, and the fastest full-success method."""
+def _arm_verdict(arm: str, table: pd.DataFrame, ref: str = "rtb-lm"
+                 ) -> tuple[str, str | None, tuple[str, float] | None]:
+    """A sentence computed from one arm's table, the fastest method among those with the best
+    success rate (None unless that rate is 100 %), and the fastest of ikreform's own methods
+    with its median time relative to that fastest method."""
+    med = "time per solve, median [ms]"
     best_rate = table["success [%]"].max()
     top = table[table["success [%]"] == best_rate]
-    fastest = top.sort_values("time per solve, median [ms]").iloc[0]
+    fastest = top.sort_values(med).iloc[0]
     failing = table[table["success [%]"] < 100]
     text = (f"**Verdict ({arm}).** {len(top)} of {len(table)} methods solve "
             f"{best_rate:g} % of the targets; among them `{fastest.method}` has the lowest median "
-            f"time ({fastest['time per solve, median [ms]']:g} ms)")
+            f"time ({fastest[med]:g} ms)")
     refs = table[table.method == ref]
     if len(refs) and fastest.method != ref:
-        r = float(refs["time per solve, median [ms]"].iloc[0])
-        text += f", {fastest['time per solve, median [ms]'] / r:.2f}× `{ref}`'s {r:g} ms"
+        r = float(refs[med].iloc[0])
+        text += f", {fastest[med] / r:.2f}× `{ref}`'s {r:g} ms"
     own = top[[not _external(m) for m in top.method]]
-    if len(own) and _external(fastest.method):
-        o = own.sort_values("time per solve, median [ms]").iloc[0]
-        text += (f"; the fastest of ikreform's own methods is `{o.method}` at "
-                 f"{o['time per solve, median [ms]']:g} ms, "
-                 f"{o['time per solve, median [ms]'] / fastest['time per solve, median [ms]']:.2f}× "
-                 "that")
+    ours = None
+    if len(own):
+        o = own.sort_values(med).iloc[0]
+        ours = (str(o.method), float(o[med] / fastest[med]))
+        if o.method != fastest.method:
+            text += (f"; the fastest of ikreform's own methods is `{o.method}` at {o[med]:g} ms, "
+                     f"{ours[1]:.2f}× that")
     fewest = table.sort_values("joint updates (median)").iloc[0]
     text += (f"; the fewest joint updates at the median are `{fewest.method}`'s "
              f"{fewest['joint updates (median)']:g}")
@@ -611,17 +616,19 @@ def _arm_verdict(arm: str, table: pd.DataFrame, ref: str = "rtb-lm") -> tuple[st
     viol = table[table["limit violations"] > 0]
     if len(viol):
         text += "; limit violations: " + ", ".join(f"`{m}`" for m in viol.method)
-    return text + ".", (fastest.method if best_rate == 100 else None)
+    return text + ".", (fastest.method if best_rate == 100 else None), ours
 
 
 def _arms_overall(ctx: IndexContext) -> tuple[str, list[str]]:
     folders = ctx.tables["arms"]
-    winners, verdicts = [], []
+    winners, verdicts, ours = [], [], []
     for arm, folder in folders.items():
         table, _ = arm_table(folder)
-        v, w = _arm_verdict(arm, table)
+        v, w, o = _arm_verdict(arm, table)
         verdicts.append(v)
         winners.append(w)
+        if o:
+            ours.append(o)
     counts = pd.Series([w for w in winners if w]).value_counts()
     n = len(folders)
     if len(counts):
@@ -629,6 +636,12 @@ def _arms_overall(ctx: IndexContext) -> tuple[str, list[str]]:
                 + "; ".join(f"`{m}` on {k} of {n} arm(s)" for m, k in counts.items()) + ".")
     else:
         text = f"no method solves every target on any of the {n} arm(s)."
+    if ours:
+        own = pd.Series([m for m, _ in ours]).value_counts()
+        ratios = [r for _, r in ours]
+        text += ("  The fastest of ikreform's own methods among the best-solving: "
+                 + "; ".join(f"`{m}` on {k} arm(s)" for m, k in own.items())
+                 + f", at {min(ratios):.2f}–{max(ratios):.2f}× the fastest method's median time.")
     return text, verdicts
 
 

@@ -67,7 +67,7 @@ def summary_markdown(summary: pd.DataFrame, cfg: SweepConfig, targets: int,
 
 #: below this many targets per method the time figure shows every sample (a strip plot)
 #: instead of a box plot: percentiles of a handful of samples say little
-STRIP_BELOW = 30
+STRIP_BELOW = 50
 
 
 def plot(rows: pd.DataFrame, cfg: SweepConfig, out: Path) -> None:
