@@ -193,7 +193,7 @@ def comparison_orbits_figure(arm: Arm, results: Iterable[methods.IKResult],
     ax2 = fig.add_subplot(1, 2, 2)
     pts = [target]
     start = results[0].trace_r[0] if results else None
-    floor = 1e-3  # mm: the start point sits on the line; log axes need a floor
+    floor = 1e-2  # mm: the start point sits on the line; log axes need a floor
     drawn: list[methods.IKResult] = []
     for res in results:
         twin = next((o.method for o in drawn if _same_trace(o.trace_r, res.trace_r)), None)

@@ -1,9 +1,11 @@
 """``python -m study run``: the paper reproduction, its calibration and the comparison.
 
-Writes into ``--out`` (default ``reports/``): table1/table2/table3 (CSV + Markdown),
-fig4-fig7 (the paper's Figures 4-7), convergence.png, the calibration tables and map,
-comparison.csv/md with its orbit and Pareto figures, a small random-target sweep per real
-arm under arms/ARM/, and index.md linking all of it.
+Writes into ``--out`` (default ``reports/``): ``config.toml`` (the resolved config),
+table1/table2/table3 (CSV + Markdown), fig4-fig7 (the paper's Figures 4-7), convergence.png,
+the calibration tables and map (paper scenario only), comparison.csv/md with its orbit and
+Pareto figures, a small random-target sweep per real arm under arms/ARM/, index.md linking
+all of it (assembled by :mod:`study.index` from the stages that ran) and MANIFEST.txt.
+Progress goes to stderr, one line per stage.
 """
 
 from __future__ import annotations
