@@ -138,7 +138,7 @@ def _ref_deviation(ctx: IndexContext) -> float:
 
 
 def _ref_name(ctx: IndexContext) -> str:
-    return "the calibrated controllable-h run of Table 2" if ctx.paper else "the controllable-h run"
+    return "our controllable-h run of Table 2" if ctx.paper else "the controllable-h run"
 
 
 # ----------------------------------------------------------------------------- sections

@@ -34,7 +34,7 @@ perturbations = [0.0, 0.05]
 
 [comparison]
 methods = ["newton-const", "newton-adaptive", "lm", "qp-osqp", "dls"]
-systems = ["known", "unknown"]
+systems = ["known"]
 
 [comparison.sweeps.newton-const]
 h = [0.05, 0.5]

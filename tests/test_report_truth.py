@@ -44,11 +44,12 @@ h = [0.5]
 """
 
 
-def _run(tmp_path: Path, text: str, *flags: str) -> tuple[Path, Path]:
+def _run(tmp_path: Path, text: str, *flags: str, quiet: bool = True) -> tuple[Path, Path]:
     cfg = tmp_path / "my.toml"
     cfg.write_text(text)
     out = tmp_path / "out"
-    assert main(["run", "--config", str(cfg), "--out", str(out), "--quiet", *flags]) == 0
+    argv = ["run", "--config", str(cfg), "--out", str(out), *flags] + (["--quiet"] if quiet else [])
+    assert main(argv) == 0
     return cfg, out
 
 
@@ -91,9 +92,11 @@ def test_paper_scenario_without_calibration_compares_with_the_paper_only(tmp_pat
         assert link in listed, link
 
 
-def test_run_methods_accepts_name_param_value(tmp_path):
+def test_run_methods_accepts_name_param_value_and_reports_progress_on_stderr(tmp_path, capsys):
     _, out = _run(tmp_path, PAPER_SMALL, "--no-calibration", "--no-arms",
-                  "--methods", "lm:w=0.1,newton-const")
+                  "--methods", "lm:w=0.1,newton-const", quiet=False)
+    captured = capsys.readouterr()
+    assert "[comparison]" in captured.err and "[comparison]" not in captured.out
     comp = pd.read_csv(out / "comparison.csv")
     assert set(comp.method) == {"lm", "newton-const"}
     copy = tomllib.loads((out / "config.toml").read_text())
@@ -147,15 +150,6 @@ def test_help_has_no_markup_and_run_options_show_defaults(capsys):
     for action in sub.choices["run"]._actions:
         if action.dest != "help":
             assert action.help and "default" in action.help, action.dest
-
-
-def test_progress_goes_to_stderr(tmp_path, capsys):
-    cfg = tmp_path / "my.toml"
-    cfg.write_text(PAPER_SMALL)
-    assert main(["run", "--config", str(cfg), "--out", str(tmp_path / "o"), "--no-arms",
-                 "--no-calibration"]) == 0
-    captured = capsys.readouterr()
-    assert "[comparison]" in captured.err and "[comparison]" not in captured.out
 
 
 def test_index_slots_take_a_new_section():
