@@ -16,7 +16,11 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
 import methods
+from study import calibration, figures
 from study.config import load_config
+from study.index import controllable_params
+from study.paper import PAPER_TABLE2
+from study.scenario import Scenario
 from study.run import run_study
 from study.style import style
 
@@ -65,7 +69,14 @@ def rendered(tmp_path_factory) -> dict[str, Figure]:
 
     Figure.savefig = capture
     try:
-        run_study(load_config(cfg_path), out, log=lambda *_: None)
+        cfg = load_config(cfg_path)
+        # the calibration's figure from its grid alone: the other four calibration tables
+        # (the slow part of the stage) draw nothing
+        run_study(cfg, out, calibrate=False, log=lambda *_: None)
+        grid = calibration.table2_grid(Scenario.from_config(cfg), cfg)
+        p = controllable_params(cfg)
+        figures.calibration_figure(grid, (p["h_increment"], p["orbit_tol"]),
+                                   PAPER_TABLE2["known"], out / "calibration.png")
     finally:
         Figure.savefig = original
     return figs
