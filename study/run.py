@@ -146,7 +146,9 @@ def run_study(cfg: dict[str, Any], out: Path, only: list[str] | None = None,
     written += write_table(tables["table3"], out, "table3",
                            "Table 3: figures and the runs they show" if paper
                            else "The figures and the runs they show")
-    orbit_tol = controllable_params(cfg)["orbit_tol"]
+    cp = controllable_params(cfg)
+    # the band is the distance from the start-target line only in the "line" reading
+    orbit_tol = cp["orbit_tol"] if cp["orbit_test"] == "line" else None
     for fig, (system, mode) in PAPER_TABLE3.items():
         run = runs[system, mode]
         written.append(figures.orbit_figure(

@@ -124,7 +124,7 @@ def plot(rows: pd.DataFrame, cfg: SweepConfig, out: Path) -> None:
     ax.set_ylim(-0.6, len(labels) - 0.4)
     ax.set_xscale("log")
     ax.set_xlabel("wall time per solve [ms] (log), summed over restarts")
-    how = (f"every target shown ({n} per method), bar = median" if n < STRIP_BELOW
+    how = (f"all {n} targets, bar = median" if n < STRIP_BELOW
            else "box: quartiles, whiskers 5-95 %")
     ax.set_title(f"{cfg.arm}, {cfg.task}: time per solve ({how})", fontsize=9)
     ax.grid(True, axis="x", which="both", alpha=0.3)
