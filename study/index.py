@@ -33,10 +33,9 @@ from .paper import PAPER_TABLE1, PAPER_TABLE2, is_paper_scenario
 from .provenance import config_diff, config_hash
 from .report import markdown_table
 from .scenario import Scenario
+from .sweep_report import P95_MIN_TARGETS
 
 GOAL_JOINT, GOAL_JACOBIAN = 48, 5
-#: below this many targets per arm the real-arm tables show the slowest solve, not a p95
-P95_MIN_TARGETS = 50
 
 #: the slots of index.md, in page order
 SLOTS = ("title", "suite", "headline", "config", "interpretation", "paper_tables",
@@ -555,7 +554,6 @@ def arm_table(folder: Path) -> tuple[pd.DataFrame, int]:
 
     Below :data:`P95_MIN_TARGETS` targets the time spread is the slowest solve, not a p95."""
     summary = pd.read_csv(folder / "summary.csv")
-    rows = pd.read_csv(folder / "sweep.csv")
     n = int(summary.targets.max())
     table = pd.DataFrame({
         "method": summary.method,
@@ -569,8 +567,7 @@ def arm_table(folder: Path) -> tuple[pd.DataFrame, int]:
     if n >= P95_MIN_TARGETS:
         table["p95 [ms]"] = (1e3 * summary.wall_time_s_p95).round(3)
     else:
-        slowest = rows.groupby("method").wall_time_s.max()
-        table["slowest [ms]"] = [round(1e3 * float(slowest[m]), 3) for m in summary.method]
+        table["slowest [ms]"] = (1e3 * summary.wall_time_s_max).round(3)
     table["limit violations"] = summary.limit_violations
     return table, n
 

@@ -14,9 +14,14 @@ if TYPE_CHECKING:  # the runner imports this module; no import cycle at run time
     from .sweep import MethodSpec, SweepConfig
 
 
+#: below this many targets, summary.md shows the largest value beside the median, not a p95
+#: (the 95th percentile of a few samples is about their maximum)
+P95_MIN_TARGETS = 50
+
+
 def summarize(rows: pd.DataFrame) -> pd.DataFrame:
-    """One line per (arm, task, method): success rate and median / p95 of the counts and
-    the wall time per solve (all targets, failures included), limit violations."""
+    """One line per (arm, task, method): success rate and median / p95 / max of the counts
+    and the wall time per solve (all targets, failures included), limit violations."""
     out = []
     for (arm, task, method), g in rows.groupby(["arm", "task", "method"], sort=False):
         line: dict[str, Any] = {"arm": arm, "task": task, "method": method, "targets": len(g),
@@ -24,6 +29,7 @@ def summarize(rows: pd.DataFrame) -> pd.DataFrame:
         for c in ("joint_updates", "jacobian_updates", "observations", "wall_time_s"):
             line[f"{c}_median"] = float(np.median(g[c]))
             line[f"{c}_p95"] = float(np.percentile(g[c], 95))
+            line[f"{c}_max"] = float(np.max(g[c]))
         # error rows have no limit check (NA): they count under errors only
         line["limit_violations"] = int(g["within_limits"].eq(False).fillna(False).sum())
         line["errors"] = int((g["status"] == "error").sum())
@@ -34,6 +40,7 @@ def summarize(rows: pd.DataFrame) -> pd.DataFrame:
 
 def summary_markdown(summary: pd.DataFrame, cfg: SweepConfig, targets: int,
                      specs: list[MethodSpec], skipped: dict[str, str]) -> str:
+    spread = "p95" if targets >= P95_MIN_TARGETS else "max"
     lines = [
         f"# Sweep: {cfg.arm}, {cfg.task} targets",
         "",
@@ -42,19 +49,22 @@ def summary_markdown(summary: pd.DataFrame, cfg: SweepConfig, targets: int,
         f"at most {cfg.max_iter} joint updates each.  Success: independent FK error < "
         f"{cfg.tol:g} m" + (f" and orientation error < {cfg.rot_tol:g} rad" if cfg.task == "pose"
                            else "") + " with q within the joint limits.  Counts and times are "
-        "per target, summed over attempts, failures included.",
+        "per target, summed over attempts, failures included."
+        + ("" if spread == "p95" else f"  With {targets} targets a 95th percentile says little, "
+           "so the largest value stands beside the median."),
         "",
-        "| method | success | joint updates median / p95 | Jacobian updates median / p95 "
-        "| observations median / p95 | time per solve median / p95 [ms] | limit violations |",
+        f"| method | success | joint updates median / {spread} | Jacobian updates median / "
+        f"{spread} | observations median / {spread} | time per solve median / {spread} [ms] "
+        "| limit violations |",
         "|---|---:|---:|---:|---:|---:|---:|",
     ]
     for _, s in summary.iterrows():
         lines.append(
             f"| {s['method']} | {100 * s['success_rate']:.1f} % "
-            f"| {s['joint_updates_median']:g} / {s['joint_updates_p95']:g} "
-            f"| {s['jacobian_updates_median']:g} / {s['jacobian_updates_p95']:g} "
-            f"| {s['observations_median']:g} / {s['observations_p95']:g} "
-            f"| {1e3 * s['wall_time_s_median']:.3g} / {1e3 * s['wall_time_s_p95']:.3g} "
+            f"| {s['joint_updates_median']:g} / {s[f'joint_updates_{spread}']:g} "
+            f"| {s['jacobian_updates_median']:g} / {s[f'jacobian_updates_{spread}']:g} "
+            f"| {s['observations_median']:g} / {s[f'observations_{spread}']:g} "
+            f"| {1e3 * s['wall_time_s_median']:.3g} / {1e3 * s[f'wall_time_s_{spread}']:.3g} "
             f"| {s['limit_violations']} |"
         )
     lines += ["", "Parameters: " + "; ".join(
