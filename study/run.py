@@ -102,8 +102,7 @@ def run_arm_sweeps(spec: dict[str, Any], out: Path, progress: Progress | None = 
 
 def run_study(cfg: dict[str, Any], out: Path, only: list[str] | None = None,
               calibrate: bool = True, arms: bool = True, log=print, progress: bool = False,
-              source: str = "the embedded default config (`study/default.toml`)"
-              ) -> dict[str, Any]:
+              source: str | None = None) -> dict[str, Any]:
     """Run everything and write ``out``; returns the tables (pandas) by name.
 
     ``only``: method specs for the comparison (``name`` or ``name:param=value...``).
@@ -206,7 +205,11 @@ def run_study(cfg: dict[str, Any], out: Path, only: list[str] | None = None,
         bar.close()
         timings["arm sweeps"] = time.perf_counter() - t
 
-    ctx = IndexContext(out=out, cfg=cfg, default_cfg=load_config(None), source=source, sc=sc,
+    default_cfg = load_config(None)
+    if source is None:
+        source = ("the embedded default config (`study/default.toml`)" if cfg == default_cfg
+                  else "a config given in Python over the embedded default")
+    ctx = IndexContext(out=out, cfg=cfg, default_cfg=default_cfg, source=source, sc=sc,
                        runs=runs, tables=tables, timings=timings, written=written)
     written.append(write_index(ctx))
     write_manifest(out, written)
@@ -223,6 +226,8 @@ def main(args: argparse.Namespace) -> int:
         print(f"ikreform study -> {out}/")
         source = (f"the config `{Path(args.config).name}` over the embedded default"
                   if args.config else "the embedded default config (`study/default.toml`)")
+        if only:
+            source += f" with `--methods {args.methods}`"
         tables = run_study(cfg, out, only, calibrate=not args.no_calibration,
                            arms=not args.no_arms, progress=not args.quiet, source=source)
     except (ConfigError, methods.MethodError, models.ModelError, SweepError) as exc:
