@@ -21,12 +21,16 @@ from .errors import (
 from .problem import Problem
 from .registry import available, entry, get, parameters, register, register_unavailable, unavailable
 from .result import IKResult, Status
-from .system import Counts, KnownSystem, System, UnknownSystem, make_system
+from .system import (
+    Counts, InvalidObservation, KnownSystem, NominalSystem, PlantSystem, System, ToleranceBelowNoise,
+    UnknownSystem, make_system,
+)
 
 __all__ = [
     "available", "get", "register", "register_unavailable", "unavailable", "parameters",
     "entry", "Method", "Problem", "IKResult", "Status", "Counts", "System", "KnownSystem",
-    "UnknownSystem", "make_system", "pinv_step", "MethodError", "UnknownMethod",
+    "UnknownSystem", "NominalSystem", "PlantSystem", "InvalidObservation", "ToleranceBelowNoise",
+    "make_system", "pinv_step", "MethodError", "UnknownMethod",
     "UnknownParameter", "InvalidParameter", "InvalidProblem", "UnsupportedTask",
     "MethodUnavailable",
 ]

@@ -113,6 +113,7 @@ class Method:
         if task == "position" and problem.target_rotation is not None:
             problem = dataclasses.replace(problem, target_rotation=None)  # position: ignore R_d
         problem.check_start(system.lower, system.upper)
+        system.check_problem(problem, task)  # e.g. a tolerance below a noisy plant's floor
         system.reset_counts()
         t0 = time.perf_counter()
         r0 = system.observe(problem.q0)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 
 from models import Plant
 
@@ -28,13 +29,17 @@ class BroydenSystem(UnknownSystem):
 
     A method sees it as any other :class:`System`; ``reset_counts`` (called at the start of
     every solve) also forgets the held estimate.
+
+    Pose task: :meth:`pose_jacobian` holds a 6 x n estimate the same way, the secant step
+    using dr = [p - p'; log(R R'^T)] (world frame) from the poses observed at q and q'.
+    Noise, ``repeats`` and the stop rule under noise: see :class:`methods.system.PlantSystem`.
     """
 
     kind = "broyden"
 
     def __init__(self, plant: Plant, probe: float = 1e-6, scheme: str = "forward",
-                 refresh: int | None = None):
-        super().__init__(plant, probe, scheme)
+                 refresh: int | None = None, repeats: int = 1):
+        super().__init__(plant, probe, scheme, repeats)
         if refresh is not None and not (isinstance(refresh, (int, np.integer)) and refresh >= 1):
             raise InvalidParameter(f"refresh must be None or an integer >= 1, got {refresh!r}")
         self.refresh = None if refresh is None else int(refresh)
@@ -45,6 +50,8 @@ class BroydenSystem(UnknownSystem):
         self._q: np.ndarray | None = None
         self._r: np.ndarray | None = None
         self._calls = 0
+        self._pose_state: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._pose_calls = 0
 
     def reset_counts(self) -> None:
         super().reset_counts()
@@ -67,4 +74,24 @@ class BroydenSystem(UnknownSystem):
             G = self.secant_update(self._G, q - self._q, r - self._r)
             self.last_jacobian = "secant"
         self._G, self._q, self._r = G, q, r
+        return G.copy()
+
+    def pose_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """6 x n pose Jacobian estimate at q: finite differences (a Jacobian update) on the
+        first and refresh calls, else a secant update from the last call's pose."""
+        q = np.array(q, float)
+        st = self._pose_state
+        fd = st is None or (self.refresh is not None and self._pose_calls % self.refresh == 0)
+        self._pose_calls += 1
+        p, R = self._pose_at(q)
+        if fd:
+            self.counts.jacobian_updates += 1
+            G = self._pose_jacobian(q)
+            self.last_jacobian = "jacobian"
+        else:
+            Gp, qp, pp, Rp = st
+            dr = np.concatenate([p - pp, pin.log3(R @ Rp.T)])
+            G = self.secant_update(Gp, q - qp, dr)
+            self.last_jacobian = "secant"
+        self._pose_state = (G, q, p, R)
         return G.copy()
