@@ -37,7 +37,7 @@ from .errors import InvalidParameter, InvalidProblem, MethodError, UnsupportedTa
 NOISE_FLOOR_K = 2.0
 #: observations are averaged when the first one is within tol + AVERAGE_BAND * sigma of the
 #: target (see :meth:`PlantSystem.observe`)
-AVERAGE_BAND = 3.0
+AVERAGE_BAND = 2.0
 _NORM_FACTOR = {"2": 1.0, "inf": 1.0, "1": math.sqrt(3.0)}
 
 

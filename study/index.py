@@ -16,6 +16,7 @@ import methods
 from .config import method_params
 from .paper import PAPER_TABLE1, PAPER_TABLE2
 from .report import markdown_table
+from .robustness import index_section as robustness_section
 from .calibration import READING_TOLS
 from .scenario import Scenario
 
@@ -397,6 +398,7 @@ def write_index(out: Path, cfg: dict[str, Any], sc: Scenario, runs: dict,
     parts.append(_comparison_section(tables, runs))
     if "arms" in tables:
         parts.append(_arms_section(cfg["arms"], tables["arms"], out))
+    parts.append(robustness_section(tables))
     parts.append("## Run time\n\n" + "\n".join(
         f"- {k}: {v:.1f} s" for k, v in timings.items()) + "\n")
     path = out / "index.md"

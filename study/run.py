@@ -18,7 +18,7 @@ from typing import Any
 import methods
 import models
 
-from . import calibration, comparison, figures
+from . import calibration, comparison, figures, robustness
 from .config import ConfigError, load_config
 from .index import controllable_params, write_index
 from .paper import PAPER_TABLE2, PAPER_TABLE3, count_table, figure_table, run_paper
@@ -126,6 +126,7 @@ def run_study(cfg: dict[str, Any], out: Path, only: list[str] | None = None,
         written += [f for folder in tables["arms"].values() for f in folder.iterdir()]
         timings["arm sweeps"] = time.perf_counter() - t
 
+    robustness.stage(cfg, out, tables, written, timings)
     written.append(write_index(out, cfg, sc, runs, tables, timings, calibrate, written))
     write_manifest(out, written)
     for stage, secs in timings.items():
