@@ -53,6 +53,9 @@ from .report import markdown_table, write_table
 from .style import style
 from .sweep import MethodSpec
 
+#: one marker per Jacobian source (the method's colour comes from study.style)
+SOURCE_MARKERS = {"fd-paper": "v", "fd-1e-3": "^", "fd-forward-opt": "s", "fd-central-opt": "D",
+                  "broyden": "P", "nominal": "o"}
 ROUNDING_M = 1e-15       # stands for sigma when sigma = 0 (rounding error of g)
 CURVATURE_STEP = 1e-3    # h of the second difference that measures M [rad]
 SUMMARY_COLUMNS = [
@@ -282,9 +285,9 @@ def accuracy_figure(summary: pd.DataFrame, spec: Spec, path: Path) -> Path:
         for n, sigma in enumerate(noises):
             ax = axes[a][n]
             for r in s[(s.arm == arm) & (s.noise_m == sigma)].itertuples():
-                st = style(f"{r.method}:jacobian={r.jacobian}")
                 ax.scatter(r.observations_median, max(r.final_error_true_median_m, 1e-9),
-                           color=st["color"], marker=st["marker"], s=40,
+                           color=style(r.method)["color"],
+                           marker=SOURCE_MARKERS.get(r.jacobian, "x"), s=40,
                            alpha=1.0 if r.success_rate >= 0.95 else 0.35,
                            label=f"{r.method} / {r.jacobian}")
             ax.axhline(spec.accuracy_m, color="0.5", lw=0.8, ls="--")
@@ -295,9 +298,13 @@ def accuracy_figure(summary: pd.DataFrame, spec: Spec, path: Path) -> Path:
                 ax.set_xlabel("observations (median per target)")
             if n == 0:
                 ax.set_ylabel("true final error, median [m]")
-    handles, labels = axes[0][0].get_legend_handles_labels()
-    if handles:
-        fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=7, frameon=False)
+    legend: dict[str, Any] = {}
+    for ax in axes.flat:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            legend.setdefault(lab, h)
+    if legend:
+        fig.legend(list(legend.values()), list(legend), loc="lower center", ncol=4, fontsize=7,
+                   frameon=False)
     e = spec.goal_model_error
     fig.suptitle(f"Accuracy against observations, model error {e[0] * 1e3:g} mm / {e[1]:g} deg "
                  f"(faded: success < 95 %; dashed: {spec.accuracy_m * 1e3:g} mm)", fontsize=10)
