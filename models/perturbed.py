@@ -141,7 +141,8 @@ def perturb_urdf(text: str, end_frame: str, length_sigma: float, offset_sigma: f
             if not np.linalg.norm(axis) > 0:
                 raise PerturbationError(f"{source}: joint {name!r} has a zero axis")
             axis = axis / np.linalg.norm(axis)
-        shift = length_sigma * z_xyz
+        with np.errstate(over="ignore", invalid="ignore"):   # caught below as non-finite
+            shift = length_sigma * z_xyz
         mimic = j.find("mimic")
         delta = 0.0
         rot = 0.0
@@ -155,7 +156,8 @@ def perturb_urdf(text: str, end_frame: str, length_sigma: float, offset_sigma: f
         if jtype != "fixed" and mimic is None:
             out.zero_offset[name] = delta
         out.origin_shift[name] = shift
-        new_xyz = xyz + shift
+        with np.errstate(over="ignore", invalid="ignore"):
+            new_xyz = xyz + shift
         if not np.isfinite(new_xyz).all() or not math.isfinite(rot):
             raise PerturbationError(f"{what}: the perturbation gives non-finite values")
         if (shift != 0).any():
