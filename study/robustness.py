@@ -348,10 +348,10 @@ def verdict(summary: pd.DataFrame, spec: Spec) -> str:
         if len(paper):
             s0 = paper.success_rate.iloc[0]
             broken = paper[paper.success_rate < 0.5 * s0]
-            fine = paper[(paper.success_rate >= s0) & (paper.noise_m > 0)]
+            fine = paper[(paper.success_rate >= 0.9 * s0) & (paper.noise_m > 0)]
             last = f"{fine.noise_m.max():.3g} m" if len(fine) else "none"
             where = (f"its success falls below half its exact-plant success ({s0:.0%}) at sigma = "
-                     f"{broken.noise_m.iloc[0]:.3g} m (largest sigma keeping it: {last})"
+                     f"{broken.noise_m.iloc[0]:.3g} m (largest sigma keeping 90 % of it: {last})"
                      if len(broken) else "it keeps at least half its exact-plant success on this grid")
             parts = ", ".join(f"{r.noise_m:.3g} m: {r.success_rate:.0%}" for r in paper.itertuples())
             d = spec.paper_probe
@@ -367,9 +367,11 @@ def verdict(summary: pd.DataFrame, spec: Spec) -> str:
             if len(p) and len(alt):
                 p, b = p.iloc[0], alt.iloc[0]
                 lines.append(f"  At sigma = {_mm(sigma)}: paper scheme {p.success_rate:.0%} "
-                             f"({p.observations_median:g} obs.), best alternative `{b.method}` on "
-                             f"`{b.jacobian}` {b.success_rate:.0%} ({b.observations_median:g} obs., "
-                             f"{p.observations_median / b.observations_median:.1f}x fewer).")
+                             f"(median {p.observations_median:g} observations), best alternative "
+                             f"`{b.method}` on `{b.jacobian}` {b.success_rate:.0%} (+"
+                             f"{(b.success_rate - p.success_rate) * 100:.0f} points) with "
+                             f"{b.observations_median:g} "
+                             f"({p.observations_median / b.observations_median:.1f}x fewer).")
     return "\n".join(lines) + "\n"
 
 
@@ -426,3 +428,29 @@ def index_section(tables: dict[str, Any]) -> str:
     """The index's robustness section ('' when the stage did not run)."""
     res = tables.get("robustness")
     return section(res["summary"], res["spec"]) if res else ""
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m study.robustness [--config FILE] [--out DIR]``: this section alone."""
+    import argparse
+
+    from .config import load_config
+
+    p = argparse.ArgumentParser(prog="python -m study.robustness", description=main.__doc__)
+    p.add_argument("--config", help="TOML file overriding study/default.toml")
+    p.add_argument("--out", default="reports", help="output folder (writes OUT/robustness/)")
+    args = p.parse_args(argv)
+    try:
+        cfg = load_config(args.config)
+        t = time.perf_counter()
+        res = run_robustness(cfg, Path(args.out) / "robustness")
+    except (ConfigError, methods.MethodError, models.ModelError) as exc:
+        print(f"error: {exc}")
+        return 2
+    print(verdict(res["summary"], res["spec"]))
+    print(f"wrote {Path(args.out) / 'robustness'} in {time.perf_counter() - t:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

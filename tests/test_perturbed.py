@@ -16,17 +16,20 @@ import models
 import models.perturbed as perturbed
 
 
+def _numbers(el, key, default):
+    text = el.get(key) if el is not None else None
+    return np.array([float(x) for x in (text or default).split()])
+
+
 def _origins(text):
     out = {}
     for j in ET.fromstring(text).findall("joint"):
         o = j.find("origin")
-        xyz = np.array([float(x) for x in (o.get("xyz") or "0 0 0").split()]) if o is not None else np.zeros(3)
-        rpy = np.array([float(x) for x in (o.get("rpy") or "0 0 0").split()]) if o is not None else np.zeros(3)
-        ax = j.find("axis")
-        axis = np.array([float(x) for x in ax.get("xyz").split()]) if ax is not None else np.array([1.0, 0, 0])
-        mimic = j.find("mimic")
-        out[j.get("name")] = (xyz, pin.rpy.rpyToMatrix(rpy), axis / (np.linalg.norm(axis) or 1),
-                              None if mimic is None else (mimic.get("joint"), float(mimic.get("multiplier", 1))))
+        xyz, rpy = _numbers(o, "xyz", "0 0 0"), _numbers(o, "rpy", "0 0 0")
+        axis = _numbers(j.find("axis"), "xyz", "1 0 0")
+        m = j.find("mimic")
+        mimic = None if m is None else (m.get("joint"), float(m.get("multiplier", 1)))
+        out[j.get("name")] = (xyz, pin.rpy.rpyToMatrix(rpy), axis / (np.linalg.norm(axis) or 1), mimic)
     return out
 
 

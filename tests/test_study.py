@@ -33,6 +33,14 @@ orbit_tol = [0.0108]
 names = ["panda"]
 targets = 2
 methods = ["newton-const:h=1", "pink", "rtb-lm"]
+
+[robustness]
+arms = ["panda"]
+targets = 1
+noise_mm = [0.0, 0.5]
+model_errors_mm_deg = [[1.0, 0.2]]
+paper_break_noise_m = []
+goal_methods = []
 """
 
 EXPECTED = [
@@ -42,6 +50,7 @@ EXPECTED = [
     "calibration_sensitivity.csv", "calibration_readings.csv", "comparison.csv",
     "comparison.md", "comparison_orbits.png", "pareto.csv", "pareto.png", "MANIFEST.txt",
     "arms/panda/summary.md", "arms/panda/sweep.csv", "arms/panda/success_vs_budget.png",
+    "robustness/summary.csv", "robustness/summary.md", "robustness/accuracy_vs_observations.png",
 ]
 
 
