@@ -60,8 +60,8 @@ ROUNDING_M = 1e-15       # stands for sigma when sigma = 0 (rounding error of g)
 CURVATURE_STEP = 1e-3    # h of the second difference that measures M [rad]
 SUMMARY_COLUMNS = [
     "arm", "system", "jacobian", "method", "noise_m", "model_error", "length_sigma_m",
-    "offset_sigma_deg", "model_error_fk_m", "probe_rad", "scheme", "tol_m", "repeats",
-    "targets", "success_rate", "observations_median", "observations_vs_exact",
+    "offset_sigma_deg", "model_error_fk_m", "curvature_bound_m", "probe_rad", "scheme", "tol_m",
+    "repeats", "targets", "success_rate", "observations_median", "observations_vs_exact",
     "jacobian_updates_median", "secant_updates_median", "joint_updates_median",
     "final_error_true_median_m", "final_error_true_p95_m",
 ]
@@ -249,7 +249,8 @@ def run_rows(spec: Spec, log=print) -> pd.DataFrame:
 def summarize(rows: pd.DataFrame) -> pd.DataFrame:
     """The summary per (arm, system, Jacobian source, method, noise, model error), from the rows."""
     keys = ["arm", "system", "jacobian", "method", "noise_m", "model_error", "length_sigma_m",
-            "offset_sigma_deg", "model_error_fk_m", "probe_rad", "scheme", "tol_m", "repeats"]
+            "offset_sigma_deg", "model_error_fk_m", "curvature_bound_m", "probe_rad", "scheme",
+            "tol_m", "repeats"]
     g = rows.groupby(keys, sort=False, dropna=False)
     out = g.agg(targets=("target", "size"), success_rate=("success", "mean"),
                 observations_median=("observations", "median"),
@@ -390,7 +391,12 @@ def section(summary: pd.DataFrame, spec: Spec, rel: str = "robustness") -> str:
         f"the target averaged (each counted), up to {spec.attempts} attempts of "
         f"{spec.max_iter} joint updates, joint limits enforced.  The true arm is the nominal "
         f"URDF with seeded joint-origin displacements and joint-zero offsets (model seed "
-        f"{spec.model_seed}).\n",
+        f"{spec.model_seed}).  `observations_vs_exact` divides by the same method and Jacobian "
+        "source on the exact plant (sigma = 0, no model error).  Probes: d = 2 sqrt(sigma / M) "
+        "(forward) and (3 sigma / M)^(1/3) (central) with M, the largest ||d^2 g / dq_i^2|| on "
+        "the nominal model, = " + ", ".join(
+            f"{m:.3g} m/rad^2 ({a})" for a, m in
+            summary.groupby("arm", sort=False).curvature_bound_m.first().items()) + ".\n",
         verdict(summary, spec),
         f"![robustness]({rel}/accuracy_vs_observations.png)\n",
         f"At sigma = {_mm(spec.goal_noise_m)}, model error {_mm(e[0])} / {e[1]:g} deg:\n",
