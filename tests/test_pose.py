@@ -58,10 +58,20 @@ def test_pose_jacobian_is_counted(panda):
     np.testing.assert_allclose(p, panda.fk(q))
 
 
-def test_unknown_system_refuses_pose(panda):
+def test_position_only_plant_refuses_pose(panda):
+    """The unknown system observes poses (issue 12) when its plant can; one that observes
+    positions only refuses the pose task."""
+    class PositionOnly:
+        def __init__(self, arm):
+            self._plant = models.Plant(arm)
+            self.name, self.dof, self.lower, self.upper = arm.name, arm.dof, arm.lower, arm.upper
+
+        def observe(self, q):
+            return self._plant.observe(q)
+
     problem, _ = _pose_problem(panda)
     with pytest.raises(methods.UnsupportedTask, match="position only"):
-        methods.get("newton-const").solve(problem, methods.make_system(panda, "unknown"), "pose")
+        methods.get("newton-const").solve(problem, methods.UnknownSystem(PositionOnly(panda)), "pose")
 
 
 @pytest.mark.parametrize("name", [m for m in methods.available()
