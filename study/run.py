@@ -21,7 +21,7 @@ from typing import Any
 import methods
 import models
 
-from . import calibration, comparison, figures
+from . import calibration, comparison, figures, robustness
 from .config import ConfigError, load_config
 from .index import IndexContext, controllable_params, write_index
 from .paper import (
@@ -204,6 +204,8 @@ def run_study(cfg: dict[str, Any], out: Path, only: list[str] | None = None,
         written += [f for folder in tables["arms"].values() for f in folder.iterdir()]
         bar.close()
         timings["arm sweeps"] = time.perf_counter() - t
+
+    robustness.stage(cfg, out, tables, written, timings)
 
     default_cfg = load_config(None)
     if source is None:
