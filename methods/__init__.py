@@ -13,6 +13,7 @@ from . import (  # noqa: F401  (registration)
     corridor_qp, dls, lm, newton_adaptive, newton_const, nlp_casadi, qp_casadi, qp_osqp,
 )
 from . import peers  # noqa: F401,E402  (external peers: pink, rtb-lm)
+from . import kernel  # noqa: F401,E402  (compiled kernel methods, or unavailable with the reason)
 from .base import Method, pinv_step
 from .errors import (
     InvalidParameter, InvalidProblem, MethodError, MethodUnavailable, UnknownMethod,

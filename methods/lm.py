@@ -14,6 +14,8 @@ from .registry import register
 from .system import System
 
 VARIANTS = ("sugihara", "chan-lawrence")
+#: the constant damping of the Sugihara variant [m^2/rad^2] (see :class:`Lm`)
+W_N_DEFAULT = 1e-3
 
 
 @register("lm", description="Levenberg-Marquardt, error-dependent damping (Sugihara / Chan-Lawrence)")
@@ -41,7 +43,7 @@ class Lm(JacobianEveryStep):
 
     variant: str = "sugihara"
     w: float = 1.0
-    w_n: float = 1e-3
+    w_n: float = W_N_DEFAULT
     alpha: float = 1.0
 
     def __post_init__(self) -> None:

@@ -33,6 +33,7 @@ class Counts:
     secant_updates: int = 0
     solver_calls: int = 0
     solver_iterations: int = 0
+    restarts: int = 0  # attempts after the first inside one call (methods.solve, kernels)
 
     def copy(self) -> "Counts":
         return Counts(**vars(self))

@@ -1,0 +1,46 @@
+"""Compiled kernels: the whole solve in one numba call, generated from an arm's Pinocchio model.
+
+:mod:`.chain` reads the arm's chain (joint placements, types, axes, mimic multipliers and
+offsets, the end frame's placement) into flat arrays; :mod:`._jit` holds the compiled forward
+kinematics, frame Jacobian, SO(3) log, step and whole solve (iterations, clipping, seeded
+restarts, stop test, no-progress restart), one code for every arm; :mod:`.methods` registers
+``kernel-lm`` and ``kernel-newton`` on it.
+
+Technology: numba (``njit(cache=True)``), chosen by measurement (see the README's bench
+section): it needs no C compiler at run time, compiles once and caches the machine code
+next to the sources (``__pycache__``), so later processes load it instead of compiling.
+
+Where numba cannot be imported (or ``IKREFORM_NO_NUMBA=1`` is set, which CI uses to test that
+path), the kernel methods are registered as unavailable with the reason, and
+:func:`methods.solve` falls back to the Python method of the same rule with a warning.
+"""
+
+from __future__ import annotations
+
+import os
+
+NO_NUMBA_ENV = "IKREFORM_NO_NUMBA"
+NUMBA_INSTALL = "pip install 'numba>=0.58'"
+
+
+def _why_unavailable() -> str:
+    if os.environ.get(NO_NUMBA_ENV, "") not in ("", "0"):
+        return f"numba disabled by the environment variable {NO_NUMBA_ENV}={os.environ[NO_NUMBA_ENV]}"
+    try:
+        import numba  # noqa: F401
+    except ImportError as exc:
+        return f"numba is not installed ({exc}); install with: {NUMBA_INSTALL}"
+    except Exception as exc:  # an installed but broken numba: say so, never hide it
+        return f"importing numba failed ({type(exc).__name__}: {exc}); reinstall with: {NUMBA_INSTALL}"
+    return ""
+
+
+#: why the compiled kernel cannot run here ("" when it can)
+UNAVAILABLE = _why_unavailable()
+AVAILABLE = not UNAVAILABLE
+
+from .methods import KERNEL_METHODS, register_methods  # noqa: E402
+
+register_methods(UNAVAILABLE)
+
+__all__ = ["AVAILABLE", "UNAVAILABLE", "KERNEL_METHODS", "NO_NUMBA_ENV"]
