@@ -22,6 +22,7 @@ from .errors import (
 from .problem import Problem
 from .registry import available, entry, get, parameters, register, register_unavailable, unavailable
 from .result import IKResult, Status
+from .solve import solve
 from .system import Counts, KnownSystem, System, UnknownSystem, make_system
 
 __all__ = [
@@ -29,5 +30,5 @@ __all__ = [
     "entry", "Method", "Problem", "IKResult", "Status", "Counts", "System", "KnownSystem",
     "UnknownSystem", "make_system", "pinv_step", "MethodError", "UnknownMethod",
     "UnknownParameter", "InvalidParameter", "InvalidProblem", "UnsupportedTask",
-    "MethodUnavailable",
+    "MethodUnavailable", "solve",
 ]

@@ -127,40 +127,38 @@ def jacobian(org, zax, p_end, rows, jtype, qidx, mult, G):
 
 @njit(cache=True)
 def log3(R, out):
-    """The rotation vector w with exp([w]x) = R (SO(3) log), |w| in [0, pi]."""
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    c = 0.5 * (tr - 1.0)
-    if c > 1.0:
-        c = 1.0
-    elif c < -1.0:
-        c = -1.0
-    th = np.arccos(c)
+    """The rotation vector w with exp([w]x) = R (SO(3) log), |w| in [0, pi].
+
+    theta = atan2(|v| / 2, (tr R - 1) / 2) with v = vee(R - R^T) = 2 sin(theta) a (accurate at
+    both ends, unlike arccos near pi); w = theta v / |v|, by its Taylor series near 0; near pi
+    the axis a is a column of (R + R^T) / 2 - cos(theta) I = (1 - cos theta) a a^T, its sign
+    that of a . v.
+    """
+    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
     v0, v1, v2 = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
-    if th < 1e-4:   # th / (2 sin th) by its Taylor series
+    s2 = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)   # 2 sin(theta)
+    th = np.arctan2(0.5 * s2, c)
+    if th < 1e-4:   # theta / (2 sin theta) by its Taylor series
         k = 0.5 + th * th / 12.0
         out[0], out[1], out[2] = k * v0, k * v1, k * v2
     elif th < np.pi - 1e-3:
-        k = th / (2.0 * np.sin(th))
+        k = th / s2
         out[0], out[1], out[2] = k * v0, k * v1, k * v2
-    else:   # near pi: the axis from the symmetric part, the sign from the skew part
+    else:
         d = 1.0 - c
-        a0 = np.sqrt(max(0.0, (R[0, 0] - c) / d))
-        a1 = np.sqrt(max(0.0, (R[1, 1] - c) / d))
-        a2 = np.sqrt(max(0.0, (R[2, 2] - c) / d))
-        if a0 >= a1 and a0 >= a2:
-            a0 = a0 if v0 >= 0 else -a0
-            a1 = (R[0, 1] + R[1, 0]) / (2.0 * d * a0)
-            a2 = (R[0, 2] + R[2, 0]) / (2.0 * d * a0)
-        elif a1 >= a2:
-            a1 = a1 if v1 >= 0 else -a1
-            a0 = (R[0, 1] + R[1, 0]) / (2.0 * d * a1)
-            a2 = (R[1, 2] + R[2, 1]) / (2.0 * d * a1)
-        else:
-            a2 = a2 if v2 >= 0 else -a2
-            a0 = (R[0, 2] + R[2, 0]) / (2.0 * d * a2)
-            a1 = (R[1, 2] + R[2, 1]) / (2.0 * d * a2)
-        s = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-        out[0], out[1], out[2] = th * a0 / s, th * a1 / s, th * a2 / s
+        i = 0
+        if R[1, 1] > R[i, i]:
+            i = 1
+        if R[2, 2] > R[i, i]:
+            i = 2
+        bii = R[i, i] - c
+        k = 1.0 / np.sqrt(max(bii * d, 1e-300))
+        a0 = (0.5 * (R[0, i] + R[i, 0]) - (c if i == 0 else 0.0)) * k
+        a1 = (0.5 * (R[1, i] + R[i, 1]) - (c if i == 1 else 0.0)) * k
+        a2 = (0.5 * (R[2, i] + R[i, 2]) - (c if i == 2 else 0.0)) * k
+        if a0 * v0 + a1 * v1 + a2 * v2 < 0.0:
+            a0, a1, a2 = -a0, -a1, -a2
+        out[0], out[1], out[2] = th * a0, th * a1, th * a2
 
 
 @njit(cache=True)

@@ -63,6 +63,12 @@ KERNEL_METHODS = {"kernel-lm": "lm", "kernel-newton": "newton-const"}
 _HAS_RESTARTS_COUNT = "restarts" in {f.name for f in dataclasses.fields(Counts)}
 
 
+def _c(x: Any) -> np.ndarray:
+    """x as a writeable C-contiguous float array: the one layout the kernel is compiled for
+    (numba compiles again for a read-only or Fortran-ordered array)."""
+    return np.require(x, dtype=float, requirements=["C", "W"])
+
+
 class KernelRun(NamedTuple):
     """What one compiled solve returns (see :func:`methods.kernel._jit.solve`)."""
 
@@ -107,8 +113,10 @@ class ArmKernel:
         trace_p = np.empty((max_iter + 1, 3))
         trace_jac = np.empty(max_iter + 1, np.int64)
         pose = rotation is not None
+        R = _c(rotation) if pose else self._eye  # one compiled layout
         code = self._jit.solve(
-            q0, lo, hi, dlo, dhi, target, rotation if pose else self._eye, pose, norm,
+            _c(q0), lo, hi, dlo, dhi, _c(target),
+            R, pose, norm,
             after_step, float(tol), float(rot_tol) if pose else math.inf, int(max_iter),
             int(restarts), int(seed), bool(limits), rule, float(w), float(w_n), float(alpha),
             int(stall_window), float(stall_ratio), q_out, counts, trace_q, trace_p, trace_jac,
@@ -121,7 +129,7 @@ class ArmKernel:
     def fk_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(position [m], rotation, 6 x n world-aligned frame Jacobian) at user q."""
         G, R, p = np.empty((6, self.chain.dof)), np.empty((3, 3)), np.empty(3)
-        self._jit.fk_and_jacobian(np.asarray(q, float), G, R, p, *self.arrays)
+        self._jit.fk_and_jacobian(_c(q), G, R, p, *self.arrays)
         return p, R, G
 
     def one_step(self, q: np.ndarray, target: np.ndarray, rotation: np.ndarray | None, rule: int,
@@ -129,8 +137,8 @@ class ArmKernel:
         """The unclipped step the solve takes from q (None: singular)."""
         dq = np.empty(self.chain.dof)
         pose = rotation is not None
-        ok = self._jit.one_step(np.asarray(q, float), np.asarray(target, float),
-                                rotation if pose else self._eye, pose, rule, float(w), float(w_n),
+        ok = self._jit.one_step(_c(q), _c(target),
+                                _c(rotation) if pose else self._eye, pose, rule, float(w), float(w_n),
                                 float(alpha), dq, *self.arrays)
         return dq if ok else None
 
@@ -195,14 +203,14 @@ class KernelMethod(Method):
         code, w, w_n, alpha = self.rule()
         t0 = time.perf_counter()
         run = kernel.run(
-            np.array(problem.q0, float), np.array(problem.target, float),
-            None if rotation is None else np.ascontiguousarray(rotation, float),
+            problem.q0, problem.target, rotation,
             tol=problem.tol, rot_tol=problem.rot_tol, max_iter=problem.max_iter,
             restarts=self.restarts, seed=self.seed, limits=problem.enforce_limits, rule=code, w=w,
             w_n=w_n, alpha=alpha,
             stall_window=self.stall_window if window is None else int(window),
             stall_ratio=self.stall_ratio if ratio is None else float(ratio),
-            lower=np.array(system.lower, float), upper=np.array(system.upper, float),
+            lower=_c(system.lower),
+            upper=_c(system.upper),
             norm=NORM_CODES[problem.norm], after_step=problem.stop_test == "after_step",
         )
         wall = time.perf_counter() - t0

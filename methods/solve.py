@@ -1,0 +1,282 @@
+"""``methods.solve``: inverse kinematics in one call, restarts inside, the answer checked.
+
+>>> import methods
+>>> res = methods.solve("panda", [0.4, 0.2, 0.5])                 # doctest: +SKIP
+>>> res.converged, res.q, res.counts.restarts                     # doctest: +SKIP
+
+The default method is ``kernel-lm`` with w = 0.1 (Levenberg-Marquardt compiled whole, see
+:mod:`methods.kernel`): the fastest of the registered methods that succeeds on every catalog
+arm in ``python -m study bench``.  Without numba it falls back, with a warning, to the Python
+method of the same rule (``lm`` with w = 0.1); a kernel method asked for by name does the same.
+
+Restarts (every method, so the bench has one timing boundary): attempt 0 starts from ``q0``
+(default: start 0 of the seeded stream of :mod:`methods.kernel.starts`), attempt k >= 1 from
+start k of that stream, until the returned q passes the check or ``restarts`` more attempts
+have failed.  The kernel runs the attempts inside its compiled call; other methods run one
+:meth:`Method.solve` per attempt, from the same starts.
+
+``converged`` is decided here, not by the method: Pinocchio's forward kinematics at the
+returned q is within ``tol`` [m] of the target (2-norm) and, for the pose task, the rotation
+error ||log(R_d R(q)^T)|| is below ``rot_tol`` [rad], and q is within the joint limits (1e-9
+slack) when ``limits``.  A method that reports convergence the check refutes gets status
+``max_iter`` and a message saying so.
+
+Counts add up over the attempts (``counts.restarts`` = attempts - 1); the trace is the last
+attempt's.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import numbers
+import time
+import warnings
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+import models
+from models import Arm
+
+from . import kernel
+from .errors import InvalidProblem, UnsupportedTask
+from .problem import Problem
+from .registry import entry, get
+from .result import IKResult, Status
+from .system import Counts, KnownSystem
+
+DEFAULT_METHOD = "kernel-lm:w=0.1"
+LIMIT_SLACK = 1e-9
+_PROGRESS = {"progress_window", "progress_ratio"} <= {f.name for f in dataclasses.fields(Problem)}
+_HAS_RESTARTS_COUNT = "restarts" in {f.name for f in dataclasses.fields(Counts)}
+
+_ARMS: dict[str, Arm] = {}
+_SYSTEMS: dict[int, tuple[Arm, KnownSystem]] = {}
+_METHODS: dict[str, Any] = {}
+
+
+def _arm(arm: str | Arm) -> Arm:
+    if isinstance(arm, Arm):
+        return arm
+    if not isinstance(arm, str):
+        raise InvalidProblem(f"arm must be a catalog name or a models.Arm, got {type(arm).__name__}")
+    if arm not in _ARMS:
+        if arm not in models.CATALOG:
+            raise InvalidProblem(f"arm {arm!r} is not a catalog arm; catalog arms are "
+                                 f"{sorted(models.CATALOG)} (load others with models.load_arm)")
+        _ARMS[arm] = models.load_arm(arm)
+    return _ARMS[arm]
+
+
+def _system(arm: Arm) -> KnownSystem:
+    hit = _SYSTEMS.get(id(arm))
+    if hit is None or hit[0] is not arm:
+        hit = (arm, KnownSystem(arm))
+        _SYSTEMS[id(arm)] = hit
+    return hit[1]
+
+
+def _rotation(R: Any, what: str) -> np.ndarray:
+    R = np.array(R, dtype=float)
+    if R.shape != (3, 3) or not np.all(np.isfinite(R)):
+        raise InvalidProblem(f"{what} must be a finite 3 x 3 rotation matrix, got shape {R.shape}")
+    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) <= 0:
+        raise InvalidProblem(f"{what} is not a rotation matrix (R^T R != I or det R <= 0): {R.tolist()}")
+    return R
+
+
+def parse_target(target: Any, rotation: Any = None) -> tuple[np.ndarray, np.ndarray | None]:
+    """(position [m], rotation or None) from a 3-vector, a 4 x 4 homogeneous matrix or a
+    ``pinocchio.SE3`` (whose rotation is taken), and an optional 3 x 3 ``rotation``; a rotation
+    given twice must agree.  Raises :class:`InvalidProblem` naming what is wrong."""
+    R_t = None
+    if isinstance(target, pin.SE3):
+        p, R_t = np.array(target.translation, float), _rotation(target.rotation, "target rotation")
+    else:
+        try:
+            T = np.array(target, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise InvalidProblem(f"target must be a 3-vector, a 4 x 4 matrix or a pinocchio.SE3, "
+                                 f"got {type(target).__name__}") from exc
+        if T.shape == (3,):
+            p = T
+        elif T.shape == (4, 4):
+            if not np.allclose(T[3], [0, 0, 0, 1]):
+                raise InvalidProblem(f"target 4 x 4 matrix must be homogeneous (last row 0 0 0 1), "
+                                     f"got last row {T[3].tolist()}")
+            p, R_t = T[:3, 3].copy(), _rotation(T[:3, :3], "target rotation (4 x 4 matrix)")
+        else:
+            raise InvalidProblem(f"target must be a 3-vector, a 4 x 4 matrix or a pinocchio.SE3, "
+                                 f"got an array of shape {T.shape}")
+    if not np.all(np.isfinite(p)):
+        raise InvalidProblem(f"target position has non-finite entries: {p.tolist()}")
+    if rotation is not None:
+        R = _rotation(rotation.rotation if isinstance(rotation, pin.SE3) else rotation, "rotation")
+        if R_t is not None and np.abs(R - R_t).max() > 1e-9:
+            raise InvalidProblem("a rotation is given twice and they differ: by `rotation` and by "
+                                 "the target's own (4 x 4 or SE3); give one")
+        R_t = R
+    return p, R_t
+
+
+def _spec(method: str | None) -> tuple[str, dict[str, Any]]:
+    text = DEFAULT_METHOD if method is None else method
+    if not isinstance(text, str):
+        raise InvalidProblem(f"method must be a registered name (or name:param=value...), got {text!r}")
+    name, *parts = text.split(":")
+    params: dict[str, Any] = {}
+    for part in parts:
+        key, sep, value = part.partition("=")
+        if not sep or not key:
+            raise InvalidProblem(f"method {text!r}: expected name:param=value, got {part!r}")
+        try:
+            params[key.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            params[key.strip()] = value.strip()
+    return name.strip(), params
+
+
+def _method(method: str | None) -> Any:
+    """The method instance for a spec (cached); a kernel method without numba falls back."""
+    key = DEFAULT_METHOD if method is None else method
+    if key in _METHODS:
+        return _METHODS[key]
+    name, params = _spec(method)
+    if name in kernel.KERNEL_METHODS and not kernel.AVAILABLE:
+        twin = kernel.KERNEL_METHODS[name]
+        warnings.warn(f"methods.solve: {name} is unavailable ({kernel.UNAVAILABLE}); using the "
+                      f"Python method {twin!r} of the same rule instead", RuntimeWarning, stacklevel=3)
+        params = {k: v for k, v in params.items() if k not in ("restarts", "seed", "stall_window",
+                                                                 "stall_ratio")}
+        name = twin
+    entry(name)  # unknown / unavailable names raise, naming the registered methods
+    _METHODS[key] = get(name, **params)
+    return _METHODS[key]
+
+
+def _int(name: str, v: Any, least: int) -> int:
+    if not (isinstance(v, numbers.Integral) and not isinstance(v, bool) and v >= least):
+        raise InvalidProblem(f"{name} must be an integer >= {least}, got {v!r}")
+    return int(v)
+
+
+def _tol(name: str, v: Any) -> float:
+    if not (isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
+        raise InvalidProblem(f"{name} must be a positive number, got {v!r}")
+    return float(v)
+
+
+def check(arm: Arm, q: np.ndarray, target: np.ndarray, R_t: np.ndarray | None, tol: float,
+          rot_tol: float, limits: bool) -> tuple[bool, float, float, float]:
+    """The independent check: (passed, position error [m], rotation error [rad], limit
+    violation [rad or m]) at q by Pinocchio's forward kinematics."""
+    if q.shape != (arm.dof,) or not np.all(np.isfinite(q)):
+        return False, math.inf, math.inf, math.inf
+    T = arm.placement(q)
+    pos = float(np.linalg.norm(T.translation - target))
+    rot = float(np.linalg.norm(pin.log3(R_t @ T.rotation.T))) if R_t is not None else 0.0
+    viol = float(max(0.0, np.max(arm.lower - q), np.max(q - arm.upper)))
+    ok = pos < tol and (R_t is None or rot < rot_tol) and (not limits or viol <= LIMIT_SLACK)
+    return ok, pos, rot, viol
+
+
+def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
+          method: str | None = None, tol: float = 1e-4, rot_tol: float = 1e-3, restarts: int = 20,
+          max_iter: int = 30, seed: int = 0, limits: bool = True) -> IKResult:
+    """Joint coordinates q that put ``arm``'s end frame at ``target`` (see the module docstring).
+
+    arm : catalog name (loaded once, cached) or a :class:`models.Arm`.
+    target : 3-vector [m], 4 x 4 homogeneous matrix or ``pinocchio.SE3`` (their rotation is
+        the target orientation).  rotation : 3 x 3 target orientation; any rotation makes the
+        task ``pose``.
+    q0 : first start (default: start 0 of the seeded stream); within the limits when ``limits``.
+    method : registered name or ``name:param=value...`` (default ``kernel-lm:w=0.1``).
+    tol [m], rot_tol [rad] : the check's thresholds (and the method's stop rule).
+    restarts : further attempts after a failed one; max_iter : joint updates per attempt.
+    seed : the restart stream (>= 0); limits : keep q within the joint limits.
+    Raises :class:`InvalidProblem` for bad inputs, naming the problem.
+    """
+    a = _arm(arm)
+    p, R_t = parse_target(target, rotation)
+    tol, rot_tol = _tol("tol", tol), _tol("rot_tol", rot_tol)
+    restarts, max_iter = _int("restarts", restarts, 0), _int("max_iter", max_iter, 1)
+    seed = _int("seed", seed, 0)
+    if not isinstance(limits, (bool, np.bool_)):
+        raise InvalidProblem(f"limits must be True or False, got {limits!r}")
+    m = _method(method)
+    task = "pose" if R_t is not None else "position"
+    if task not in m.tasks:
+        raise UnsupportedTask(f"method {m.name!r} supports task(s) {list(m.tasks)}, not {task!r}")
+    lo, hi = kernel.starts.draw_box(a.lower, a.upper)
+    if q0 is None:
+        q_start = kernel.starts.start(seed, 0, lo, hi)
+    else:
+        q_start = np.array(q0, dtype=float)
+        if q_start.shape != (a.dof,) or not np.all(np.isfinite(q_start)):
+            raise InvalidProblem(f"q0 must be {a.dof} finite joint coordinates for arm {a.name!r}, "
+                                 f"got {q_start.tolist()}")
+        if limits:
+            bad = np.flatnonzero((q_start < a.lower - 1e-12) | (q_start > a.upper + 1e-12))
+            if bad.size:
+                j = int(bad[0])
+                raise InvalidProblem(f"q0 is outside the joint limits at joint(s) "
+                                     f"{[a.joint_names[i] for i in bad]}: q0[{j}] = {q_start[j]:.6g} "
+                                     f"not in [{a.lower[j]:.6g}, {a.upper[j]:.6g}]")
+    if isinstance(m, kernel.methods.KernelMethod):
+        res = _solve_kernel(m, a, p, R_t, q_start, tol, rot_tol, restarts, max_iter, seed, limits)
+    else:
+        res = _solve_python(m, a, p, R_t, q_start, lo, hi, tol, rot_tol, restarts, max_iter, seed,
+                            limits, task)
+    ok, pos, rot, viol = check(a, res.q, p, R_t, tol, rot_tol, limits)
+    res.error = pos
+    if ok:
+        res.status = Status.CONVERGED
+    elif res.status is Status.CONVERGED:
+        res.status = Status.MAX_ITER
+        res.message = (f"the method reported convergence but the check refutes it: position error "
+                       f"{pos:.3g} m, rotation error {rot:.3g} rad, limit violation {viol:.3g}")
+    return res
+
+
+def _solve_kernel(m: Any, a: Arm, p: np.ndarray, R_t: np.ndarray | None, q_start: np.ndarray,
+                  tol: float, rot_tol: float, restarts: int, max_iter: int, seed: int,
+                  limits: bool) -> IKResult:
+    code, w, w_n, alpha = m.rule()
+    t0 = time.perf_counter()
+    run = kernel.methods.kernel_for(a).run(
+        q_start, p, R_t, tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts, seed=seed,
+        limits=limits, rule=code, w=w, w_n=w_n, alpha=alpha, stall_window=m.stall_window,
+        stall_ratio=m.stall_ratio)
+    wall = time.perf_counter() - t0
+    return kernel.methods.result_of(m.name, run, p, np.linalg.norm, max_iter, alpha, wall, m.params())
+
+
+def _solve_python(m: Any, a: Arm, p: np.ndarray, R_t: np.ndarray | None, q_start: np.ndarray,
+                  lo: np.ndarray, hi: np.ndarray, tol: float, rot_tol: float, restarts: int,
+                  max_iter: int, seed: int, limits: bool, task: str) -> IKResult:
+    system = _system(a)
+    extra = {"progress_window": kernel.methods.STALL_WINDOW,
+             "progress_ratio": kernel.methods.STALL_RATIO} if _PROGRESS else {}
+    total = Counts()
+    wall = 0.0
+    res = None
+    for k in range(restarts + 1):
+        q_k = q_start if k == 0 else kernel.starts.start(seed, k, lo, hi)
+        problem = Problem(q_k, p, tol=tol, max_iter=max_iter, enforce_limits=limits,
+                          target_rotation=R_t, rot_tol=rot_tol, **extra)
+        res = m.solve(problem, system, task)
+        wall += res.wall_time_s
+        for f in dataclasses.fields(Counts):
+            setattr(total, f.name, getattr(total, f.name) + getattr(res.counts, f.name))
+        if check(a, res.q, p, R_t, tol, rot_tol, limits)[0]:
+            break
+    assert res is not None  # restarts >= 0: at least one attempt
+    if _HAS_RESTARTS_COUNT:
+        total.restarts = k  # type: ignore[attr-defined]
+    res.counts, res.wall_time_s = total, wall
+    if k:
+        res.message = f"{k + 1} attempts ({k} restarts); last: {res.message or str(res.status)}"
+    return res

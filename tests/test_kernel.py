@@ -1,0 +1,232 @@
+"""The compiled kernel against Pinocchio and against the Python methods of the same rule."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import methods
+import models
+from methods.kernel import starts
+
+pytestmark = pytest.mark.skipif(not methods.kernel.AVAILABLE, reason=methods.kernel.UNAVAILABLE)
+
+ARMS = ["paper", "panda", "xarm7", "ur5", "kinova"]
+
+
+@pytest.fixture(scope="module")
+def arms():
+    return {name: models.load_arm(name) for name in ARMS}
+
+
+def kernel(arm):
+    return methods.kernel.methods.kernel_for(arm)
+
+
+@pytest.mark.parametrize("name", ARMS)
+def test_fk_and_jacobian_equal_pinocchio(arms, name):
+    arm = arms[name]
+    k = kernel(arm)
+    rng = np.random.default_rng(7)
+    for _ in range(1000):
+        q = rng.uniform(arm.lower, arm.upper)
+        p, R, G = k.fk_and_jacobian(q)
+        T = arm.placement(q)
+        np.testing.assert_allclose(p, T.translation, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(R, T.rotation, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(G, arm.frame_jacobian(q), rtol=0, atol=1e-12)
+
+
+def test_the_paper_arms_mimic_joints_are_read_from_the_model(arms):
+    chain = kernel(arms["paper"]).chain
+    # az1, el1, unelevate (mimic el1 x -1), az2, reelevate (mimic el1 x +1), el2
+    assert chain.mult.tolist() == [1.0, 1.0, -1.0, 1.0, 1.0, 1.0]
+    el1 = arms["paper"].joint_names.index("el1")
+    assert chain.qidx[1] == chain.qidx[2] == chain.qidx[4] == el1
+
+
+def test_prismatic_joint_fk_and_jacobian(tmp_path):
+    """A revolute-prismatic-revolute chain with an unaligned axis, built by URDF."""
+    urdf = tmp_path / "rpr.urdf"
+    urdf.write_text("""<robot name="rpr">
+  <link name="base"/><link name="l1"/><link name="l2"/><link name="l3"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/>
+    <origin xyz="0 0 0.3" rpy="0.1 0.2 0.3"/><axis xyz="0 0.6 0.8"/>
+    <limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="j2" type="prismatic"><parent link="l1"/><child link="l2"/>
+    <origin xyz="0.2 0 0" rpy="0 0.5 0"/><axis xyz="1 0 0"/>
+    <limit lower="-0.5" upper="0.5" effort="1" velocity="1"/></joint>
+  <joint name="j3" type="revolute"><parent link="l2"/><child link="l3"/>
+    <origin xyz="0 0.1 0.2" rpy="0.3 0 0"/><axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+</robot>""")
+    arm = models.load_arm(urdf, end_frame="l3")
+    assert kernel(arm).chain.jtype.tolist() == [0, 1, 0]
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        q = rng.uniform(arm.lower, arm.upper)
+        p, R, G = kernel(arm).fk_and_jacobian(q)
+        np.testing.assert_allclose(p, arm.fk(q), atol=1e-12)
+        np.testing.assert_allclose(G, arm.frame_jacobian(q), atol=1e-12)
+
+
+def test_log3_equals_pinocchio_also_near_0_and_pi():
+    from methods.kernel import _jit
+
+    rng = np.random.default_rng(3)
+    out = np.empty(3)
+    for angle in [0.0, 1e-9, 1e-5, 0.3, 2.0, np.pi - 1e-2, np.pi - 1e-4, np.pi - 1e-7, np.pi]:
+        for _ in range(20):
+            axis = rng.normal(size=3)
+            axis /= np.linalg.norm(axis)
+            R = np.ascontiguousarray(pin.exp3(angle * axis))
+            _jit.log3(R, out)
+            np.testing.assert_allclose(pin.exp3(out), R, atol=1e-12)   # a log of R
+            assert np.linalg.norm(out) <= np.pi + 1e-12
+            if angle < np.pi - 1e-6:   # at pi, w and -w are both logs
+                np.testing.assert_allclose(out, pin.log3(R), atol=1e-9)
+
+
+RULES = [("lm", {"variant": "sugihara", "w": 0.5, "w_n": 1e-3}, ("kernel-lm", {})),
+         ("lm", {"variant": "chan-lawrence", "w": 0.1}, ("kernel-lm", {})),
+         ("newton-const", {"h": 1.0}, ("kernel-newton", {}))]
+
+
+@pytest.mark.parametrize("python_name,params,kern", RULES)
+@pytest.mark.parametrize("pose", [False, True])
+@pytest.mark.parametrize("name", ["panda", "paper", "kinova"])
+def test_same_step_as_the_python_method(arms, python_name, params, kern, pose, name):
+    if pose and name == "paper":
+        pytest.skip("4 joints: the pose task is over-determined, G G^T singular")
+    arm = arms[name]
+    py = methods.get(python_name, **params)
+    kp = {k: v for k, v in params.items() if k != "h"}
+    km = methods.get(kern[0], **(kp if kern[0] == "kernel-lm" else {"h": params["h"]}))
+    code, w, w_n, alpha = km.rule()
+    system = methods.make_system(arm)
+    rng = np.random.default_rng(11)
+    tested = 0
+    for _ in range(50):
+        q, qt = rng.uniform(arm.lower, arm.upper), rng.uniform(arm.lower, arm.upper)
+        Tt = arm.placement(qt)
+        if pose:
+            T = arm.placement(q)
+            f = np.concatenate([Tt.translation - T.translation, pin.log3(Tt.rotation @ T.rotation.T)])
+            G = arm.frame_jacobian(q)
+        else:
+            f, G = Tt.translation - arm.fk(q), arm.jacobian(q)
+        problem = methods.Problem(q, Tt.translation)
+        expected = py.step(None, problem, system, q, G, f)
+        dq = kernel(arm).one_step(q, Tt.translation, Tt.rotation if pose else None, code, w, w_n, alpha)
+        # 1e-12, or the forward-error bound of the m x m solve where that is larger: a
+        # near-singular 6 x 6 Newton system gives steps of tens of rad whose rounding the
+        # condition number amplifies
+        lam = py.damping(f) if python_name == "lm" else 0.0
+        cond = np.linalg.cond(G @ G.T + lam * np.eye(len(f)))
+        bound = 10 * cond * np.finfo(float).eps * np.abs(expected).max()
+        assert np.abs(dq - expected).max() <= max(1e-12, bound), (cond, bound)
+        tested += bound <= 1e-12
+    assert tested >= (5 if pose else 40)   # draws held to 1e-12 itself (pose on 6 joints: few)
+
+
+@pytest.mark.parametrize("python_name,params,kern", RULES)
+def test_same_iterates_as_the_python_method(arms, python_name, params, kern):
+    """Without restarts and the no-progress test, the whole run is the Python method's."""
+    arm = arms["panda"]
+    kp = dict(params) if kern[0] == "kernel-lm" else {"h": params["h"]}
+    km = methods.get(kern[0], stall_window=0, **kp)
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        q0, qt = rng.uniform(arm.lower, arm.upper), rng.uniform(arm.lower, arm.upper)
+        problem = methods.Problem(q0, arm.fk(qt), tol=1e-8, max_iter=30, enforce_limits=True)
+        a = methods.get(python_name, **params).solve(problem, methods.make_system(arm))
+        b = km.solve(problem, methods.make_system(arm))
+        assert a.status == b.status and a.counts.joint_updates == b.counts.joint_updates
+        np.testing.assert_allclose(b.trace_q, a.trace_q, rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(b.trace_renewed, a.trace_renewed)
+        assert (b.counts.jacobian_updates, b.counts.observations) == (
+            a.counts.jacobian_updates, a.counts.observations)
+
+
+def test_python_and_compiled_starts_are_the_same_numbers():
+    from methods.kernel import _jit
+
+    lo, hi = np.array([-1.0, 0.0, -3.0]), np.array([1.0, 2.0, 3.0])
+    for seed in (0, 1, 2**40 + 3):
+        for k in (0, 1, 7):
+            q = np.empty(3)
+            _jit.draw_start(seed, k, lo, hi, q)
+            np.testing.assert_array_equal(q, starts.start(seed, k, lo, hi))
+            assert np.all((q >= lo) & (q <= hi))
+    u = [starts.uniform(0, m) for m in range(2000)]
+    assert 0.45 < np.mean(u) < 0.55 and min(u) >= 0 and max(u) < 1
+
+
+def test_restarts_are_reproducible_from_the_seed(arms):
+    arm = arms["panda"]
+    far = methods.Problem(arm.lower * 0.5 + arm.upper * 0.5, [3.0, 0.0, 0.0], max_iter=30,
+                          enforce_limits=True)   # unreachable: every attempt fails
+    system = methods.make_system(arm)
+    a = methods.get("kernel-lm", restarts=4, seed=9).solve(far, system)
+    b = methods.get("kernel-lm", restarts=4, seed=9).solve(far, system)
+    c = methods.get("kernel-lm", restarts=4, seed=10).solve(far, system)
+    assert a.status is not methods.Status.CONVERGED and a.counts.restarts == 4
+    np.testing.assert_array_equal(a.q, b.q)
+    np.testing.assert_array_equal(a.trace_q, b.trace_q)
+    assert a.counts == b.counts
+    assert not np.array_equal(a.q, c.q)
+    lo, hi = starts.draw_box(arm.lower, arm.upper)
+    np.testing.assert_array_equal(a.trace_q[0], starts.start(9, 4, lo, hi))  # the last attempt's start
+    assert a.counts.observations == 5 + a.counts.joint_updates
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5", "kinova", "paper"])
+@pytest.mark.parametrize("pose", [False, True])
+def test_limits_are_never_left(arms, name, pose):
+    arm = arms[name]
+    rng = np.random.default_rng(2)
+    m = methods.get("kernel-newton", restarts=3)
+    for _ in range(40):
+        qt = rng.uniform(arm.lower - 0.5, arm.upper + 0.5)   # targets partly outside the limits
+        T = arm.placement(qt)
+        problem = methods.Problem(rng.uniform(arm.lower, arm.upper), T.translation, max_iter=30,
+                                  enforce_limits=True, target_rotation=T.rotation if pose else None)
+        res = m.solve(problem, methods.make_system(arm))
+        assert np.all(res.trace_q >= arm.lower) and np.all(res.trace_q <= arm.upper)
+        if res.converged:
+            assert np.linalg.norm(arm.fk(res.q) - T.translation) < problem.tol
+
+
+def test_counts_equal_the_trace_of_one_attempt(arms):
+    arm = arms["xarm7"]
+    rng = np.random.default_rng(4)
+    problem = methods.Problem(rng.uniform(arm.lower, arm.upper), arm.fk(rng.uniform(arm.lower, arm.upper)),
+                              max_iter=50, enforce_limits=True)
+    res = methods.get("kernel-lm").solve(problem, methods.make_system(arm))
+    assert res.counts.joint_updates == len(res.trace_q) - 1
+    assert res.counts.jacobian_updates == int(res.trace_renewed.sum())
+    assert res.counts.observations == res.counts.joint_updates + 1 and res.counts.restarts == 0
+    assert np.isclose(res.error, np.linalg.norm(problem.target - arm.fk(res.q)), rtol=1e-9, atol=1e-14)
+
+
+def test_no_progress_ends_an_attempt():
+    """On an unreachable target the error stops falling: the attempt ends with no_progress."""
+    arm = models.load_arm("paper")
+    problem = methods.Problem(np.radians([30, 45, 30, 15]), [20.0, 0.0, 0.0], max_iter=300)
+    res = methods.get("kernel-lm").solve(problem, methods.make_system(arm))
+    assert res.status is methods.Status.NO_PROGRESS and res.counts.joint_updates < 300
+    off = methods.get("kernel-lm", stall_window=0).solve(problem, methods.make_system(arm))
+    assert off.status is methods.Status.MAX_ITER and off.counts.joint_updates == 300
+
+
+def test_kernel_methods_refuse_other_systems_and_bad_parameters(arms):
+    problem = methods.Problem(np.zeros(4), [2.0, 2.0, 2.0])
+    with pytest.raises(methods.InvalidProblem, match="known system"):
+        methods.get("kernel-lm").solve(problem, methods.make_system(arms["paper"], "unknown"))
+    with pytest.raises(methods.InvalidParameter, match="restarts"):
+        methods.get("kernel-lm", restarts=-1)
+    with pytest.raises(methods.InvalidParameter, match="variant"):
+        methods.get("kernel-lm", variant="wampler")
+    with pytest.raises(methods.InvalidParameter, match="h"):
+        methods.get("kernel-newton", h=2.0)
