@@ -15,7 +15,7 @@ from .system import System
 
 VARIANTS = ("sugihara", "chan-lawrence")
 #: the constant damping of the Sugihara variant [m^2/rad^2] (see :class:`Lm`)
-W_N_DEFAULT = 1e-3
+W_N_DEFAULT = 1e-5
 
 
 @register("lm", description="Levenberg-Marquardt, error-dependent damping (Sugihara / Chan-Lawrence)")

@@ -56,6 +56,9 @@ _HAS_RESTARTS_COUNT = "restarts" in {f.name for f in dataclasses.fields(Counts)}
 _ARMS: dict[str, Arm] = {}
 _SYSTEMS: dict[int, tuple[Arm, KnownSystem]] = {}
 _METHODS: dict[str, Any] = {}
+_BOXES: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+_PACKED: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+_LIMITS: dict[int, tuple[Arm, tuple[list[float], list[float]]]] = {}
 
 
 def _arm(arm: str | Arm) -> Arm:
@@ -71,11 +74,18 @@ def _arm(arm: str | Arm) -> Arm:
     return _ARMS[arm]
 
 
+def _box(arm: Arm) -> tuple[np.ndarray, np.ndarray]:
+    """The box the arm's restart starts are drawn in (cached with its system)."""
+    _system(arm)
+    return _BOXES[id(arm)]
+
+
 def _system(arm: Arm) -> KnownSystem:
     hit = _SYSTEMS.get(id(arm))
     if hit is None or hit[0] is not arm:
         hit = (arm, KnownSystem(arm))
         _SYSTEMS[id(arm)] = hit
+        _BOXES[id(arm)] = kernel.starts.draw_box(arm.lower, arm.upper)
     return hit[1]
 
 
@@ -93,7 +103,9 @@ def parse_target(target: Any, rotation: Any = None) -> tuple[np.ndarray, np.ndar
     ``pinocchio.SE3`` (whose rotation is taken), and an optional 3 x 3 ``rotation``; a rotation
     given twice must agree.  Raises :class:`InvalidProblem` naming what is wrong."""
     R_t = None
-    if isinstance(target, pin.SE3):
+    if type(target) is np.ndarray and target.shape == (3,):   # the common case, fast
+        p = target.astype(float)
+    elif isinstance(target, pin.SE3):
         p, R_t = np.array(target.translation, float), _rotation(target.rotation, "target rotation")
     else:
         try:
@@ -111,7 +123,8 @@ def parse_target(target: Any, rotation: Any = None) -> tuple[np.ndarray, np.ndar
         else:
             raise InvalidProblem(f"target must be a 3-vector, a 4 x 4 matrix or a pinocchio.SE3, "
                                  f"got an array of shape {T.shape}")
-    if not np.all(np.isfinite(p)):
+    x, y, z = p.tolist()
+    if not math.isfinite(x + y + z):
         raise InvalidProblem(f"target position has non-finite entries: {p.tolist()}")
     if rotation is not None:
         R = _rotation(rotation.rotation if isinstance(rotation, pin.SE3) else rotation, "rotation")
@@ -150,7 +163,7 @@ def _method(method: str | None) -> Any:
         warnings.warn(f"methods.solve: {name} is unavailable ({kernel.UNAVAILABLE}); using the "
                       f"Python method {twin!r} of the same rule instead", RuntimeWarning, stacklevel=3)
         params = {k: v for k, v in params.items() if k not in ("restarts", "seed", "stall_window",
-                                                                 "stall_ratio")}
+                                                                 "stall_ratio", "pose_stall_window")}
         name = twin
     entry(name)  # unknown / unavailable names raise, naming the registered methods
     _METHODS[key] = get(name, **params)
@@ -158,12 +171,16 @@ def _method(method: str | None) -> Any:
 
 
 def _int(name: str, v: Any, least: int) -> int:
+    if type(v) is int and v >= least:   # the common case first: this runs on every call
+        return v
     if not (isinstance(v, numbers.Integral) and not isinstance(v, bool) and v >= least):
         raise InvalidProblem(f"{name} must be an integer >= {least}, got {v!r}")
     return int(v)
 
 
 def _tol(name: str, v: Any) -> float:
+    if type(v) is float and 0.0 < v < math.inf:
+        return v
     if not (isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
         raise InvalidProblem(f"{name} must be a positive number, got {v!r}")
     return float(v)
@@ -172,15 +189,47 @@ def _tol(name: str, v: Any) -> float:
 def check(arm: Arm, q: np.ndarray, target: np.ndarray, R_t: np.ndarray | None, tol: float,
           rot_tol: float, limits: bool) -> tuple[bool, float, float, float]:
     """The independent check: (passed, position error [m], rotation error [rad], limit
-    violation [rad or m]) at q by Pinocchio's forward kinematics."""
-    if q.shape != (arm.dof,) or not np.all(np.isfinite(q)):
+    violation [rad or m]) at q by Pinocchio's forward kinematics.  In plain floats: a few small
+    numpy reductions would cost more than the compiled solve."""
+    if q.shape != (arm.dof,):
         return False, math.inf, math.inf, math.inf
-    T = arm.placement(q)
-    pos = float(np.linalg.norm(T.translation - target))
-    rot = float(np.linalg.norm(pin.log3(R_t @ T.rotation.T))) if R_t is not None else 0.0
-    viol = float(max(0.0, np.max(arm.lower - q), np.max(q - arm.upper)))
-    ok = pos < tol and (R_t is None or rot < rot_tol) and (not limits or viol <= LIMIT_SLACK)
-    return ok, pos, rot, viol
+    if R_t is None:
+        p, rot = arm.fk(q, check=False), 0.0
+    else:
+        T = arm.placement(q)
+        p = T.translation
+        wx, wy, wz = pin.log3(R_t @ T.rotation.T).tolist()
+        rot = math.sqrt(wx * wx + wy * wy + wz * wz)
+    (x, y, z), (tx, ty, tz) = p.tolist(), target.tolist()
+    pos = math.sqrt((x - tx) ** 2 + (y - ty) ** 2 + (z - tz) ** 2)
+    if not (pos < tol and (R_t is None or rot < rot_tol)):   # also False for NaN
+        ok = False
+    elif not limits:
+        ok = True
+    else:
+        ok = True
+        for v, lo, hi in zip(q.tolist(), *_limits(arm)):
+            if not lo <= v <= hi:
+                ok = False
+                break
+    if ok:
+        return True, pos, rot, 0.0 if limits else _violation(arm, q)
+    if not (math.isfinite(pos) and math.isfinite(rot)):
+        return False, math.inf, math.inf, math.inf
+    return False, pos, rot, _violation(arm, q)
+
+
+def _violation(arm: Arm, q: np.ndarray) -> float:
+    return max(float(np.maximum(arm.lower - q, q - arm.upper).max()), 0.0)
+
+
+def _limits(arm: Arm) -> tuple[list[float], list[float]]:
+    """The limits with the check's slack, as lists (cached per arm)."""
+    hit = _LIMITS.get(id(arm))
+    if hit is None or hit[0] is not arm:
+        slack = ((arm.lower - LIMIT_SLACK).tolist(), (arm.upper + LIMIT_SLACK).tolist())
+        hit = _LIMITS[id(arm)] = (arm, slack)
+    return hit[1]
 
 
 def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
@@ -204,31 +253,29 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
     tol, rot_tol = _tol("tol", tol), _tol("rot_tol", rot_tol)
     restarts, max_iter = _int("restarts", restarts, 0), _int("max_iter", max_iter, 1)
     seed = _int("seed", seed, 0)
-    if not isinstance(limits, (bool, np.bool_)):
+    if limits is not True and limits is not False and not isinstance(limits, np.bool_):
         raise InvalidProblem(f"limits must be True or False, got {limits!r}")
     m = _method(method)
     task = "pose" if R_t is not None else "position"
     if task not in m.tasks:
         raise UnsupportedTask(f"method {m.name!r} supports task(s) {list(m.tasks)}, not {task!r}")
-    lo, hi = kernel.starts.draw_box(a.lower, a.upper)
     if q0 is None:
-        q_start = kernel.starts.start(seed, 0, lo, hi)
+        q_start = kernel.starts.start(seed, 0, *_box(a))
     else:
         q_start = np.array(q0, dtype=float)
-        if q_start.shape != (a.dof,) or not np.all(np.isfinite(q_start)):
+        if q_start.shape != (a.dof,):
             raise InvalidProblem(f"q0 must be {a.dof} finite joint coordinates for arm {a.name!r}, "
-                                 f"got {q_start.tolist()}")
-        if limits:
-            bad = np.flatnonzero((q_start < a.lower - 1e-12) | (q_start > a.upper + 1e-12))
-            if bad.size:
-                j = int(bad[0])
-                raise InvalidProblem(f"q0 is outside the joint limits at joint(s) "
-                                     f"{[a.joint_names[i] for i in bad]}: q0[{j}] = {q_start[j]:.6g} "
-                                     f"not in [{a.lower[j]:.6g}, {a.upper[j]:.6g}]")
-    if isinstance(m, kernel.methods.KernelMethod):
+                                 f"got shape {q_start.shape}")
+    kernel_method = isinstance(m, kernel.methods.KernelMethod)
+    if not kernel_method and q0 is not None:   # the kernel checks its start itself
+        bad = not np.all(np.isfinite(q_start)) or (limits and not a.within_limits(q_start, 1e-12))
+        if bad:
+            lo, hi = (a.lower, a.upper) if limits else (np.full(a.dof, -np.inf), np.full(a.dof, np.inf))
+            raise InvalidProblem(_bad_start(a, q_start, lo, hi))
+    if kernel_method:
         res = _solve_kernel(m, a, p, R_t, q_start, tol, rot_tol, restarts, max_iter, seed, limits)
     else:
-        res = _solve_python(m, a, p, R_t, q_start, lo, hi, tol, rot_tol, restarts, max_iter, seed,
+        res = _solve_python(m, a, p, R_t, q_start, *_box(a), tol, rot_tol, restarts, max_iter, seed,
                             limits, task)
     ok, pos, rot, viol = check(a, res.q, p, R_t, tol, rot_tol, limits)
     res.error = pos
@@ -241,17 +288,33 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
     return res
 
 
+def _bad_start(a: Arm, q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> str:
+    if not np.all(np.isfinite(q)):
+        return f"q0 has non-finite entries: {q.tolist()}"
+    bad = np.flatnonzero((q < lower - 1e-12) | (q > upper + 1e-12))
+    j = int(bad[0])
+    return (f"q0 is outside the joint limits at joint(s) {[a.joint_names[i] for i in bad]}: "
+            f"q0[{j}] = {q[j]:.6g} not in [{lower[j]:.6g}, {upper[j]:.6g}]")
+
+
 def _solve_kernel(m: Any, a: Arm, p: np.ndarray, R_t: np.ndarray | None, q_start: np.ndarray,
                   tol: float, rot_tol: float, restarts: int, max_iter: int, seed: int,
                   limits: bool) -> IKResult:
-    code, w, w_n, alpha = m.rule()
+    k = kernel.methods.kernel_for(a)
+    key = (id(m), id(k), tol, rot_tol, max_iter, restarts, limits, R_t is not None)
+    packed = _PACKED.get(key)
+    if packed is None:   # the same settings call after call: packed once
+        if len(_PACKED) > 256:
+            _PACKED.clear()
+        code, w, w_n, alpha = m.rule()
+        packed = _PACKED[key] = k.pack(
+            tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts, limits=limits, rule=code,
+            w=w, w_n=w_n, alpha=alpha, pose=R_t is not None, stall_window=m.window(R_t is not None),
+            stall_ratio=m.stall_ratio)
     t0 = time.perf_counter()
-    run = kernel.methods.kernel_for(a).run(
-        q_start, p, R_t, tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts, seed=seed,
-        limits=limits, rule=code, w=w, w_n=w_n, alpha=alpha, stall_window=m.stall_window,
-        stall_ratio=m.stall_ratio)
+    code, out, trace = k.call(q_start, p, R_t, packed, seed)
     wall = time.perf_counter() - t0
-    return kernel.methods.result_of(m.name, run, p, np.linalg.norm, max_iter, alpha, wall, m.params())
+    return k.result(m.name, code, out, trace, wall, m.params())
 
 
 def _solve_python(m: Any, a: Arm, p: np.ndarray, R_t: np.ndarray | None, q_start: np.ndarray,

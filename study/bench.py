@@ -1,108 +1,300 @@
-"""``python -m study bench``: median time per solve against the Robotics Toolbox ``ik_LM``.
+"""``python -m study bench``: time per solve against raw ``ik_LM``, everyone timed the same way.
 
-For each arm, every method solves the same position targets (FK of configurations drawn
-uniformly within the joint limits) from the same starts, with the same restart policy, as in
-:mod:`study.sweep` (which it runs, in one process by default so the timings are not
-disturbed by other workers).  It prints, per arm and method, the success rate (the study's
-check: independent FK error < tol, q within the limits), the median and p95 time per solve
-(wall time around ``solve``, summed over restarts, failures included) and the ratio of the
-median to ``rtb-lm``'s median in the same run.  It prints figures; it asserts nothing.
+Rows.  ``ik_LM`` is the Robotics Toolbox's C++ Levenberg-Marquardt called directly on its ETS
+(built as :mod:`methods.peers` builds it, from the arm's URDF), with its own restarts:
+``slimit = restarts + 1`` searches of ``ilimit = max_iter`` iterations, Chan damping (k = 1),
+``joint_limits=True`` (the toolbox's defaults except the budget, which is ours).  Every other row
+is one :func:`methods.solve` call with the same restarts and ``max_iter``.
+
+Tolerance match.  ik_LM stops when E = e' W_e e / 2 < tol_E, e = (position; angle-axis) error.
+Position: W_e = diag(1, 1, 1, 0, 0, 0) and tol_E = tol^2 / 2, so E < tol_E is exactly
+||e_p|| < tol, our test.  Pose: W_e = diag(1, 1, 1, w, w, w), w = (tol / rot_tol)^2, tol_E =
+tol^2 / 2: E < tol_E is the ellipse (||e_p|| / tol)^2 + (||e_w|| / rot_tol)^2 < 1, the largest
+one inside our box (||e_p|| < tol and ||e_w|| < rot_tol), so every ik_LM success meets our
+tolerances (it is asked slightly more than we are).
+
+One timing boundary.  The clock (``time.perf_counter``) is around the one call per target and
+row: restarts inside, nothing of the study's inside (targets, starts and the target matrix are
+made before it, the success check after it).  Every row gets the same targets (forward
+kinematics of configurations drawn within the limits, :func:`study.sweep.target_configuration`)
+and the same first start (:func:`study.sweep.start_configuration`); restarts are each solver's
+own (ours: the seeded stream of :mod:`methods.kernel.starts`, seed = target index; ik_LM's:
+its unseeded random draws).  Rows are interleaved target by target, their order rotated by one
+per target, so slow spells of the machine fall on every row alike; each solver is called once
+before timing (compilation, caches).
+
+Success is judged by the study for every row: :func:`study.sweep.judge` on a fresh load of the
+arm (position error < tol, rotation error < rot_tol for pose, q within the limits).
+
+Reported per (arm, task, row): success over all repeats; median, p95 and mean time [ms] (the
+median over repeats of each repeat's statistic); the ratio of the row's median to ik_LM's
+median in the same repeat (median over repeats, and its min-max spread).  It prints figures;
+it asserts nothing.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import platform
 import sys
-import tempfile
-from pathlib import Path
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
 
+import numpy as np
 import pandas as pd
 
 import methods
 import models
 
-from .sweep import (
-    DEFAULT_MAX_ITER, DEFAULT_RESTARTS, SweepError, _nonnegative_int, _positive_float, _positive_int,
-    run_sweep,
-)
+from .sweep import SweepConfig, judge, start_configuration, target_configuration
 
-REFERENCE = "rtb-lm"
-#: methods benchmarked by default: the fast position solvers and the peers.  ``rtb-lm``
-#: restarts through the study (same seeded starts as everyone); ``rtb-lm:slimit=100`` is
-#: ik_LM as users call it, with its own restarts.
-DEFAULT_METHODS = "newton-const:h=1,lm,lm:w=0.1,qp-osqp:h=1:dq_max=0.5,pink,rtb-lm,rtb-lm:slimit=100"
+REFERENCE = "ik_LM"
+DEFAULT_METHODS = ("kernel-lm:w=0.1,kernel-newton,kernel-lm:w=0.1/bare,lm:w=0.1,newton-const:h=1,"
+                   "rtb-lm")
+DEFAULT_ARMS = "panda,xarm7,ur5,kinova"
+DEFAULT_RESTARTS, DEFAULT_MAX_ITER = 20, 30
 
 
-def bench(arms: list[str], targets: int = 50, seed: int = 0, method_specs: list[str] | None = None,
-          restarts: int = DEFAULT_RESTARTS, max_iter: int = DEFAULT_MAX_ITER, tol: float = 1e-4,
-          jobs: int = 1,
-          out: str | Path | None = None, progress: bool = False) -> pd.DataFrame:
-    """One row per (arm, method): success rate, median / p95 time per solve, ratio to rtb-lm."""
+@dataclass
+class Case:
+    """One target of one (arm, task): what every row is given."""
+
+    target: np.ndarray          # [m]
+    rotation: np.ndarray | None
+    q0: np.ndarray
+    Tep: np.ndarray             # the 4 x 4 target for ik_LM
+    seed: int
+
+
+def machine() -> str:
+    """CPU model, logical cores and load average (the bench shares the machine)."""
+    model = platform.processor() or "unknown cpu"
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    model = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    load = "n/a"
+    if hasattr(os, "getloadavg"):
+        load = " ".join(f"{x:.2f}" for x in os.getloadavg())
+    return f"{model}, {os.cpu_count()} logical cores, load average {load}"
+
+
+def _ik_lm(arm: models.Arm, restarts: int, max_iter: int, tol: float, rot_tol: float,
+           pose: bool) -> tuple[Callable[[Case], np.ndarray], str]:
+    """A one-call ``ik_LM`` solver on ``arm`` returning user-order q, or why it cannot run."""
+    from methods.peers import _rtb_chain  # the peers' own ETS, joint permutation, continuous joints
+
+    ets, perm, continuous = _rtb_chain(arm, "rtb-lm")
+    if pose:
+        wr = (tol / rot_tol) ** 2
+        mask = np.array([1.0, 1.0, 1.0, wr, wr, wr])
+    else:
+        mask = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
+    tol_E = 0.5 * tol ** 2
+
+    def call(case: Case) -> Any:
+        return ets.ik_LM(case.Tep, q0=case.q0[perm], ilimit=max_iter, slimit=restarts + 1, tol=tol_E,
+                         mask=mask, joint_limits=True, k=1.0, method="chan")
+
+    def to_user(sol: Any) -> np.ndarray:
+        q = np.empty(arm.dof)
+        q[perm] = sol.q
+        if continuous.size:
+            q[continuous] = (q[continuous] + np.pi) % (2 * np.pi) - np.pi
+        return q
+
+    call.to_user = to_user  # type: ignore[attr-defined]
+    return call, ""
+
+
+def _ours(arm: models.Arm, spec: str, restarts: int, max_iter: int, tol: float,
+          rot_tol: float) -> Callable[[Case], Any]:
+    def call(case: Case) -> Any:
+        return methods.solve(arm, case.target, rotation=case.rotation, q0=case.q0, method=spec,
+                             tol=tol, rot_tol=rot_tol, restarts=restarts, max_iter=max_iter,
+                             seed=case.seed)
+
+    call.to_user = lambda res: res.q  # type: ignore[attr-defined]
+    return call
+
+
+def _bare(arm: models.Arm, spec: str, restarts: int, max_iter: int, tol: float, rot_tol: float,
+          pose: bool) -> Callable[[Case], Any]:
+    """The compiled kernel call alone (``spec/bare``): no input checks, no result object, no
+    independent check -- what the one-call API adds is the difference to the ``spec`` row."""
+    from methods.kernel.methods import KernelMethod, kernel_for
+    from methods.solve import _method
+
+    m = _method(spec)
+    if not isinstance(m, KernelMethod):
+        raise methods.InvalidProblem(f"bench row {spec}/bare: {spec} is not a kernel method here")
+    k = kernel_for(arm)
+    code, w, w_n, alpha = m.rule()
+    packed = k.pack(tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts, limits=True,
+                    rule=code, w=w, w_n=w_n, alpha=alpha, pose=pose, stall_window=m.window(pose),
+                    stall_ratio=m.stall_ratio)
+    n = arm.dof
+
+    def call(case: Case) -> Any:
+        return k.call(case.q0.copy(), case.target, case.rotation, packed, case.seed)
+
+    call.to_user = lambda res: res[1][:n]  # type: ignore[attr-defined]
+    return call
+
+
+def bench_arm(arm_name: str, task: str, specs: list[str], targets: int = 100, repeats: int = 3,
+              seed: int = 0, restarts: int = DEFAULT_RESTARTS, max_iter: int = DEFAULT_MAX_ITER,
+              tol: float = 1e-4, rot_tol: float = 1e-3) -> pd.DataFrame:
+    """Rows for one (arm, task): ik_LM (when the toolbox can run) and every spec."""
+    arm = models.load_arm(arm_name)
+    cfg = SweepConfig(arm=arm_name, task=task, seed=seed, tol=tol, rot_tol=rot_tol,
+                      max_iter=max_iter, restarts=restarts)
+    judge_arm = cfg.load_arm()
+    pose = task == "pose"
+    cases = []
+    for i in range(targets):
+        T = judge_arm.placement(target_configuration(arm, seed, i))
+        Tep = np.eye(4)
+        Tep[:3, 3] = T.translation
+        if pose:
+            Tep[:3, :3] = T.rotation
+        cases.append(Case(T.translation.copy(), T.rotation.copy() if pose else None,
+                          start_configuration(arm, seed, i, 0), Tep, i))
+    rows: dict[str, Callable[[Case], Any]] = {}
+    notes = {}
+    try:
+        rows[REFERENCE], _ = _ik_lm(arm, restarts, max_iter, tol, rot_tol, pose)
+    except (methods.MethodError, ImportError) as exc:
+        notes[REFERENCE] = str(exc)
+    for spec in specs:
+        if spec.endswith("/bare"):
+            rows[spec] = _bare(arm, spec[:-5], restarts, max_iter, tol, rot_tol, pose)
+        else:
+            rows[spec] = _ours(arm, spec, restarts, max_iter, tol, rot_tol)
+    labels = list(rows)
+    for label in labels:   # warm-up, untimed: compilation, caches, lazy imports
+        rows[label](cases[0])
+    times = {label: np.empty((repeats, targets)) for label in labels}
+    ok = {label: np.zeros((repeats, targets), bool) for label in labels}
+    for rep in range(repeats):
+        for i, case in enumerate(cases):
+            shift = (i + rep) % len(labels)
+            for label in labels[shift:] + labels[:shift]:
+                call = rows[label]
+                t0 = time.perf_counter()
+                out = call(case)
+                t1 = time.perf_counter()
+                times[label][rep, i] = t1 - t0
+                ok[label][rep, i] = judge(judge_arm, call.to_user(out), case.target,  # type: ignore
+                                          case.rotation, cfg).success
+    ref = times.get(REFERENCE)
     lines = []
-    with tempfile.TemporaryDirectory() as tmp:
-        base = Path(out) if out else Path(tmp)
-        for arm in arms:
-            rows = run_sweep(arm, "position", targets, seed, method_specs, base / f"bench_{arm}",
-                             restarts=restarts, max_iter=max_iter, tol=tol, jobs=jobs,
-                             progress=progress, figures=out is not None)
-            med = rows.groupby("method", sort=False)["wall_time_s"].median()
-            ref = med.get(REFERENCE, float("nan"))
-            for m, g in rows.groupby("method", sort=False):
-                lines.append({
-                    "arm": arm, "method": m, "targets": len(g),
-                    "success_rate": float(g["success"].mean()),
-                    "median_ms": 1e3 * float(med[m]),
-                    "p95_ms": 1e3 * float(g["wall_time_s"].quantile(0.95)),
-                    "ratio_to_rtb_lm": float(med[m] / ref) if ref == ref else float("nan"),
-                    "median_joint_updates": float(g["joint_updates"].median()),
-                })
+    for label in labels:
+        t = times[label]
+        med = np.median(t, axis=1)
+        ratio = med / np.median(ref, axis=1) if ref is not None else np.full(repeats, np.nan)
+        lines.append({
+            "arm": arm_name, "task": task, "row": label, "targets": targets, "repeats": repeats,
+            "success_rate": float(ok[label].mean()),
+            "median_ms": 1e3 * float(np.median(med)),
+            "p95_ms": 1e3 * float(np.median(np.percentile(t, 95, axis=1))),
+            "mean_ms": 1e3 * float(np.median(t.mean(axis=1))),
+            "ratio": float(np.median(ratio)), "ratio_min": float(ratio.min()),
+            "ratio_max": float(ratio.max()),
+        })
+    for label, why in notes.items():
+        print(f"note: {arm_name} {task}: {label} cannot run: {why}", file=sys.stderr)
     return pd.DataFrame(lines)
 
 
+def bench(arms: list[str], specs: list[str] | None = None, pose_arms: list[str] | None = None,
+          targets: int = 100, repeats: int = 3, seed: int = 0, restarts: int = DEFAULT_RESTARTS,
+          max_iter: int = DEFAULT_MAX_ITER, tol: float = 1e-4, rot_tol: float = 1e-3,
+          progress: bool = False) -> pd.DataFrame:
+    """All rows: position on ``arms``, pose on ``pose_arms`` (see the module docstring)."""
+    specs = DEFAULT_METHODS.split(",") if specs is None else specs
+    jobs = [(a, "position") for a in arms] + [(a, "pose") for a in (pose_arms or [])]
+    frames = []
+    for arm, task in jobs:
+        if progress:
+            print(f"bench: {arm} {task} ...", file=sys.stderr, flush=True)
+        frames.append(bench_arm(arm, task, specs, targets, repeats, seed, restarts, max_iter, tol,
+                                rot_tol))
+    return pd.concat(frames, ignore_index=True)
+
+
 def format_table(df: pd.DataFrame) -> str:
-    head = (f"{'arm':8s} {'method':28s} {'success':>8s} {'median ms':>10s} {'p95 ms':>9s} "
-            f"{'x rtb-lm':>9s} {'med. updates':>12s}")
+    head = (f"{'arm':8s} {'task':8s} {'row':24s} {'success':>8s} {'median ms':>10s} {'p95 ms':>8s} "
+            f"{'mean ms':>8s} {'x ik_LM':>8s} {'spread':>12s}")
     out = [head, "-" * len(head)]
     for _, r in df.iterrows():
-        out.append(f"{r['arm']:8s} {r['method']:28s} {100 * r['success_rate']:7.1f}% "
-                   f"{r['median_ms']:10.3f} {r['p95_ms']:9.3f} {r['ratio_to_rtb_lm']:9.2f} "
-                   f"{r['median_joint_updates']:12g}")
+        out.append(f"{r['arm']:8s} {r['task']:8s} {r['row']:24s} {100 * r['success_rate']:7.1f}% "
+                   f"{r['median_ms']:10.4f} {r['p95_ms']:8.3f} {r['mean_ms']:8.3f} {r['ratio']:8.3f} "
+                   f"{r['ratio_min']:5.3f}-{r['ratio_max']:5.3f}")
     return "\n".join(out)
 
 
+def _positive_int(text: str) -> int:
+    v = int(text)
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
+    return v
+
+
+def _nonnegative_int(text: str) -> int:
+    v = int(text)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {v}")
+    return v
+
+
+def _positive_float(text: str) -> float:
+    v = float(text)
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {v}")
+    return v
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--arms", default="panda", help="comma-separated catalog names or URDF paths")
-    p.add_argument("--targets", type=_positive_int, default=50)
+    p.add_argument("--arms", default=DEFAULT_ARMS, help="comma-separated catalog names (position task)")
+    p.add_argument("--pose-arms", default="panda",
+                   help="comma-separated catalog names (pose task); '' for none")
+    p.add_argument("--targets", type=_positive_int, default=100)
+    p.add_argument("--repeats", type=_positive_int, default=3, help="passes over the targets (spread)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--methods", default=DEFAULT_METHODS,
-                   help=f"comma-separated method specs name[:param=value...] (default: "
-                        f"{DEFAULT_METHODS}; 'all' for every available method)")
-    p.add_argument("--restarts", type=_nonnegative_int, default=DEFAULT_RESTARTS,
-                   help=f"random restarts after a failed attempt (default {DEFAULT_RESTARTS})")
-    p.add_argument("--max-iter", type=_positive_int, default=DEFAULT_MAX_ITER,
-                   help=f"joint-update cap per attempt (default {DEFAULT_MAX_ITER})")
+                   help=f"comma-separated specs name[:param=value...] for methods.solve "
+                        f"(default: {DEFAULT_METHODS}); a spec ending in '/bare' times the compiled "
+                        "kernel call alone")
+    p.add_argument("--restarts", type=_nonnegative_int, default=DEFAULT_RESTARTS)
+    p.add_argument("--max-iter", type=_positive_int, default=DEFAULT_MAX_ITER)
     p.add_argument("--tol", type=_positive_float, default=1e-4)
-    p.add_argument("--jobs", type=_positive_int, default=1,
-                   help="worker processes (default 1: undisturbed timings)")
-    p.add_argument("--out", default=None, help="keep each arm's sweep files here")
+    p.add_argument("--rot-tol", type=_positive_float, default=1e-3)
+    p.add_argument("--csv", default=None, help="also write the table to this CSV file")
 
 
 def main(args: argparse.Namespace) -> int:
     arms = [a for a in args.arms.split(",") if a]
-    specs = None if args.methods == "all" else [m for m in args.methods.split(",") if m]
-    if REFERENCE not in methods.available():
-        print(f"note: {REFERENCE} is unavailable ({methods.unavailable().get(REFERENCE)}); "
-              "ratios are nan", file=sys.stderr)
-    elif specs is not None and REFERENCE not in specs:
-        specs.append(REFERENCE)
+    pose_arms = [a for a in args.pose_arms.split(",") if a]
+    specs = [m for m in args.methods.split(",") if m]
     try:
-        df = bench(arms, args.targets, args.seed, specs, args.restarts, args.max_iter, args.tol,
-                   args.jobs, args.out, progress=True)
-    except (SweepError, models.ModelError, methods.MethodError) as exc:
+        df = bench(arms, specs, pose_arms, args.targets, args.repeats, args.seed, args.restarts,
+                   args.max_iter, args.tol, args.rot_tol, progress=True)
+    except (models.ModelError, methods.MethodError) as exc:
         print(f"python -m study bench: error: {exc}", file=sys.stderr)
         return 2
-    print(f"{args.targets} position targets per arm within joint limits, seed {args.seed}, "
-          f"{args.restarts} restart(s) of <= {args.max_iter} joint updates, tol {args.tol:g} m; "
-          "time per solve summed over restarts, failures included")
+    print(f"machine: {machine()}")
+    print(f"{args.targets} targets per arm and task within the joint limits, seed {args.seed}, same first "
+          f"start for every row; {args.restarts} restarts of <= {args.max_iter} joint updates inside one "
+          f"call per target; tol {args.tol:g} m, rot_tol {args.rot_tol:g} rad; {args.repeats} repeats "
+          "(spread: min-max of the per-repeat ratio)")
     print(format_table(df))
+    if args.csv:
+        df.to_csv(args.csv, index=False)
     return 0

@@ -1,22 +1,60 @@
-"""study bench: rows per (arm, method), ratios against rtb-lm measured in the same run."""
+"""study bench: rows per (arm, task), raw ik_LM as the reference, the study's success check."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 import methods
-from study.bench import REFERENCE, bench, format_table
+from study.bench import REFERENCE, bench, format_table, machine
+
+HAS_RTB = "rtb-lm" in methods.available()
 
 
-def test_bench_rows_and_ratio():
-    specs = ["newton-const:h=1"] + ([REFERENCE] if REFERENCE in methods.available() else [])
-    df = bench(["panda"], targets=3, method_specs=specs, restarts=1, max_iter=30)
-    assert list(df.method) == specs
+def test_bench_rows_ratio_and_table():
+    specs = ["newton-const:h=1", "kernel-newton"] if methods.kernel.AVAILABLE else ["newton-const:h=1"]
+    if methods.kernel.AVAILABLE:
+        specs.append("kernel-newton/bare")
+    df = bench(["panda"], specs, pose_arms=["panda"], targets=3, repeats=2, restarts=2, max_iter=30)
+    rows = ([REFERENCE] if HAS_RTB else []) + specs
+    assert list(df[df.task == "position"].row) == rows and list(df[df.task == "pose"].row) == rows
     assert (df.targets == 3).all() and df.success_rate.between(0, 1).all()
-    assert (df.median_ms > 0).all()
-    if REFERENCE in specs:
-        assert np.isclose(df.set_index("method").loc[REFERENCE, "ratio_to_rtb_lm"], 1.0)
+    assert (df.median_ms > 0).all() and (df.p95_ms >= df.median_ms).all()
+    assert (df.ratio_min <= df.ratio).all() and (df.ratio <= df.ratio_max).all()
+    if HAS_RTB:
+        assert np.allclose(df[df.row == REFERENCE].ratio, 1.0)
     else:
-        assert df.ratio_to_rtb_lm.isna().all()
+        assert df.ratio.isna().all()
     text = format_table(df)
-    assert "newton-const:h=1" in text and "median ms" in text
+    assert "newton-const:h=1" in text and "x ik_LM" in text
+    assert "cores" in machine()
+
+
+@pytest.mark.skipif(not HAS_RTB, reason="roboticstoolbox not installed")
+@pytest.mark.parametrize("pose", [False, True])
+def test_ik_lm_tolerance_is_matched_to_ours(pose):
+    """Every ik_LM success passes the study's own check (E < tol^2/2 implies both tolerances)."""
+    import models
+    from study.bench import Case, _ik_lm
+    from study.sweep import SweepConfig, judge
+
+    arm = models.load_arm("ur5")
+    cfg = SweepConfig(arm="ur5", task="pose" if pose else "position")
+    call, _ = _ik_lm(arm, restarts=5, max_iter=30, tol=cfg.tol, rot_tol=cfg.rot_tol, pose=pose)
+    rng = np.random.default_rng(8)
+    wins = 0
+    for i in range(20):
+        T = arm.placement(arm.random_configuration(rng))
+        Tep = T.homogeneous if pose else np.block([[np.eye(3), T.translation[:, None]], [0, 0, 0, 1]])
+        sol = call(Case(T.translation, T.rotation if pose else None, arm.random_configuration(rng), Tep, i))
+        if sol.success:
+            wins += 1
+            assert judge(arm, call.to_user(sol), T.translation, T.rotation if pose else None, cfg).success
+    assert wins >= 15
+
+
+def test_bare_row_needs_a_kernel_method():
+    if not methods.kernel.AVAILABLE:
+        pytest.skip(methods.kernel.UNAVAILABLE)
+    with pytest.raises(methods.InvalidProblem, match="not a kernel method"):
+        bench(["panda"], ["lm/bare"], targets=1, repeats=1)

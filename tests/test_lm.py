@@ -29,7 +29,7 @@ def test_damping_shrinks_with_the_error():
     assert np.isclose(methods.get("lm", w=2.0, w_n=1e-3).damping(f), 0.25 + 1e-3)
     assert np.isclose(methods.get("lm", variant="chan-lawrence", w=2.0).damping(f), 0.25)
     assert methods.get("lm", variant="chan-lawrence").damping(np.zeros(3)) == 0.0
-    assert methods.get("lm").damping(np.zeros(3)) == pytest.approx(1e-3)
+    assert methods.get("lm").damping(np.zeros(3)) == pytest.approx(methods.lm.W_N_DEFAULT)
 
 
 @pytest.mark.parametrize("variant", ["sugihara", "chan-lawrence"])

@@ -11,8 +11,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-# statuses, in the order of methods.kernel.STATUSES
-CONVERGED, MAX_ITER, SINGULAR, DIVERGED, STALLED, NO_PROGRESS = 0, 1, 2, 3, 4, 5
+# statuses, in the order of methods.kernel.methods.STATUSES; BAD_START: q0 non-finite or
+# outside the limits (the caller raises, naming the joint)
+CONVERGED, MAX_ITER, SINGULAR, DIVERGED, STALLED, NO_PROGRESS, BAD_START = 0, 1, 2, 3, 4, 5, 6
 # step rules
 SUGIHARA, CHAN, NEWTON = 0, 1, 2
 SINGULAR_RCOND = 1e-12
@@ -45,72 +46,77 @@ def draw_start(seed, k, lo, hi, q):
 
 
 @njit(cache=True)
-def _rodrigues(a, th, out):
-    """exp(th [a]x) for a unit axis a."""
-    c, s = np.cos(th), np.sin(th)
-    v = 1.0 - c
-    x, y, z = a[0], a[1], a[2]
-    out[0, 0] = c + x * x * v
-    out[0, 1] = x * y * v - z * s
-    out[0, 2] = x * z * v + y * s
-    out[1, 0] = y * x * v + z * s
-    out[1, 1] = c + y * y * v
-    out[1, 2] = y * z * v - x * s
-    out[2, 0] = z * x * v - y * s
-    out[2, 1] = z * y * v + x * s
-    out[2, 2] = c + z * z * v
-
-
-@njit(cache=True)
-def _matmul3(A, B, out):
-    for i in range(3):
-        for j in range(3):
-            out[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
-
-
-@njit(cache=True)
-def forward(q, org, zax, R_out, p_out, place_R, place_p, jtype, axis, qidx, mult, offset,
-            end_R, end_p):
+def forward(q, org, zax, R_out, p_out, jf, ji, endT):
     """End-frame placement (R_out, p_out) at user coordinates q, and for every chain joint its
-    world origin ``org[j]`` and world axis ``zax[j]`` (for the Jacobian)."""
-    R = np.eye(3)
-    p = np.zeros(3)
-    T = np.empty((3, 3))
-    M = np.empty((3, 3))
-    for j in range(jtype.shape[0]):
-        pp = place_p[j]
-        for i in range(3):
-            p_out[i] = p[i] + R[i, 0] * pp[0] + R[i, 1] * pp[1] + R[i, 2] * pp[2]
-        p[:] = p_out
-        _matmul3(R, place_R[j], T)
-        a = axis[j]
-        for i in range(3):
-            zax[j, i] = T[i, 0] * a[0] + T[i, 1] * a[1] + T[i, 2] * a[2]
-        th = mult[j] * q[qidx[j]] + offset[j]
-        if jtype[j] == 0:
-            org[j, :] = p
-            _rodrigues(a, th, M)
-            _matmul3(T, M, R)
-        else:
-            for i in range(3):
-                p[i] += zax[j, i] * th
-            org[j, :] = p
-            R[:, :] = T
-    for i in range(3):
-        p_out[i] = p[i] + R[i, 0] * end_p[0] + R[i, 1] * end_p[1] + R[i, 2] * end_p[2]
-    _matmul3(R, end_R, R_out)
+    world origin ``org[j]`` and world axis ``zax[j]`` (for the Jacobian).  ``jf``, ``ji``,
+    ``endT``: the packed chain (:meth:`methods.kernel.chain.Chain.arrays`).  Written in scalars
+    (the running placement in 12 locals): numba keeps them in registers."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+    p0, p1, p2 = 0.0, 0.0, 0.0
+    for j in range(ji.shape[0]):
+        # p += R t_j;  T = R P_j   (the joint's placement in its parent)
+        t0, t1, t2 = jf[j, 9], jf[j, 10], jf[j, 11]
+        p0, p1, p2 = (p0 + r00 * t0 + r01 * t1 + r02 * t2, p1 + r10 * t0 + r11 * t1 + r12 * t2,
+                      p2 + r20 * t0 + r21 * t1 + r22 * t2)
+        b00, b01, b02 = jf[j, 0], jf[j, 1], jf[j, 2]
+        b10, b11, b12 = jf[j, 3], jf[j, 4], jf[j, 5]
+        b20, b21, b22 = jf[j, 6], jf[j, 7], jf[j, 8]
+        a00 = r00 * b00 + r01 * b10 + r02 * b20
+        a01 = r00 * b01 + r01 * b11 + r02 * b21
+        a02 = r00 * b02 + r01 * b12 + r02 * b22
+        a10 = r10 * b00 + r11 * b10 + r12 * b20
+        a11 = r10 * b01 + r11 * b11 + r12 * b21
+        a12 = r10 * b02 + r11 * b12 + r12 * b22
+        a20 = r20 * b00 + r21 * b10 + r22 * b20
+        a21 = r20 * b01 + r21 * b11 + r22 * b21
+        a22 = r20 * b02 + r21 * b12 + r22 * b22
+        x, y, z = jf[j, 12], jf[j, 13], jf[j, 14]
+        z0 = a00 * x + a01 * y + a02 * z
+        z1 = a10 * x + a11 * y + a12 * z
+        z2 = a20 * x + a21 * y + a22 * z
+        zax[j, 0], zax[j, 1], zax[j, 2] = z0, z1, z2
+        th = jf[j, 15] * q[ji[j, 1]] + jf[j, 16]
+        if ji[j, 0] == 0:   # revolute: R = T exp(th [a]x)
+            org[j, 0], org[j, 1], org[j, 2] = p0, p1, p2
+            c, s = np.cos(th), np.sin(th)
+            v = 1.0 - c
+            m00, m01, m02 = c + x * x * v, x * y * v - z * s, x * z * v + y * s
+            m10, m11, m12 = y * x * v + z * s, c + y * y * v, y * z * v - x * s
+            m20, m21, m22 = z * x * v - y * s, z * y * v + x * s, c + z * z * v
+            r00 = a00 * m00 + a01 * m10 + a02 * m20
+            r01 = a00 * m01 + a01 * m11 + a02 * m21
+            r02 = a00 * m02 + a01 * m12 + a02 * m22
+            r10 = a10 * m00 + a11 * m10 + a12 * m20
+            r11 = a10 * m01 + a11 * m11 + a12 * m21
+            r12 = a10 * m02 + a11 * m12 + a12 * m22
+            r20 = a20 * m00 + a21 * m10 + a22 * m20
+            r21 = a20 * m01 + a21 * m11 + a22 * m21
+            r22 = a20 * m02 + a21 * m12 + a22 * m22
+        else:   # prismatic: p += th z, R = T
+            p0, p1, p2 = p0 + z0 * th, p1 + z1 * th, p2 + z2 * th
+            org[j, 0], org[j, 1], org[j, 2] = p0, p1, p2
+            r00, r01, r02, r10, r11, r12, r20, r21, r22 = a00, a01, a02, a10, a11, a12, a20, a21, a22
+    t0, t1, t2 = endT[9], endT[10], endT[11]
+    p_out[0] = p0 + r00 * t0 + r01 * t1 + r02 * t2
+    p_out[1] = p1 + r10 * t0 + r11 * t1 + r12 * t2
+    p_out[2] = p2 + r20 * t0 + r21 * t1 + r22 * t2
+    for c in range(3):
+        b0, b1, b2 = endT[c], endT[3 + c], endT[6 + c]
+        R_out[0, c] = r00 * b0 + r01 * b1 + r02 * b2
+        R_out[1, c] = r10 * b0 + r11 * b1 + r12 * b2
+        R_out[2, c] = r20 * b0 + r21 * b1 + r22 * b2
 
 
 @njit(cache=True)
-def jacobian(org, zax, p_end, rows, jtype, qidx, mult, G):
+def jacobian(org, zax, p_end, rows, jf, ji, G):
     """Geometric Jacobian of the end frame, world-aligned (Pinocchio's LOCAL_WORLD_ALIGNED):
     column i sums mult_j [z_j x (p_end - o_j); z_j] (revolute) or mult_j [z_j; 0] (prismatic)
     over the joints j driven by coordinate i.  ``rows`` = 3 (position) or 6 (pose)."""
     G[:, :] = 0.0
-    for j in range(jtype.shape[0]):
-        c, m = qidx[j], mult[j]
+    for j in range(ji.shape[0]):
+        c, m = ji[j, 1], jf[j, 15]
         z0, z1, z2 = zax[j, 0], zax[j, 1], zax[j, 2]
-        if jtype[j] == 0:
+        if ji[j, 0] == 0:
             d0, d1, d2 = p_end[0] - org[j, 0], p_end[1] - org[j, 1], p_end[2] - org[j, 2]
             G[0, c] += m * (z1 * d2 - z2 * d1)
             G[1, c] += m * (z2 * d0 - z0 * d2)
@@ -254,25 +260,43 @@ def step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
 
 
 @njit(cache=True)
-def solve(q0, lower, upper, draw_lo, draw_hi, target_p, target_R, pose, norm, after_step, tol,
-          rot_tol, max_iter, restarts, seed, limits, rule, w, w_n, alpha, stall_k, stall_rho,
-          q_out, counts, trace_q, trace_p, trace_jac,
-          place_R, place_p, jtype, axis, qidx, mult, offset, end_R, end_p):
+def solve(q0, box, target, fpar, ipar, out, trace, jf, ji, endT):
     """The whole solve: attempt 0 from q0, attempt k >= 1 from start k of stream ``seed``
-    (:func:`draw_start` within [draw_lo, draw_hi]), until one converges or ``restarts`` more
+    (:func:`draw_start` within the draw box), until one converges or ``restarts`` more
     attempts have failed.  Each attempt is the every-step-Jacobian loop of
     :class:`methods.base.JacobianEveryStep`: stop test (before the step, or after it when
     ``after_step``), divergence test, Jacobian, :func:`step`, clip to [lower, upper] when
     ``limits``, stalled when q does not move; it also ends with no-progress when the smallest
     progress error (||f|| position, hypot(||f_p||, ||f_w||) pose) over the last ``stall_k``
     joint updates is not below ``stall_rho`` times the smallest before them (``stall_k`` = 0:
-    never).  Writes the returned q (the last attempt's) to ``q_out``, the last attempt's
-    iterates to ``trace_q``/``trace_p``/``trace_jac`` and
-    counts = [attempts, joint updates, Jacobian updates, observations, trace length];
-    returns the last attempt's status code.
+    never).
+
+    Packed arguments (few arguments: numba's dispatch costs ~0.15 us per argument):
+    box = [lower; upper; draw_lo; draw_hi] (4 x n); target = [p_d (3), R_d row-major (9)];
+    fpar = [tol, rot_tol, w, w_n, alpha, stall_rho]; ipar = [pose, norm, after_step, max_iter,
+    restarts, seed, limits, rule, stall_k].  Writes out = [q (n), attempts, joint updates,
+    Jacobian updates, observations, trace length, final ||f_p||, final ||f_w||] and the last
+    attempt's iterates to trace = [q (n), p (3), Jacobian computed (1), h (1)] per row;
+    returns the last attempt's status (BAD_START, nothing run, for a bad q0).
     """
     n = q0.shape[0]
-    k6 = jtype.shape[0]
+    k6 = ji.shape[0]
+    pose = ipar[0] != 0
+    norm, after_step, max_iter, restarts = ipar[1], ipar[2] != 0, ipar[3], ipar[4]
+    seed, limits, rule, stall_k = ipar[5], ipar[6] != 0, ipar[7], ipar[8]
+    tol, rot_tol, w, w_n, alpha, stall_rho = fpar[0], fpar[1], fpar[2], fpar[3], fpar[4], fpar[5]
+    lower, upper = box[0], box[1]
+    for i in range(n):
+        if not np.isfinite(q0[i]) or (limits and (q0[i] < lower[i] - 1e-12 or q0[i] > upper[i] + 1e-12)):
+            out[n] = 0.0
+            return BAD_START
+    target_p = target[:3]
+    target_R = np.empty((3, 3))
+    for i in range(3):
+        for c in range(3):
+            target_R[i, c] = target[3 + 3 * i + c]
+    if not pose:
+        rot_tol = np.inf
     rows = 6 if pose else 3
     org = np.empty((k6, 3))
     zax = np.empty((k6, 3))
@@ -296,16 +320,17 @@ def solve(q0, lower, upper, draw_lo, draw_hi, target_p, target_R, pose, norm, af
         if attempt == 0:
             q[:] = q0
         else:
-            draw_start(seed, attempt, draw_lo, draw_hi, q)
-        forward(q, org, zax, R, p, place_R, place_p, jtype, axis, qidx, mult, offset, end_R, end_p)
+            draw_start(seed, attempt, box[2], box[3], q)
+        forward(q, org, zax, R, p, jf, ji, endT)
         obs += 1
         e, ew = error(target_p, target_R, pose, norm, p, R, f, T)
         e0 = e
         errs[0] = np.hypot(e, ew)
         length = 1
-        trace_q[0, :] = q
-        trace_p[0, :] = p
-        trace_jac[0] = 0
+        trace[0, :n] = q
+        trace[0, n:n + 3] = p
+        trace[0, n + 3] = 0.0
+        trace[0, n + 4] = np.nan
         min_before = np.inf
         status = MAX_ITER
         for it in range(max_iter):
@@ -324,9 +349,9 @@ def solve(q0, lower, upper, draw_lo, draw_hi, target_p, target_R, pose, norm, af
                 if win >= stall_rho * min_before:
                     status = NO_PROGRESS
                     break
-            jacobian(org, zax, p, rows, jtype, qidx, mult, G)
+            jacobian(org, zax, p, rows, jf, ji, G)
             jacs += 1
-            trace_jac[length - 1] = 1
+            trace[length - 1, n + 3] = 1.0
             if not step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
                 status = SINGULAR
                 break
@@ -342,45 +367,43 @@ def solve(q0, lower, upper, draw_lo, draw_hi, target_p, target_R, pose, norm, af
                 break
             q[:] = qn
             updates += 1
-            forward(q, org, zax, R, p, place_R, place_p, jtype, axis, qidx, mult, offset,
-                    end_R, end_p)
+            forward(q, org, zax, R, p, jf, ji, endT)
             obs += 1
-            trace_q[length, :] = q
-            trace_p[length, :] = p
-            trace_jac[length] = 0
+            trace[length, :n] = q
+            trace[length, n:n + 3] = p
+            trace[length, n + 3] = 0.0
+            trace[length, n + 4] = alpha
             length += 1
+            e, ew = error(target_p, target_R, pose, norm, p, R, f, T)
+            errs[it + 1] = np.hypot(e, ew)
             if done:   # after_step: the stop test on the error before this step
                 status = CONVERGED
                 break
-            e, ew = error(target_p, target_R, pose, norm, p, R, f, T)
-            errs[it + 1] = np.hypot(e, ew)
         if status == MAX_ITER and not after_step and e < tol and ew < rot_tol:
             status = CONVERGED
         if status == CONVERGED:
             break
-    q_out[:] = q
-    counts[0], counts[1], counts[2], counts[3], counts[4] = attempts, updates, jacs, obs, length
+    out[:n] = q
+    out[n], out[n + 1], out[n + 2], out[n + 3], out[n + 4] = attempts, updates, jacs, obs, length
+    out[n + 5], out[n + 6] = e, ew
     return status
 
 
 @njit(cache=True)
-def fk_and_jacobian(q, G, R_out, p_out, place_R, place_p, jtype, axis, qidx, mult, offset,
-                    end_R, end_p):
+def fk_and_jacobian(q, G, R_out, p_out, jf, ji, endT):
     """End placement and the 6 x n world-aligned frame Jacobian at q (for tests and callers)."""
-    k = jtype.shape[0]
+    k = ji.shape[0]
     org = np.empty((k, 3))
     zax = np.empty((k, 3))
-    forward(q, org, zax, R_out, p_out, place_R, place_p, jtype, axis, qidx, mult, offset,
-            end_R, end_p)
-    jacobian(org, zax, p_out, 6, jtype, qidx, mult, G)
+    forward(q, org, zax, R_out, p_out, jf, ji, endT)
+    jacobian(org, zax, p_out, 6, jf, ji, G)
 
 
 @njit(cache=True)
-def one_step(q, target_p, target_R, pose, rule, w, w_n, alpha, dq,
-             place_R, place_p, jtype, axis, qidx, mult, offset, end_R, end_p):
+def one_step(q, target_p, target_R, pose, rule, w, w_n, alpha, dq, jf, ji, endT):
     """The step :func:`solve` takes from q (unclipped), into dq; False if singular."""
     n = q.shape[0]
-    k = jtype.shape[0]
+    k = ji.shape[0]
     rows = 6 if pose else 3
     org = np.empty((k, 3))
     zax = np.empty((k, 3))
@@ -389,7 +412,7 @@ def one_step(q, target_p, target_R, pose, rule, w, w_n, alpha, dq,
     T = np.empty((3, 3))
     f = np.zeros(6)
     G = np.empty((rows, n))
-    forward(q, org, zax, R, p, place_R, place_p, jtype, axis, qidx, mult, offset, end_R, end_p)
+    forward(q, org, zax, R, p, jf, ji, endT)
     error(target_p, target_R, pose, 0, p, R, f, T)
-    jacobian(org, zax, p, rows, jtype, qidx, mult, G)
+    jacobian(org, zax, p, rows, jf, ji, G)
     return step(G, f, rows, rule, w, w_n, alpha, np.empty((6, 6)), np.empty(6), dq)

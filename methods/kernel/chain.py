@@ -49,10 +49,16 @@ class Chain:
     end_R: np.ndarray     # (3, 3)
     end_p: np.ndarray     # (3,) [m]
 
-    def arrays(self) -> tuple:
-        """The arrays in the order the compiled functions take them."""
-        return (self.place_R, self.place_p, self.jtype, self.axis, self.qidx, self.mult,
-                self.offset, self.end_R, self.end_p)
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The chain packed as the compiled functions take it: ``jf`` (k x 17: placement rotation
+        row-major, placement translation, axis, mult, offset), ``ji`` (k x 2: type, user index)
+        and ``endT`` (12: end rotation row-major, end translation)."""
+        k = self.jtype.shape[0]
+        jf = np.hstack([self.place_R.reshape(k, 9), self.place_p, self.axis, self.mult[:, None],
+                        self.offset[:, None]])
+        ji = np.stack([self.jtype, self.qidx], axis=1).astype(np.int64)
+        endT = np.concatenate([self.end_R.reshape(9), self.end_p])
+        return np.ascontiguousarray(jf), np.ascontiguousarray(ji), np.ascontiguousarray(endT)
 
 
 def _motion_subspace(model: pin.Model, j: int) -> np.ndarray:

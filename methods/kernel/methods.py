@@ -12,8 +12,12 @@ Restarts: ``restarts`` more attempts from seeded starts (:mod:`.starts`) after a
 :func:`methods.solve` passes its own).  An attempt fails on the iteration cap, a singular
 step, divergence, a step the limits cut to zero (stalled), or no progress: the smallest error
 over the last ``stall_window`` joint updates is not below ``stall_ratio`` times the smallest
-before them (5 and 10^-0.5: ||f||^2 falling less than 10x over 5 updates; the problem's
-``progress_window`` / ``progress_ratio`` replace them when it sets them).
+before them (5 and 10^-0.5: ||f||^2 falling less than 10x over 5 updates; 10 updates for the
+pose task, ``pose_stall_window``; the problem's ``progress_window`` / ``progress_ratio``
+replace them when it sets them).  Chosen on a tuning split (targets of seed 12345, not the
+bench's seed 0), 300 targets, 20 restarts of 30 updates: on panda position the window 5 cut
+the mean updates per target from 16.6 to 9.6 at equal success (299/300); on panda pose 5 cost
+success (294 vs 298/300) and 10 kept it at 40 instead of 79 updates.
 
 Counts (DESIGN.md convention, over all attempts): joint updates = changes of q; Jacobian
 updates = Jacobians computed; observations = forward kinematics evaluated (each attempt's
@@ -56,8 +60,12 @@ STATUS_MESSAGES = ("", "no convergence in {max_iter} joint updates", "G G^T + la
                    "q unchanged (cut to zero by the joint limits)", "no progress: the error fell "
                    "less than 1/ratio over the last window of joint updates")
 SUGIHARA, CHAN, NEWTON = 0, 1, 2
+BAD_START = 6
 NORM_CODES = {"2": 0, "inf": 1, "1": 2}
 STALL_WINDOW, STALL_RATIO = 5, 10 ** -0.5
+#: the pose task's window: 5 cut panda pose success on the tuning split (294/300 vs 298/300
+#: without the test), 10 keeps it (298/300) at half the updates (40 vs 79 per target)
+POSE_STALL_WINDOW = 10
 #: kernel method -> the Python method of the same rule (what methods.solve falls back to)
 KERNEL_METHODS = {"kernel-lm": "lm", "kernel-newton": "newton-const"}
 _HAS_RESTARTS_COUNT = "restarts" in {f.name for f in dataclasses.fields(Counts)}
@@ -80,7 +88,10 @@ class KernelRun(NamedTuple):
     observations: int
     trace_q: np.ndarray
     trace_p: np.ndarray
-    trace_jac: np.ndarray
+    trace_jac: np.ndarray   # bool: a Jacobian was computed at this iterate
+    trace_h: np.ndarray     # the step coefficient (alpha or h) that reached the iterate; nan at 0
+    error: float            # final ||p_d - p|| (2-norm, or the problem's norm) [m]
+    rot_error: float        # final ||log(R_d R^T)|| [rad] (0 for the position task)
 
 
 class ArmKernel:
@@ -95,36 +106,97 @@ class ArmKernel:
         self.arrays = self.chain.arrays()
         self.lower, self.upper = np.array(arm.lower, float), np.array(arm.upper, float)
         self.draw_lo, self.draw_hi = draw_box(self.lower, self.upper)
+        self.box = np.ascontiguousarray(np.stack([self.lower, self.upper, self.draw_lo, self.draw_hi]))
         self._eye = np.eye(3)
+        self._solve = _jit.solve
+        # reused inputs (not thread-safe: one ArmKernel per thread; Dask workers are processes)
+        self._target = np.zeros(12)
+        self._target[3:] = np.eye(3).reshape(9)
+        self.n = self.chain.dof
+
+    def pack(self, *, tol: float, rot_tol: float, max_iter: int, restarts: int, limits: bool,
+             rule: int, w: float, w_n: float, alpha: float, pose: bool,
+             stall_window: int = STALL_WINDOW, stall_ratio: float = STALL_RATIO, norm: int = 0,
+             after_step: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """The settings packed as the compiled solve takes them (``fpar``, ``ipar``); a caller
+        that solves many targets with the same settings packs once."""
+        return (np.array([tol, rot_tol if pose else math.inf, w, w_n, alpha, stall_ratio], float),
+                np.array([pose, norm, after_step, max_iter, restarts, 0, limits, rule, stall_window],
+                         np.int64))
+
+    def call(self, q0: np.ndarray, target: np.ndarray, rotation: np.ndarray | None,
+             packed: tuple[np.ndarray, np.ndarray], seed: int,
+             box: np.ndarray | None = None) -> tuple[int, np.ndarray, np.ndarray]:
+        """One compiled solve: (status code, out, trace) as :func:`._jit.solve` writes them.
+        ``q0``: a fresh float array (the kernel checks it is finite and, with limits, within
+        them: :class:`InvalidProblem` otherwise); ``box``: [lower; upper; draw box] (default
+        the arm's)."""
+        fpar, ipar = packed
+        tgt = self._target
+        tgt[:3] = target
+        if rotation is not None:
+            tgt[3:] = rotation.reshape(9)
+        ipar[5] = seed
+        n = self.n
+        out, trace = np.empty(n + 7), np.empty((int(ipar[3]) + 1, n + 5))
+        box = self.box if box is None else box
+        code = self._solve(q0, box, tgt, fpar, ipar, out, trace, *self.arrays)
+        if code == BAD_START:
+            raise InvalidProblem(self.bad_start(q0, box[0], box[1], bool(ipar[6])))
+        return code, out, trace
+
+    def result(self, name: str, code: int, out: np.ndarray, trace: np.ndarray, wall: float,
+               params: dict[str, Any]) -> IKResult:
+        """The :class:`IKResult` of :meth:`call`'s output (reduced trace: the last attempt)."""
+        n = self.n
+        attempts, updates, jacs, obs, L, e, _ = out[n:].tolist()
+        attempts = int(attempts)
+        tr = trace[:int(L)]
+        message = STATUS_MESSAGES[code].format(max_iter=trace.shape[0] - 1) if code else ""
+        if attempts > 1:
+            message = f"{attempts} attempts ({attempts - 1} restarts); last: {message or 'converged'}"
+        counts = (Counts(int(updates), int(jacs), int(obs), restarts=attempts - 1)  # type: ignore[call-arg]
+                  if _HAS_RESTARTS_COUNT else Counts(int(updates), int(jacs), int(obs)))
+        return IKResult(
+            method=name, system="known", status=STATUSES[code], q=out[:n], r=tr[-1, n:n + 3],
+            error=e, counts=counts, trace_q=tr[:, :n], trace_r=tr[:, n:n + 3], trace_h=tr[:, n + 4],
+            trace_renewed=tr[:, n + 3] > 0, wall_time_s=wall, message=message, params=params,
+        )
 
     def run(self, q0: np.ndarray, target: np.ndarray, rotation: np.ndarray | None, *, tol: float,
             rot_tol: float, max_iter: int, restarts: int, seed: int, limits: bool, rule: int,
             w: float, w_n: float, alpha: float, stall_window: int = STALL_WINDOW,
             stall_ratio: float = STALL_RATIO, lower: np.ndarray | None = None,
             upper: np.ndarray | None = None, norm: int = 0, after_step: bool = False) -> KernelRun:
-        """One compiled solve (inputs already validated by the caller)."""
-        n = self.chain.dof
-        lo = self.lower if lower is None else lower
-        hi = self.upper if upper is None else upper
-        dlo, dhi = (self.draw_lo, self.draw_hi) if lower is None else draw_box(lo, hi)
-        q_out = np.empty(n)
-        counts = np.zeros(5, np.int64)
-        trace_q = np.empty((max_iter + 1, n))
-        trace_p = np.empty((max_iter + 1, 3))
-        trace_jac = np.empty(max_iter + 1, np.int64)
-        pose = rotation is not None
-        R = _c(rotation) if pose else self._eye  # one compiled layout
-        code = self._jit.solve(
-            _c(q0), lo, hi, dlo, dhi, _c(target),
-            R, pose, norm,
-            after_step, float(tol), float(rot_tol) if pose else math.inf, int(max_iter),
-            int(restarts), int(seed), bool(limits), rule, float(w), float(w_n), float(alpha),
-            int(stall_window), float(stall_ratio), q_out, counts, trace_q, trace_p, trace_jac,
-            *self.arrays,
-        )
-        L = int(counts[4])
-        return KernelRun(STATUSES[code], q_out, int(counts[0]), int(counts[1]), int(counts[2]),
-                         int(counts[3]), trace_q[:L], trace_p[:L], trace_jac[:L])
+        """One compiled solve, its output unpacked (for tests and :class:`KernelMethod`)."""
+        box = None
+        if lower is not None or upper is not None:
+            lo = self.lower if lower is None else lower
+            hi = self.upper if upper is None else upper
+            box = np.ascontiguousarray(np.stack([lo, hi, *draw_box(lo, hi)]), dtype=float)
+        packed = self.pack(tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts,
+                           limits=limits, rule=rule, w=w, w_n=w_n, alpha=alpha,
+                           pose=rotation is not None, stall_window=stall_window,
+                           stall_ratio=stall_ratio, norm=norm, after_step=after_step)
+        code, out, trace = self.call(np.array(q0, dtype=float), np.asarray(target, float),
+                                     None if rotation is None else np.asarray(rotation, float),
+                                     packed, seed, box)
+        n = self.n
+        attempts, updates, jacs, obs, L, e, ew = out[n:].tolist()
+        tr = trace[:int(L)]
+        return KernelRun(STATUSES[code], out[:n], int(attempts), int(updates), int(jacs), int(obs),
+                         tr[:, :n], tr[:, n:n + 3], tr[:, n + 3] > 0, tr[:, n + 4], e, ew)
+
+    def bad_start(self, q0: np.ndarray, lower: np.ndarray, upper: np.ndarray, limits: bool) -> str:
+        """What is wrong with a start the kernel refused (non-finite or outside the limits)."""
+        q0 = np.asarray(q0, float)
+        if not np.all(np.isfinite(q0)):
+            return f"q0 has non-finite entries: {q0.tolist()}"
+        bad = np.flatnonzero((q0 < lower - 1e-12) | (q0 > upper + 1e-12))
+        j = int(bad[0])
+        names = [self.arm.joint_names[i] for i in bad]
+        return (f"start q0 is outside the joint limits at joint(s) {names}: q0[{j}] = {q0[j]:.6g} "
+                f"not in [{lower[j]:.6g}, {upper[j]:.6g}]")
 
     def fk_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(position [m], rotation, 6 x n world-aligned frame Jacobian) at user q."""
@@ -156,11 +228,10 @@ def kernel_for(arm: Arm) -> ArmKernel:
 
 
 def make_counts(run: KernelRun) -> Counts:
-    counts = Counts(joint_updates=run.joint_updates, jacobian_updates=run.jacobian_updates,
-                    observations=run.observations)
     if _HAS_RESTARTS_COUNT:
-        counts.restarts = run.attempts - 1  # type: ignore[attr-defined]
-    return counts
+        return Counts(run.joint_updates, run.jacobian_updates, run.observations,
+                      restarts=run.attempts - 1)  # type: ignore[call-arg]
+    return Counts(run.joint_updates, run.jacobian_updates, run.observations)
 
 
 class KernelMethod(Method):
@@ -172,12 +243,24 @@ class KernelMethod(Method):
     seed: int = 0
     stall_window: int = STALL_WINDOW
     stall_ratio: float = STALL_RATIO
+    pose_stall_window: int = POSE_STALL_WINDOW
+
+    def window(self, pose: bool) -> int:
+        """The no-progress window of the task (0: off)."""
+        return self.pose_stall_window if pose else self.stall_window
 
     def rule(self) -> tuple[int, float, float, float]:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def params(self) -> dict[str, Any]:
+        """The parameters (computed once: a kernel call is a few microseconds)."""
+        cached = self.__dict__.get("_params_cache")
+        if cached is None:
+            cached = self.__dict__["_params_cache"] = super().params()
+        return dict(cached)
+
     def _check_common(self) -> None:
-        for name in ("restarts", "seed", "stall_window"):
+        for name in ("restarts", "seed", "stall_window", "pose_stall_window"):
             v = getattr(self, name)
             if not (isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 0):
                 raise InvalidParameter(f"parameter {name} must be an integer >= 0, got {v!r}")
@@ -203,36 +286,33 @@ class KernelMethod(Method):
         code, w, w_n, alpha = self.rule()
         t0 = time.perf_counter()
         run = kernel.run(
-            problem.q0, problem.target, rotation,
+            np.array(problem.q0), problem.target, rotation,
             tol=problem.tol, rot_tol=problem.rot_tol, max_iter=problem.max_iter,
             restarts=self.restarts, seed=self.seed, limits=problem.enforce_limits, rule=code, w=w,
             w_n=w_n, alpha=alpha,
-            stall_window=self.stall_window if window is None else int(window),
+            stall_window=self.window(rotation is not None) if window is None else int(window),
             stall_ratio=self.stall_ratio if ratio is None else float(ratio),
             lower=_c(system.lower),
             upper=_c(system.upper),
             norm=NORM_CODES[problem.norm], after_step=problem.stop_test == "after_step",
         )
         wall = time.perf_counter() - t0
-        return result_of(self.name, run, problem.target, problem.error_norm, problem.max_iter,
-                         alpha, wall, self.params())
+        return result_of(self.name, run, problem.max_iter, wall, self.params())
 
 
-def result_of(name: str, run: KernelRun, target: np.ndarray, error_norm: Any, max_iter: int,
-              h: float, wall: float, params: dict[str, Any]) -> IKResult:
+def result_of(name: str, run: KernelRun, max_iter: int, wall: float,
+              params: dict[str, Any]) -> IKResult:
     """The :class:`IKResult` of a compiled run (reduced trace: the last attempt)."""
-    r = run.trace_p[-1].copy()
-    L = len(run.trace_q)
-    trace_h = np.full(L, h)
-    trace_h[0] = np.nan
-    message = STATUS_MESSAGES[STATUSES.index(run.status)].format(max_iter=max_iter)
+    message = ""
+    if run.status is not Status.CONVERGED:
+        message = STATUS_MESSAGES[STATUSES.index(run.status)].format(max_iter=max_iter)
     if run.attempts > 1:
         message = f"{run.attempts} attempts ({run.attempts - 1} restarts); last: {message or 'converged'}"
     return IKResult(
-        method=name, system="known", status=run.status, q=run.q.copy(), r=r,
-        error=error_norm(np.asarray(target) - r), counts=make_counts(run),
-        trace_q=run.trace_q.copy(), trace_r=run.trace_p.copy(), trace_h=trace_h,
-        trace_renewed=run.trace_jac.astype(bool), wall_time_s=wall, message=message, params=params,
+        method=name, system="known", status=run.status, q=run.q, r=run.trace_p[-1],
+        error=run.error, counts=make_counts(run), trace_q=run.trace_q, trace_r=run.trace_p,
+        trace_h=run.trace_h, trace_renewed=run.trace_jac, wall_time_s=wall, message=message,
+        params=params,
     )
 
 
@@ -243,7 +323,8 @@ class KernelLm(KernelMethod):
     variant : "sugihara" (lambda = w E + w_n) or "chan-lawrence" (lambda = w E).
     w : weight of E in lambda [1/rad^2]; w_n : constant damping [m^2/rad^2] (Sugihara);
     alpha : step size in (0, 1].  restarts, seed : seeded restarts inside the call;
-    stall_window, stall_ratio : the no-progress test (window 0: off).
+    stall_window, stall_ratio : the no-progress test (window 0: off); pose_stall_window : its
+    window for the pose task.
     """
 
     variant: str = "sugihara"
@@ -254,6 +335,7 @@ class KernelLm(KernelMethod):
     seed: int = 0
     stall_window: int = STALL_WINDOW
     stall_ratio: float = STALL_RATIO
+    pose_stall_window: int = POSE_STALL_WINDOW
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -277,6 +359,7 @@ class KernelNewton(KernelMethod):
     seed: int = 0
     stall_window: int = STALL_WINDOW
     stall_ratio: float = STALL_RATIO
+    pose_stall_window: int = POSE_STALL_WINDOW
 
     def __post_init__(self) -> None:
         positive("h", self.h, at_most=1.0)

@@ -1,0 +1,186 @@
+"""methods.solve: target forms, both tasks, rotation handling, restarts, bad inputs, fallback."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import methods
+import models
+from methods.kernel import starts
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return models.load_arm("panda")
+
+
+@pytest.fixture(scope="module")
+def goal(panda):
+    return panda.placement(panda.random_configuration(np.random.default_rng(21)))
+
+
+def independent_errors(name, q, T):
+    arm = models.load_arm(name)   # a fresh load: not the arm solve used
+    M = arm.placement(q)
+    return (np.linalg.norm(M.translation - T.translation),
+            np.linalg.norm(pin.log3(T.rotation @ M.rotation.T)), arm.within_limits(q, 1e-9))
+
+
+@pytest.mark.parametrize("form", ["list", "array", "matrix", "se3", "rotation"])
+def test_every_target_form(goal, form):
+    target = {"list": goal.translation.tolist(), "array": goal.translation, "matrix": goal.homogeneous,
+              "se3": goal, "rotation": goal.translation}[form]
+    rotation = goal.rotation if form == "rotation" else None
+    res = methods.solve("panda", target, rotation=rotation)
+    assert res.converged, res.message
+    pos, rot, within = independent_errors("panda", res.q, goal)
+    assert pos < 1e-4 and within and np.isclose(res.error, pos)
+    if form in ("matrix", "se3", "rotation"):   # a rotation makes the task pose: it is met
+        assert rot < 1e-3
+    else:
+        assert rot > 1e-3   # a position target leaves the orientation free (here: elsewhere)
+
+
+@pytest.mark.parametrize("name", ["paper", "panda", "xarm7", "ur5", "kinova"])
+def test_both_tasks_on_every_catalog_arm(name):
+    arm = models.load_arm(name)
+    rng = np.random.default_rng(5)
+    poses = 0
+    for i in range(6):
+        T = arm.placement(arm.random_configuration(rng))
+        res = methods.solve(arm, T.translation, seed=i)
+        assert res.converged and independent_errors(name, res.q, T)[0] < 1e-4
+        if name != "paper":   # 4 joints cannot meet a pose
+            res = methods.solve(arm, T, seed=i)
+            pos, rot, within = independent_errors(name, res.q, T)
+            assert res.converged == (pos < 1e-4 and rot < 1e-3 and within)
+            poses += res.converged
+    assert name == "paper" or poses >= 5   # pose targets: ~98 % within 20 restarts
+
+
+@pytest.mark.parametrize("method", ["kernel-newton", "lm:w=0.1", "newton-const:h=1", "dls:damping=0.01",
+                                    "rtb-lm"])
+def test_other_methods_restart_inside_too(goal, method):
+    if method.split(":")[0] not in methods.available():
+        pytest.skip(f"{method} unavailable here")
+    res = methods.solve("panda", goal, method=method)
+    assert res.converged and independent_errors("panda", res.q, goal)[1] < 1e-3
+    far = methods.solve("panda", [3.0, 0.0, 0.0], method=method, restarts=3, max_iter=10)
+    assert not far.converged and far.counts.restarts == 3 and np.isfinite(far.error)
+
+
+def test_python_methods_get_the_kernels_starts(panda):
+    lo, hi = starts.draw_box(panda.lower, panda.upper)
+    res = methods.solve(panda, [3.0, 0.0, 0.0], method="newton-const:h=1", restarts=2, max_iter=3, seed=4)
+    np.testing.assert_array_equal(res.trace_q[0], starts.start(4, 2, lo, hi))
+    ker = methods.solve(panda, [3.0, 0.0, 0.0], method="kernel-newton", restarts=2, max_iter=3, seed=4)
+    np.testing.assert_array_equal(ker.trace_q[0], res.trace_q[0])
+
+
+def test_same_seed_same_answer_and_q0_is_the_first_start(panda, goal):
+    a = methods.solve(panda, goal, seed=3)
+    b = methods.solve(panda, goal, seed=3)
+    np.testing.assert_array_equal(a.q, b.q)
+    q0 = panda.random_configuration(np.random.default_rng(0))
+    c = methods.solve(panda, goal.translation, q0=q0, restarts=0, max_iter=1)
+    np.testing.assert_array_equal(c.trace_q[0], q0)
+
+
+def test_limits_off_lets_q_leave_them():
+    arm = models.load_arm("paper")
+    target = arm.fk(arm.upper + 0.3)   # reachable only outside the box (or by symmetry)
+    res = methods.solve(arm, target, limits=False)
+    assert res.converged
+
+
+def test_converged_is_checked_not_taken_from_the_method(panda, goal, monkeypatch):
+    from methods.kernel import methods as km
+
+    real = km.ArmKernel.call
+
+    def lying(self, *args, **kwargs):   # claims convergence at its start
+        code, out, trace = real(self, *args, **kwargs)
+        out[:self.n] = trace[0, :self.n]
+        return 0, out, trace
+
+    monkeypatch.setattr(km.ArmKernel, "call", lying)
+    res = methods.solve(panda, goal)
+    assert res.status is methods.Status.MAX_ITER and "refutes" in res.message
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    (dict(arm="nope", target=[0.3, 0.0, 0.5]), "catalog"),
+    (dict(arm=3, target=[0.3, 0.0, 0.5]), "arm must be"),
+    (dict(target=[0.3, 0.0]), "shape"),
+    (dict(target="abc"), "3-vector"),
+    (dict(target=[0.3, np.nan, 0.5]), "non-finite"),
+    (dict(target=np.eye(4) * 2), "homogeneous"),
+    (dict(target=np.diag([1.0, 1.0, 2.0, 1.0])), "not a rotation"),
+    (dict(target=[0.3, 0.0, 0.5], rotation=np.diag([1.0, -1.0, 1.0])), "not a rotation"),
+    (dict(target=[0.3, 0.0, 0.5], rotation=np.eye(2)), "3 x 3"),
+    (dict(target=pin.SE3.Identity(), rotation=pin.exp3(np.array([0.0, 0.0, 1.0]))), "twice"),
+    (dict(target=[0.3, 0.0, 0.5], q0=np.zeros(3)), "q0 must be 7"),
+    (dict(target=[0.3, 0.0, 0.5], q0=np.full(7, 5.0)), "outside the joint limits"),
+    (dict(target=[0.3, 0.0, 0.5], tol=0.0), "tol"),
+    (dict(target=[0.3, 0.0, 0.5], rot_tol=-1.0), "rot_tol"),
+    (dict(target=[0.3, 0.0, 0.5], restarts=-1), "restarts"),
+    (dict(target=[0.3, 0.0, 0.5], max_iter=0), "max_iter"),
+    (dict(target=[0.3, 0.0, 0.5], seed=-2), "seed"),
+    (dict(target=[0.3, 0.0, 0.5], limits="yes"), "limits"),
+    (dict(target=[0.3, 0.0, 0.5], method="lm:w"), "param=value"),
+])
+def test_bad_inputs_raise_invalid_problem(kwargs, match):
+    kwargs = {"arm": "panda", **kwargs}
+    arm, target = kwargs.pop("arm"), kwargs.pop("target")
+    with pytest.raises(methods.InvalidProblem, match=match):
+        methods.solve(arm, target, **kwargs)
+
+
+def test_same_rotation_given_twice_is_fine(goal):
+    assert methods.solve("panda", goal, rotation=goal.rotation).converged
+
+
+def test_unknown_method_and_unsupported_task():
+    with pytest.raises(methods.UnknownMethod, match="kernel-lm"):
+        methods.solve("panda", [0.3, 0.0, 0.5], method="newton-magic")
+    with pytest.raises(methods.UnsupportedTask, match="pose"):
+        methods.solve("panda", pin.SE3.Identity(), method="newton-adaptive")
+
+
+def test_without_numba_the_kernel_is_listed_unavailable_and_solve_falls_back():
+    """The no-numba path, in a fresh process (the kernel methods register at import)."""
+    code = """
+import json, warnings, numpy as np, methods
+out = {"available": methods.available(), "unavailable": methods.unavailable()}
+with warnings.catch_warnings(record=True) as w:
+    warnings.simplefilter("always")
+    res = methods.solve("panda", [0.4, 0.2, 0.5])
+    res2 = methods.solve("panda", [0.4, 0.2, 0.5], method="kernel-newton")
+out.update(method=res.method, method2=res2.method, converged=bool(res.converged),
+           warnings=[str(x.message) for x in w])
+try:
+    methods.get("kernel-lm")
+except methods.MethodUnavailable as exc:
+    out["get"] = str(exc)
+print(json.dumps(out))
+"""
+    env = {**os.environ, methods.kernel.NO_NUMBA_ENV: "1", "PYTHONPATH": str(ROOT)}
+    proc = subprocess.run([sys.executable, "-c", code], env=env, cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert "kernel-lm" not in out["available"] and "kernel-newton" not in out["available"]
+    assert methods.kernel.NO_NUMBA_ENV in out["unavailable"]["kernel-lm"]
+    assert out["method"] == "lm" and out["method2"] == "newton-const" and out["converged"]
+    assert any("unavailable" in w and "'lm'" in w for w in out["warnings"])
+    assert "unavailable" in out["get"]
