@@ -38,6 +38,18 @@ class Lm(JacobianEveryStep):
     variant : "sugihara" or "chan-lawrence".
     w : weight of E in lambda [1/rad^2] (lambda has the units of G G^T, m^2/rad^2), > 0.
     w_n : constant damping of the Sugihara variant [m^2/rad^2], > 0 (unused otherwise).
+        Default 1e-5, chosen on a tuning split (targets and starts of seed 12345, disjoint from
+        the bench's and the sweeps' seed 0).  Near the solution lambda -> w_n, and the error
+        falls only linearly, by w_n / (sigma^2 + w_n) per update along a singular direction of
+        G with value sigma: 1e-3, the earlier default, made convergence crawl where sigma^2 is
+        not large next to it.  With 20 restarts of 30 updates, 200 targets per arm, the same
+        rule compiled (``kernel-lm``, which takes the same step to 1e-12; no-progress window
+        5): panda pose 187 -> 197 / 200 solved
+        (w = 1) and 188 -> 197 (w = 0.1); position 200 / 200 either way on panda, xarm7, ur5
+        and kinova with 2-10 % fewer updates; 1e-4 already gets most of it, 1e-6 changes
+        nothing more.  This method itself, position, 300 targets per arm: mean updates per
+        target 19.8 -> 19.3 (panda), 18.5 -> 18.0 (xarm7), 21.1 -> 20.1 (ur5), 22.0 -> 21.5
+        (kinova), success unchanged (299-300 / 300).
     alpha : step size, unitless, 0 < alpha <= 1.  Not the paper's h; lambda is a damping.
     """
 

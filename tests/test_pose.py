@@ -31,6 +31,8 @@ def _pose_problem(arm, seed=3, near=None, **kw):
 
 POSE_METHODS = {"newton-const": {"h": 1.0}, "dls": {"damping": 0.05}, "lm": {"w": 0.1},
                 "qp-osqp": {"h": 1.0, "dq_max": 0.5}, "qp-casadi": {"h": 1.0, "dq_max": 0.5}}
+if methods.kernel.AVAILABLE:   # the compiled every-step-Jacobian rules
+    POSE_METHODS.update({"kernel-lm": {"w": 0.1}, "kernel-newton": {"h": 1.0}})
 
 
 def test_pose_capable_methods_are_the_every_step_ones():
