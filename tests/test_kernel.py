@@ -131,22 +131,33 @@ def test_same_step_as_the_python_method(arms, python_name, params, kern, pose, n
 
 
 @pytest.mark.parametrize("python_name,params,kern", RULES)
-def test_same_iterates_as_the_python_method(arms, python_name, params, kern):
+@pytest.mark.parametrize("norm,stop_test,pose", [("2", "before_step", False), ("inf", "after_step", False),
+                                                 ("1", "before_step", False), ("2", "before_step", True)])
+def test_same_iterates_as_the_python_method(arms, python_name, params, kern, norm, stop_test, pose):
     """Without restarts and the no-progress test, the whole run is the Python method's."""
+    if pose and python_name == "newton-const":
+        pytest.skip("undamped near-singular 6 x 6 steps amplify rounding over 30 updates "
+                    "(1e-8 apart after 19); the one-step test holds them to the solve's error bound")
     arm = arms["panda"]
     kp = dict(params) if kern[0] == "kernel-lm" else {"h": params["h"]}
-    km = methods.get(kern[0], stall_window=0, **kp)
+    km = methods.get(kern[0], stall_window=0, pose_stall_window=0, **kp)
     rng = np.random.default_rng(5)
     for _ in range(10):
         q0, qt = rng.uniform(arm.lower, arm.upper), rng.uniform(arm.lower, arm.upper)
-        problem = methods.Problem(q0, arm.fk(qt), tol=1e-8, max_iter=30, enforce_limits=True)
-        a = methods.get(python_name, **params).solve(problem, methods.make_system(arm))
-        b = km.solve(problem, methods.make_system(arm))
+        T = arm.placement(qt)
+        problem = methods.Problem(q0, T.translation, tol=1e-8 if not pose else 1e-6, max_iter=30,
+                                  enforce_limits=True, norm=norm, stop_test=stop_test,
+                                  target_rotation=T.rotation if pose else None)
+        task = "pose" if pose else "position"
+        a = methods.get(python_name, **params).solve(problem, methods.make_system(arm), task)
+        b = km.solve(problem, methods.make_system(arm), task)
         assert a.status == b.status and a.counts.joint_updates == b.counts.joint_updates
         np.testing.assert_allclose(b.trace_q, a.trace_q, rtol=0, atol=1e-9)
         np.testing.assert_array_equal(b.trace_renewed, a.trace_renewed)
-        assert (b.counts.jacobian_updates, b.counts.observations) == (
-            a.counts.jacobian_updates, a.counts.observations)
+        assert np.isclose(a.error, b.error, rtol=1e-6, atol=1e-12)
+        assert b.counts.jacobian_updates == a.counts.jacobian_updates
+        # the Python pose loop observes the start twice (position, then pose); the kernel once
+        assert b.counts.observations == a.counts.observations - pose == 1 + b.counts.joint_updates
 
 
 def test_python_and_compiled_starts_are_the_same_numbers():

@@ -6,9 +6,13 @@ kinematics, frame Jacobian, SO(3) log, step and whole solve (iterations, clippin
 restarts, stop test, no-progress restart), one code for every arm; :mod:`.methods` registers
 ``kernel-lm`` and ``kernel-newton`` on it.
 
-Technology: numba (``njit(cache=True)``), chosen by measurement (see the README's bench
-section): it needs no C compiler at run time, compiles once and caches the machine code
-next to the sources (``__pycache__``), so later processes load it instead of compiling.
+Technology: numba (``njit(cache=True)``).  Measured side by side with raw ``ik_LM`` on the same
+targets, a whole-solve numba kernel took 0.10-0.16x ik_LM's median time in the prototypes of
+the issue that asked for it, CasADi-generated C called once per solve 0.18-0.21x, a tight
+Python loop 0.70-0.88x; this kernel's bare call measures 0.19-0.28x on a loaded 2-core machine
+(``python -m study bench``, row ``/bare``).  numba is the fastest, needs no C compiler at run
+time, compiles once and caches the machine code next to the sources (``__pycache__``), so
+later processes load it (0.2-0.5 s) instead of compiling (7-15 s).
 
 Where numba cannot be imported (or ``IKREFORM_NO_NUMBA=1`` is set, which CI uses to test that
 path), the kernel methods are registered as unavailable with the reason, and
