@@ -20,8 +20,8 @@ def test_bench_rows_ratio_and_table():
     assert list(df[df.task == "position"].row) == rows and list(df[df.task == "pose"].row) == rows
     assert (df.targets == 3).all() and df.success_rate.between(0, 1).all()
     assert (df.median_ms > 0).all() and (df.p95_ms >= df.median_ms).all()
-    assert (df.ratio_min <= df.ratio).all() and (df.ratio <= df.ratio_max).all()
     if HAS_RTB:
+        assert (df.ratio_min <= df.ratio).all() and (df.ratio <= df.ratio_max).all()
         assert np.allclose(df[df.row == REFERENCE].ratio, 1.0)
     else:
         assert df.ratio.isna().all()
