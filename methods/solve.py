@@ -321,8 +321,8 @@ def _solve_python(m: Any, a: Arm, p: np.ndarray, R_t: np.ndarray | None, q_start
                   lo: np.ndarray, hi: np.ndarray, tol: float, rot_tol: float, restarts: int,
                   max_iter: int, seed: int, limits: bool, task: str) -> IKResult:
     system = _system(a)
-    extra = {"progress_window": kernel.methods.STALL_WINDOW,
-             "progress_ratio": kernel.methods.STALL_RATIO} if _PROGRESS else {}
+    window = kernel.methods.POSE_STALL_WINDOW if R_t is not None else kernel.methods.STALL_WINDOW
+    extra = {"progress_window": window, "progress_ratio": kernel.methods.STALL_RATIO} if _PROGRESS else {}
     total = Counts()
     wall = 0.0
     res = None
