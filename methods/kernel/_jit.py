@@ -1,0 +1,418 @@
+"""The compiled functions (numba ``njit``, ``cache=True``): FK, Jacobian, step, whole solve.
+
+Imported only when numba is available (see :mod:`methods.kernel`).  Every function takes the
+chain arrays of :class:`methods.kernel.chain.Chain` (``Chain.arrays()``) as its last
+arguments: one compiled code serves every arm.  Units: q [rad] (or [m] for prismatic joints),
+positions [m], rotation errors [rad].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+# statuses, in the order of methods.kernel.methods.STATUSES; BAD_START: q0 non-finite or
+# outside the limits (the caller raises, naming the joint)
+CONVERGED, MAX_ITER, SINGULAR, DIVERGED, STALLED, NO_PROGRESS, BAD_START = 0, 1, 2, 3, 4, 5, 6
+# step rules
+SUGIHARA, CHAN, NEWTON = 0, 1, 2
+SINGULAR_RCOND = 1e-12
+DIVERGENCE_FACTOR = 1e3
+
+_GAMMA = np.uint64(0x9E3779B97F4A7C15)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
+
+
+@njit(cache=True)
+def uniform(seed, m):
+    """The m-th uniform number in [0, 1) of stream ``seed``: splitmix64 of seed + (m+1) gamma,
+    top 53 bits (counter-based, so the Python twin in :mod:`methods.kernel.starts` draws the
+    same numbers)."""
+    z = np.uint64(seed) + np.uint64(m + 1) * _GAMMA
+    z = (z ^ (z >> _S30)) * _M1
+    z = (z ^ (z >> _S27)) * _M2
+    z = z ^ (z >> _S31)
+    return float(z >> _S11) * (1.0 / 9007199254740992.0)
+
+
+@njit(cache=True)
+def draw_start(seed, k, lo, hi, q):
+    """Start k of stream ``seed``: q_i = lo_i + (hi_i - lo_i) u_{k n + i}."""
+    n = q.shape[0]
+    for i in range(n):
+        q[i] = lo[i] + (hi[i] - lo[i]) * uniform(seed, k * n + i)
+
+
+@njit(cache=True)
+def forward(q, org, zax, R_out, p_out, jf, ji, endT):
+    """End-frame placement (R_out, p_out) at user coordinates q, and for every chain joint its
+    world origin ``org[j]`` and world axis ``zax[j]`` (for the Jacobian).  ``jf``, ``ji``,
+    ``endT``: the packed chain (:meth:`methods.kernel.chain.Chain.arrays`).  Written in scalars
+    (the running placement in 12 locals): numba keeps them in registers."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+    p0, p1, p2 = 0.0, 0.0, 0.0
+    for j in range(ji.shape[0]):
+        # p += R t_j;  T = R P_j   (the joint's placement in its parent)
+        t0, t1, t2 = jf[j, 9], jf[j, 10], jf[j, 11]
+        p0, p1, p2 = (p0 + r00 * t0 + r01 * t1 + r02 * t2, p1 + r10 * t0 + r11 * t1 + r12 * t2,
+                      p2 + r20 * t0 + r21 * t1 + r22 * t2)
+        b00, b01, b02 = jf[j, 0], jf[j, 1], jf[j, 2]
+        b10, b11, b12 = jf[j, 3], jf[j, 4], jf[j, 5]
+        b20, b21, b22 = jf[j, 6], jf[j, 7], jf[j, 8]
+        a00 = r00 * b00 + r01 * b10 + r02 * b20
+        a01 = r00 * b01 + r01 * b11 + r02 * b21
+        a02 = r00 * b02 + r01 * b12 + r02 * b22
+        a10 = r10 * b00 + r11 * b10 + r12 * b20
+        a11 = r10 * b01 + r11 * b11 + r12 * b21
+        a12 = r10 * b02 + r11 * b12 + r12 * b22
+        a20 = r20 * b00 + r21 * b10 + r22 * b20
+        a21 = r20 * b01 + r21 * b11 + r22 * b21
+        a22 = r20 * b02 + r21 * b12 + r22 * b22
+        x, y, z = jf[j, 12], jf[j, 13], jf[j, 14]
+        z0 = a00 * x + a01 * y + a02 * z
+        z1 = a10 * x + a11 * y + a12 * z
+        z2 = a20 * x + a21 * y + a22 * z
+        zax[j, 0], zax[j, 1], zax[j, 2] = z0, z1, z2
+        th = jf[j, 15] * q[ji[j, 1]] + jf[j, 16]
+        if ji[j, 0] == 0:   # revolute: R = T exp(th [a]x)
+            org[j, 0], org[j, 1], org[j, 2] = p0, p1, p2
+            c, s = np.cos(th), np.sin(th)
+            v = 1.0 - c
+            m00, m01, m02 = c + x * x * v, x * y * v - z * s, x * z * v + y * s
+            m10, m11, m12 = y * x * v + z * s, c + y * y * v, y * z * v - x * s
+            m20, m21, m22 = z * x * v - y * s, z * y * v + x * s, c + z * z * v
+            r00 = a00 * m00 + a01 * m10 + a02 * m20
+            r01 = a00 * m01 + a01 * m11 + a02 * m21
+            r02 = a00 * m02 + a01 * m12 + a02 * m22
+            r10 = a10 * m00 + a11 * m10 + a12 * m20
+            r11 = a10 * m01 + a11 * m11 + a12 * m21
+            r12 = a10 * m02 + a11 * m12 + a12 * m22
+            r20 = a20 * m00 + a21 * m10 + a22 * m20
+            r21 = a20 * m01 + a21 * m11 + a22 * m21
+            r22 = a20 * m02 + a21 * m12 + a22 * m22
+        else:   # prismatic: p += th z, R = T
+            p0, p1, p2 = p0 + z0 * th, p1 + z1 * th, p2 + z2 * th
+            org[j, 0], org[j, 1], org[j, 2] = p0, p1, p2
+            r00, r01, r02, r10, r11, r12, r20, r21, r22 = a00, a01, a02, a10, a11, a12, a20, a21, a22
+    t0, t1, t2 = endT[9], endT[10], endT[11]
+    p_out[0] = p0 + r00 * t0 + r01 * t1 + r02 * t2
+    p_out[1] = p1 + r10 * t0 + r11 * t1 + r12 * t2
+    p_out[2] = p2 + r20 * t0 + r21 * t1 + r22 * t2
+    for c in range(3):
+        b0, b1, b2 = endT[c], endT[3 + c], endT[6 + c]
+        R_out[0, c] = r00 * b0 + r01 * b1 + r02 * b2
+        R_out[1, c] = r10 * b0 + r11 * b1 + r12 * b2
+        R_out[2, c] = r20 * b0 + r21 * b1 + r22 * b2
+
+
+@njit(cache=True)
+def jacobian(org, zax, p_end, rows, jf, ji, G):
+    """Geometric Jacobian of the end frame, world-aligned (Pinocchio's LOCAL_WORLD_ALIGNED):
+    column i sums mult_j [z_j x (p_end - o_j); z_j] (revolute) or mult_j [z_j; 0] (prismatic)
+    over the joints j driven by coordinate i.  ``rows`` = 3 (position) or 6 (pose)."""
+    G[:, :] = 0.0
+    for j in range(ji.shape[0]):
+        c, m = ji[j, 1], jf[j, 15]
+        z0, z1, z2 = zax[j, 0], zax[j, 1], zax[j, 2]
+        if ji[j, 0] == 0:
+            d0, d1, d2 = p_end[0] - org[j, 0], p_end[1] - org[j, 1], p_end[2] - org[j, 2]
+            G[0, c] += m * (z1 * d2 - z2 * d1)
+            G[1, c] += m * (z2 * d0 - z0 * d2)
+            G[2, c] += m * (z0 * d1 - z1 * d0)
+            if rows == 6:
+                G[3, c] += m * z0
+                G[4, c] += m * z1
+                G[5, c] += m * z2
+        else:
+            G[0, c] += m * z0
+            G[1, c] += m * z1
+            G[2, c] += m * z2
+
+
+@njit(cache=True)
+def log3(R, out):
+    """The rotation vector w with exp([w]x) = R (SO(3) log), |w| in [0, pi].
+
+    theta = atan2(|v| / 2, (tr R - 1) / 2) with v = vee(R - R^T) = 2 sin(theta) a (accurate at
+    both ends, unlike arccos near pi); w = theta v / |v|, by its Taylor series near 0; near pi
+    the axis a is a column of (R + R^T) / 2 - cos(theta) I = (1 - cos theta) a a^T, its sign
+    that of a . v.
+    """
+    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
+    v0, v1, v2 = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
+    s2 = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)   # 2 sin(theta)
+    th = np.arctan2(0.5 * s2, c)
+    if th < 1e-4:   # theta / (2 sin theta) by its Taylor series
+        k = 0.5 + th * th / 12.0
+        out[0], out[1], out[2] = k * v0, k * v1, k * v2
+    elif th < np.pi - 1e-3:
+        k = th / s2
+        out[0], out[1], out[2] = k * v0, k * v1, k * v2
+    else:
+        d = 1.0 - c
+        i = 0
+        if R[1, 1] > R[i, i]:
+            i = 1
+        if R[2, 2] > R[i, i]:
+            i = 2
+        bii = R[i, i] - c
+        k = 1.0 / np.sqrt(max(bii * d, 1e-300))
+        a0 = (0.5 * (R[0, i] + R[i, 0]) - (c if i == 0 else 0.0)) * k
+        a1 = (0.5 * (R[1, i] + R[i, 1]) - (c if i == 1 else 0.0)) * k
+        a2 = (0.5 * (R[2, i] + R[i, 2]) - (c if i == 2 else 0.0)) * k
+        if a0 * v0 + a1 * v1 + a2 * v2 < 0.0:
+            a0, a1, a2 = -a0, -a1, -a2
+        out[0], out[1], out[2] = th * a0, th * a1, th * a2
+
+
+@njit(cache=True)
+def _norm(f, m, norm):
+    """||f[:m]||: norm 0 = 2-norm, 1 = inf-norm, 2 = 1-norm."""
+    s = 0.0
+    if norm == 0:
+        for i in range(m):
+            s += f[i] * f[i]
+        return np.sqrt(s)
+    for i in range(m):
+        a = abs(f[i])
+        if norm == 1:
+            s = max(s, a)
+        else:
+            s += a
+    return s
+
+
+@njit(cache=True)
+def error(target_p, target_R, pose, norm, p, R, f, T):
+    """f = [p_d - p; log(R_d R^T)] (the rotation rows only when ``pose``); returns
+    (||p_d - p|| in the problem's norm, ||log(R_d R^T)||_2)."""
+    for i in range(3):
+        f[i] = target_p[i] - p[i]
+    e = _norm(f, 3, norm)
+    if not pose:
+        return e, 0.0
+    for i in range(3):   # T = R_d R^T
+        for j in range(3):
+            T[i, j] = target_R[i, 0] * R[j, 0] + target_R[i, 1] * R[j, 1] + target_R[i, 2] * R[j, 2]
+    w = f[3:6]
+    log3(T, w)
+    return e, np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+
+
+@njit(cache=True)
+def step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
+    """dq = alpha G^T (G G^T + lambda I)^-1 f with lambda = w E + w_n (Sugihara), w E (Chan),
+    0 (Newton's pseudo-inverse step, alpha = h), E = f'f / 2; the m x m system by Cholesky.
+    Returns False (dq untouched) when G G^T + lambda I is numerically singular: a pivot <= 0,
+    (smallest / largest pivot)^2 <= SINGULAR_RCOND, or a non-finite value (as
+    :func:`methods.base.solve_spd`)."""
+    n = G.shape[1]
+    lam = 0.0
+    if rule != NEWTON:
+        E = 0.0
+        for i in range(rows):
+            E += f[i] * f[i]
+        lam = w * 0.5 * E + (w_n if rule == SUGIHARA else 0.0)
+    for i in range(rows):
+        for j in range(i + 1):
+            s = 0.0
+            for c in range(n):
+                s += G[i, c] * G[j, c]
+            A[i, j] = s
+        A[i, i] += lam
+    lo, hi = np.inf, 0.0
+    for j in range(rows):   # A = L L^T in the lower triangle
+        s = A[j, j]
+        for c in range(j):
+            s -= A[j, c] * A[j, c]
+        if not s > 0.0:
+            return False
+        d = np.sqrt(s)
+        A[j, j] = d
+        lo, hi = min(lo, d), max(hi, d)
+        for i in range(j + 1, rows):
+            s = A[i, j]
+            for c in range(j):
+                s -= A[i, c] * A[j, c]
+            A[i, j] = s / d
+    if lo * lo <= SINGULAR_RCOND * hi * hi:
+        return False
+    for i in range(rows):   # L y = f, then L^T x = y
+        s = f[i]
+        for c in range(i):
+            s -= A[i, c] * x[c]
+        x[i] = s / A[i, i]
+    for i in range(rows - 1, -1, -1):
+        s = x[i]
+        for c in range(i + 1, rows):
+            s -= A[c, i] * x[c]
+        x[i] = s / A[i, i]
+    for c in range(n):
+        s = 0.0
+        for i in range(rows):
+            s += G[i, c] * x[i]
+        dq[c] = alpha * s
+        if not np.isfinite(dq[c]):
+            return False
+    return True
+
+
+@njit(cache=True)
+def solve(q0, box, target, fpar, ipar, out, trace, jf, ji, endT):
+    """The whole solve: attempt 0 from q0, attempt k >= 1 from start k of stream ``seed``
+    (:func:`draw_start` within the draw box), until one converges or ``restarts`` more
+    attempts have failed.  Each attempt is the every-step-Jacobian loop of
+    :class:`methods.base.JacobianEveryStep`: stop test (before the step, or after it when
+    ``after_step``), divergence test, Jacobian, :func:`step`, clip to [lower, upper] when
+    ``limits``, stalled when q does not move; it also ends with no-progress when the smallest
+    progress error (||f|| position, hypot(||f_p||, ||f_w||) pose) over the last ``stall_k``
+    joint updates is not below ``stall_rho`` times the smallest before them (``stall_k`` = 0:
+    never).
+
+    Packed arguments (few arguments: numba's dispatch costs ~0.15 us per argument):
+    box = [lower; upper; draw_lo; draw_hi] (4 x n); target = [p_d (3), R_d row-major (9)];
+    fpar = [tol, rot_tol, w, w_n, alpha, stall_rho]; ipar = [pose, norm, after_step, max_iter,
+    restarts, seed, limits, rule, stall_k].  Writes out = [q (n), attempts, joint updates,
+    Jacobian updates, observations, trace length, final ||f_p||, final ||f_w||] and the last
+    attempt's iterates to trace = [q (n), p (3), Jacobian computed (1), h (1)] per row;
+    returns the last attempt's status (BAD_START, nothing run, for a bad q0).
+    """
+    n = q0.shape[0]
+    k6 = ji.shape[0]
+    pose = ipar[0] != 0
+    norm, after_step, max_iter, restarts = ipar[1], ipar[2] != 0, ipar[3], ipar[4]
+    seed, limits, rule, stall_k = ipar[5], ipar[6] != 0, ipar[7], ipar[8]
+    tol, rot_tol, w, w_n, alpha, stall_rho = fpar[0], fpar[1], fpar[2], fpar[3], fpar[4], fpar[5]
+    lower, upper = box[0], box[1]
+    for i in range(n):
+        if not np.isfinite(q0[i]) or (limits and (q0[i] < lower[i] - 1e-12 or q0[i] > upper[i] + 1e-12)):
+            out[n] = 0.0
+            return BAD_START
+    target_p = target[:3]
+    target_R = np.empty((3, 3))
+    for i in range(3):
+        for c in range(3):
+            target_R[i, c] = target[3 + 3 * i + c]
+    if not pose:
+        rot_tol = np.inf
+    rows = 6 if pose else 3
+    org = np.empty((k6, 3))
+    zax = np.empty((k6, 3))
+    R = np.empty((3, 3))
+    p = np.empty(3)
+    T = np.empty((3, 3))
+    f = np.zeros(6)
+    G = np.empty((rows, n))
+    A = np.empty((6, 6))
+    x = np.empty(6)
+    dq = np.empty(n)
+    q = np.empty(n)
+    qn = np.empty(n)
+    errs = np.empty(max_iter + 1)
+    status = MAX_ITER
+    updates = jacs = obs = 0
+    attempts = 0
+    length = 0
+    for attempt in range(restarts + 1):
+        attempts += 1
+        if attempt == 0:
+            q[:] = q0
+        else:
+            draw_start(seed, attempt, box[2], box[3], q)
+        forward(q, org, zax, R, p, jf, ji, endT)
+        obs += 1
+        e, ew = error(target_p, target_R, pose, norm, p, R, f, T)
+        e0 = e
+        errs[0] = np.hypot(e, ew)
+        length = 1
+        trace[0, :n] = q
+        trace[0, n:n + 3] = p
+        trace[0, n + 3] = 0.0
+        trace[0, n + 4] = np.nan
+        min_before = np.inf
+        status = MAX_ITER
+        for it in range(max_iter):
+            done = e < tol and ew < rot_tol
+            if done and not after_step:
+                status = CONVERGED
+                break
+            if not np.isfinite(e) or not np.isfinite(ew) or e > DIVERGENCE_FACTOR * max(e0, tol):
+                status = DIVERGED
+                break
+            if stall_k > 0 and it >= stall_k and not done:
+                min_before = min(min_before, errs[it - stall_k])
+                win = np.inf
+                for u in range(it - stall_k + 1, it + 1):
+                    win = min(win, errs[u])
+                if win >= stall_rho * min_before:
+                    status = NO_PROGRESS
+                    break
+            jacobian(org, zax, p, rows, jf, ji, G)
+            jacs += 1
+            trace[length - 1, n + 3] = 1.0
+            if not step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
+                status = SINGULAR
+                break
+            moved = False
+            for i in range(n):
+                v = q[i] + dq[i]
+                if limits:
+                    v = min(max(v, lower[i]), upper[i])
+                qn[i] = v
+                moved = moved or v != q[i]
+            if not moved:
+                status = STALLED
+                break
+            q[:] = qn
+            updates += 1
+            forward(q, org, zax, R, p, jf, ji, endT)
+            obs += 1
+            trace[length, :n] = q
+            trace[length, n:n + 3] = p
+            trace[length, n + 3] = 0.0
+            trace[length, n + 4] = alpha
+            length += 1
+            e, ew = error(target_p, target_R, pose, norm, p, R, f, T)
+            errs[it + 1] = np.hypot(e, ew)
+            if done:   # after_step: the stop test on the error before this step
+                status = CONVERGED
+                break
+        if status == MAX_ITER and not after_step and e < tol and ew < rot_tol:
+            status = CONVERGED
+        if status == CONVERGED:
+            break
+    out[:n] = q
+    out[n], out[n + 1], out[n + 2], out[n + 3], out[n + 4] = attempts, updates, jacs, obs, length
+    out[n + 5], out[n + 6] = e, ew
+    return status
+
+
+@njit(cache=True)
+def fk_and_jacobian(q, G, R_out, p_out, jf, ji, endT):
+    """End placement and the 6 x n world-aligned frame Jacobian at q (for tests and callers)."""
+    k = ji.shape[0]
+    org = np.empty((k, 3))
+    zax = np.empty((k, 3))
+    forward(q, org, zax, R_out, p_out, jf, ji, endT)
+    jacobian(org, zax, p_out, 6, jf, ji, G)
+
+
+@njit(cache=True)
+def one_step(q, target_p, target_R, pose, rule, w, w_n, alpha, dq, jf, ji, endT):
+    """The step :func:`solve` takes from q (unclipped), into dq; False if singular."""
+    n = q.shape[0]
+    k = ji.shape[0]
+    rows = 6 if pose else 3
+    org = np.empty((k, 3))
+    zax = np.empty((k, 3))
+    R = np.empty((3, 3))
+    p = np.empty(3)
+    T = np.empty((3, 3))
+    f = np.zeros(6)
+    G = np.empty((rows, n))
+    forward(q, org, zax, R, p, jf, ji, endT)
+    error(target_p, target_R, pose, 0, p, R, f, T)
+    jacobian(org, zax, p, rows, jf, ji, G)
+    return step(G, f, rows, rule, w, w_n, alpha, np.empty((6, 6)), np.empty(6), dq)
