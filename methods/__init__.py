@@ -10,7 +10,7 @@ Pinocchio; unknown: Jacobian estimated from observations) and returns an
 """
 
 from . import (  # noqa: F401  (registration)
-    corridor_qp, dls, lm, newton_adaptive, newton_const, nlp_casadi, qp_casadi, qp_osqp,
+    corridor_line, corridor_qp, dls, lm, newton_adaptive, newton_const, nlp_casadi, qp_casadi, qp_osqp,
 )
 from . import peers  # noqa: F401,E402  (external peers: pink, rtb-lm)
 from .base import Method, pinv_step

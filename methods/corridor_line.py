@@ -1,0 +1,262 @@
+"""``corridor-line``: the paper's controllable h as a closed-form line-following step.
+
+The paper (Section 3.2, STEP 1-4) holds the Jacobian while the end point moves straight to
+the target and renews it when the end point leaves the straight orbit.  Here each step asks
+the held Jacobian for the end point's next point *on the start-target line*, a step length s
+ahead, corrects the held Jacobian by a free rank-one secant update after every step, renews it
+only when the observed end point misses the prediction by more than the corridor, and sizes
+the next step from the last miss (the controllable h, in metres along the line).  No iterative
+solver: every step is one damped least-squares solve of a 3 x 3 system (a few more when joint
+limits clamp joints).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .base import Method, SingularJacobian, positive, solve_spd
+from .errors import InvalidParameter
+from .problem import Problem
+from .registry import register
+from .result import IKResult, Recorder, Status
+from .system import System
+
+#: what made a step (``IKResult.step_rules``)
+RULES = ("line", "goal", "line-clamped", "goal-clamped")
+
+
+def damped_step(G: np.ndarray, dr: np.ndarray, lam: float) -> np.ndarray:
+    """dq = G' (G G' + lam I)^-1 dr, the damped least-squares step (lam [m^2] >= 0;
+    lam = 0 is the paper's pseudo-inverse step, eq. 12-13)."""
+    m = G.shape[0]
+    return G.T @ solve_spd(G @ G.T + lam * np.eye(m), dr)
+
+
+def clamped_step(G: np.ndarray, dr: np.ndarray, lam: float, lo: np.ndarray, hi: np.ndarray
+                 ) -> tuple[np.ndarray, bool]:
+    """The damped step to ``dr`` within the box lo <= dq <= hi, by clamping.
+
+    Joints whose step leaves the box are fixed at the bound they cross and the others solve
+    for what remains, G_F dq_F = dr - G_C dq_C (damped as in :func:`damped_step`); repeated
+    until no free joint leaves the box (at most n rounds).  Returns (dq, any joint clamped).
+    """
+    n = G.shape[1]
+    free = np.ones(n, bool)
+    dq = np.zeros(n)
+    for _ in range(n):
+        rest = dr - G[:, ~free] @ dq[~free]
+        dq[free] = damped_step(G[:, free], rest, lam)
+        out = free & ((dq < lo) | (dq > hi))
+        if not out.any():
+            break
+        dq[out] = np.clip(dq[out], lo[out], hi[out])
+        free &= ~out
+        if not free.any():
+            break
+    return np.clip(dq, lo, hi), bool((~free).any())
+
+
+@register("corridor-line",
+          description="line-following closed-form step, held Jacobian with secant corrections")
+@dataclass
+class CorridorLine(Method):
+    """Follow the start-target line with a held, secant-corrected Jacobian (no QP solver).
+
+    With r_s = g(q_0), L = ||r_d - r_s||, u = (r_d - r_s) / L, the held Jacobian G and the
+    observed r_k = g(q_k), lateral offset w_k = P(r_k - r_s) (P = I - u u'), step k aims at
+
+        dr_k = s_k u - w_k          ("line": the point s_k ahead on the line)
+        dr_k = r_d - r_k            ("goal": once ||r_d - r_k|| <= s_k)
+
+    dq_k = G'(G G' + lam I)^-1 dr_k with lam = damping * tr(G G') / 3 [m^2]; with joint limits
+    enforced, joints leaving them are clamped and the others re-solved (:func:`clamped_step`,
+    rule "...-clamped"); then dq_k is scaled by min(1, rho_k / ||dq_k||_inf) (the joint trust
+    region).  r_{k+1} = g(q_k + dq_k) is observed; the miss m_k = ||r_{k+1} - (r_k + G dq_k)||
+    [m] (``lateral``: only its part across the line, in "line" steps) decides STEP 2/3:
+
+    - STEP 3: m_k > corridor -> G is renewed at q_{k+1} (a Jacobian update);
+    - STEP 2: else, with ``secant``, G <- G + (dr - G dq) dq' / dq'dq (Broyden's rank-one
+      correction: no observation, no analytic evaluation; a secant update);
+    - the controllable h: with c = clip((aim * corridor / m_k) ** power, 1/2, growth), the next
+      line step is s_{k+1} = c * (the Cartesian step actually taken), in [step_min L,
+      step_max L], and rho_{k+1} = c * ||dq_k||_inf in [rho_min, dq_max].  s_0 = step_first L;
+      rho_0 = sqrt(aim * corridor / l) with l the largest column norm of G (a revolute joint's
+      second-order term is about its lever arm times dq^2).
+
+    Steps scale with the scenario (fractions of L; rho_0 from the arm's lever arms); the
+    corridor is absolute [m] because the path deviation it bounds is judged in metres; rho and
+    s cannot shrink below rho_min and step_min L (no creep).
+
+    Never loops forever: status ``max_iter`` at the problem's cap; when the error has not
+    fallen below ``progress_ratio`` times its best of more than ``progress_window`` joint
+    updates ago, G is renewed and the line is given up for the target ("goal"); the second time
+    the status is ``no_progress``.  A step cut to nothing by the limits renews G, then aims at
+    the target, then ends ``stalled``.  ``IKResult.step_rules[k]`` names the rule that made
+    joint update k+1 (one of :data:`RULES`).
+
+    Defaults were picked on the TUNING split of the study's scenario suite (seeds 1000-1039,
+    paper arm, known system, 1-5 m lines, study/suite.py), by hand over a small grid of
+    (corridor, step_first, step_max, aim, power, growth): the setting with median joint updates
+    <= 48 and median Jacobian updates <= 10 whose median and p90 path deviation stayed
+    farthest below newton-adaptive's on that split.  Reports quote the evaluation split.
+
+    corridor : allowed miss of the prediction before G is renewed [m], > 0.
+    step_first, step_max, step_min : first, largest and smallest line step, fractions of L.
+    lateral : judge the miss of line steps across the line only.
+    power : exponent of the step-size rule (1: the miss taken as linear in the step, 0.5:
+        quadratic), in (0, 1].
+    rho_min, dq_max : smallest and largest joint trust region [rad].
+    growth : largest factor by which a step grows (>= 1).
+    aim : target miss of the next step as a fraction of the corridor, (0, 1].
+    secant : Broyden corrections of the held G between renewals.
+    damping : lam relative to tr(G G') / 3, >= 0.
+    progress_window, progress_ratio : the no-progress test (window >= 1, 0 < ratio <= 1).
+    """
+
+    corridor: float = 0.006
+    step_first: float = 0.05
+    step_max: float = 0.08
+    step_min: float = 1e-3
+    lateral: bool = True
+    power: float = 1.0
+    rho_min: float = 1e-4
+    growth: float = 2.0
+    aim: float = 0.5
+    secant: bool = True
+    damping: float = 1e-6
+    dq_max: float = 0.5
+    progress_window: int = 100
+    progress_ratio: float = 0.99
+    def __post_init__(self) -> None:
+        for name in ("corridor", "rho_min", "dq_max"):
+            positive(name, getattr(self, name))
+        positive("step_max", self.step_max, at_most=1.0)
+        positive("power", self.power, at_most=1.0)
+        if not 0 < self.step_min <= self.step_first <= self.step_max:
+            raise InvalidParameter(
+                "parameters must satisfy 0 < step_min <= step_first <= step_max, got "
+                f"{self.step_min}, {self.step_first}, {self.step_max}")
+        if self.rho_min > self.dq_max:
+            raise InvalidParameter(f"parameter rho_min={self.rho_min} exceeds dq_max={self.dq_max}")
+        positive("aim", self.aim, at_most=1.0)
+        positive("progress_ratio", self.progress_ratio, at_most=1.0)
+        if not (isinstance(self.growth, (int, float)) and self.growth >= 1):
+            raise InvalidParameter(f"parameter growth must be >= 1, got {self.growth!r}")
+        if not (isinstance(self.damping, (int, float)) and math.isfinite(self.damping)
+                and self.damping >= 0):
+            raise InvalidParameter(f"parameter damping must be >= 0, got {self.damping!r}")
+        if not (isinstance(self.progress_window, int) and self.progress_window >= 1):
+            raise InvalidParameter(
+                f"parameter progress_window must be an integer >= 1, got {self.progress_window!r}")
+
+    def solve(self, problem: Problem, system: System, task: str = "position") -> IKResult:
+        self._rules: list[str] = []
+        res = super().solve(problem, system, task)
+        res.step_rules = tuple(self._rules)  # type: ignore[attr-defined]
+        return res
+
+    def _box(self, problem: Problem, system: System, q: np.ndarray,
+             rho: float) -> tuple[np.ndarray, np.ndarray]:
+        lo, hi = np.full(q.size, -np.inf), np.full(q.size, np.inf)
+        if problem.enforce_limits:
+            lo = np.minimum(np.maximum(lo, system.lower - q), 0.0)
+            hi = np.maximum(np.minimum(hi, system.upper - q), 0.0)
+        return lo, hi
+
+    def _solve(self, problem: Problem, system: System, rec: Recorder) -> tuple[Status, str]:
+        q, r = rec.q[-1], rec.r[-1]
+        target, r_s = problem.target, r.copy()
+        e0 = problem.error_norm(target - r)
+        L = float(np.linalg.norm(target - r_s))
+        u = (target - r_s) / L if L > 0 else np.zeros(3)
+        s_lo, s_hi = self.step_min * L, self.step_max * L
+        s = self.step_first * L
+        G = system.jacobian(q, r)                               # STEP 1
+        rec.mark_renewed(system.last_jacobian)
+        # first trust region: a revolute joint's second-order term is about its lever arm
+        # (the column norm of G) times dq^2; aim its miss at aim * corridor
+        lever = float(np.sqrt(np.max(np.sum(G * G, axis=0))))
+        rho = min(self.dq_max, math.sqrt(self.aim * self.corridor / max(lever, 1e-12)))
+        fresh, to_goal = True, False
+        history = [e0]
+        after = problem.stop_test == "after_step"
+        for k in range(problem.max_iter):
+            f = target - r
+            e = problem.error_norm(f)
+            if not after and e < problem.tol:
+                return Status.CONVERGED, ""
+            if self.diverged(problem, e, e0):
+                return Status.DIVERGED, f"error {e:.3g} exceeds the divergence bound"
+            d = r - r_s
+            goal = to_goal or float(np.linalg.norm(f)) <= s
+            dr = f if goal else s * u - (d - (d @ u) * u)
+            lam = self.damping * float(np.sum(G * G)) / 3.0
+            lo, hi = self._box(problem, system, q, rho)
+            try:
+                dq_free, clamped = clamped_step(G, dr, lam, lo, hi)
+            except SingularJacobian:
+                if fresh:
+                    raise
+                dq_free, clamped = np.zeros(q.size), False
+            big = float(np.max(np.abs(dq_free)))
+            dq = dq_free * (rho / big) if big > rho else dq_free
+            q_new = self.clip(problem, system, q + dq)
+            if not rec.moved(q, q_new) or float(np.max(np.abs(q_new - q))) < 1e-12:
+                if not fresh:            # a stale G may be what points into the limits
+                    G = system.jacobian(q, r)
+                    rec.mark_renewed(system.last_jacobian)
+                    fresh = True
+                    continue
+                if not to_goal:
+                    to_goal = True
+                    continue
+                return Status.STALLED, (f"step {k + 1} is cut to nothing by the joint limits "
+                                        f"at error {e:.3g}")
+            dq = q_new - q
+            r_pred, r_prev = r + G @ dq, r
+            q, r = q_new, system.observe(q_new)
+            rec.step(q, r, rho)
+            self._rules.append(("goal" if goal else "line") + ("-clamped" if clamped else ""))
+            if after and e < problem.tol:
+                return Status.CONVERGED, ""
+            miss_v = r - r_pred
+            if self.lateral and not goal:
+                miss_v = miss_v - (miss_v @ u) * u
+            miss = float(np.linalg.norm(miss_v))
+            size = float(np.max(np.abs(dq)))
+            ratio = self.aim * self.corridor / miss if miss > 0 else np.inf
+            factor = min(self.growth, max(0.5, ratio ** self.power))
+            used = min(1.0, float(np.linalg.norm(dr)) / s) if s > 0 else 1.0
+            if size >= rho * (1 - 1e-9):   # the trust region cut the step
+                used *= size / max(float(np.max(np.abs(dq_free))), 1e-300)
+            s = min(max(s * used * factor, s_lo), s_hi)
+            rho = min(max(size * factor, self.rho_min), self.dq_max)
+            if miss > self.corridor:                            # STEP 3
+                G = system.jacobian(q, r)
+                rec.mark_renewed(system.last_jacobian)
+                fresh = True
+            else:                                               # STEP 2
+                fresh = False
+                if self.secant:
+                    G = system.secant_update(G, dq, r - r_prev)
+                    rec.mark_renewed("secant")
+            e_new = problem.error_norm(target - r)
+            history.append(e_new)
+            if len(history) > self.progress_window:
+                old = min(history[:-self.progress_window])
+                if min(history[-self.progress_window:]) > self.progress_ratio * old:
+                    if not to_goal:   # give up the line, aim at the target with a fresh G
+                        to_goal, history = True, [e_new]
+                        G = system.jacobian(q, r)
+                        rec.mark_renewed(system.last_jacobian)
+                        fresh = True
+                        continue
+                    return Status.NO_PROGRESS, (
+                        f"error {e_new:.3g} has not fallen below {self.progress_ratio} x "
+                        f"{old:.3g} in {self.progress_window} joint updates")
+        if not after and problem.error_norm(target - r) < problem.tol:
+            return Status.CONVERGED, ""
+        return Status.MAX_ITER, f"no convergence in {problem.max_iter} joint updates"
