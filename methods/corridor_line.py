@@ -97,11 +97,12 @@ class CorridorLine(Method):
     the target, then ends ``stalled``.  ``IKResult.step_rules[k]`` names the rule that made
     joint update k+1 (one of :data:`RULES`).
 
-    Defaults were picked on the TUNING split of the study's scenario suite (seeds 1000-1039,
-    paper arm, known system, 1-5 m lines, study/suite.py), by hand over a small grid of
-    (corridor, step_first, step_max, aim, power, growth): the setting with median joint updates
-    <= 48 and median Jacobian updates <= 10 whose median and p90 path deviation stayed
-    farthest below newton-adaptive's on that split.  Reports quote the evaluation split.
+    Defaults were picked on the TUNING split of the study's scenario suite (seeds 1000-1099,
+    paper arm, known system, 1-5 m lines, study/suite.py), by hand over a grid of about 20
+    settings of (corridor, step_first, step_max, aim, power, growth, lateral): among those with
+    median joint updates <= 48 and median Jacobian updates <= 10, the one whose median and p90
+    path deviation stayed farthest below newton-adaptive's on that split (tuning split: 44 / 6
+    updates, 8.2 / 11.8 mm against newton-adaptive's 12.5 / 15.6 mm).  Reports quote the evaluation split.
 
     corridor : allowed miss of the prediction before G is renewed [m], > 0.
     step_first, step_max, step_min : first, largest and smallest line step, fractions of L.
@@ -120,11 +121,11 @@ class CorridorLine(Method):
     step_first: float = 0.05
     step_max: float = 0.08
     step_min: float = 1e-3
-    lateral: bool = True
+    lateral: bool = False
     power: float = 1.0
     rho_min: float = 1e-4
     growth: float = 2.0
-    aim: float = 0.5
+    aim: float = 0.6
     secant: bool = True
     damping: float = 1e-6
     dq_max: float = 0.5

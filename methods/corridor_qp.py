@@ -18,7 +18,7 @@ from .errors import InvalidParameter
 from .problem import Problem
 from .qp_osqp import InfeasibleStep, OsqpQP, step_bounds
 from .registry import register
-from .result import Recorder, Status
+from .result import IKResult, Recorder, Status
 from .system import System
 
 PRED_TESTS = ("lateral", "full")
@@ -88,8 +88,14 @@ class CorridorQp(Method):
     eps_abs, eps_rel, polish, solver_max_iter : OSQP settings.
 
     An infeasible step (the end point has left the corridor farther than the trust region
-    can correct) renews G once and retries; if still infeasible the status is
-    ``infeasible`` with OSQP's status text.
+    can correct) renews G once and retries.  OSQP's failures never end the run: any other
+    OSQP failure (iteration cap, inaccurate, ...) sets the problem up anew (cold start, rule
+    "qp-reset"); if that fails too, or the step stays infeasible with a fresh G, the step is
+    the closed form of :meth:`_fallback` (rule "fallback": damped least squares toward the
+    line, scaled into the trust region and the limits).  ``IKResult.step_rules[k]`` names the
+    rule of joint update k+1 ("qp", "qp-reset", "fallback").  No creep: when the error has not
+    fallen below ``progress_ratio`` times its best of more than ``progress_window`` joint
+    updates ago, the status is ``no_progress``.
     """
 
     delta: float = 0.001
@@ -106,6 +112,8 @@ class CorridorQp(Method):
     eps_rel: float = 1e-7
     polish: bool = True
     solver_max_iter: int = 10000
+    progress_window: int = 100
+    progress_ratio: float = 0.99
 
     def __post_init__(self) -> None:
         for name in ("delta", "rho", "pred_tol", "eps", "eps_abs", "eps_rel"):
@@ -124,6 +132,10 @@ class CorridorQp(Method):
             )
         if not (isinstance(self.sides, int) and self.sides >= 2):
             raise InvalidParameter(f"parameter sides must be an integer >= 2, got {self.sides!r}")
+        positive("progress_ratio", self.progress_ratio, at_most=1.0)
+        if not (isinstance(self.progress_window, int) and self.progress_window >= 1):
+            raise InvalidParameter(
+                f"parameter progress_window must be an integer >= 1, got {self.progress_window!r}")
         if not (isinstance(self.solver_max_iter, int) and self.solver_max_iter >= 1):
             raise InvalidParameter(
                 f"parameter solver_max_iter must be an integer >= 1, got {self.solver_max_iter!r}"
@@ -151,6 +163,7 @@ class CorridorQp(Method):
         G = system.jacobian(q, r)          # STEP 1
         rec.mark_renewed(system.last_jacobian)
         fresh, rho = True, self.rho
+        history = [e0]
         for k in range(problem.max_iter):
             f = target - r
             e = problem.error_norm(f)
@@ -162,9 +175,10 @@ class CorridorQp(Method):
                 lo, hi = step_bounds(problem, system, q, rho)
             except InfeasibleStep as exc:
                 return Status.INFEASIBLE, f"step {k + 1}: {exc}"
+            rule, reset = "qp", False
             while True:
                 try:
-                    x = qp.solve(*self._qp(G, r, r_s, target, u, N, Pu, half, lo, hi))
+                    dq = qp.solve(*self._qp(G, r, r_s, target, u, N, Pu, half, lo, hi))[:n]
                     break
                 except StepFailed as exc:
                     if exc.status is Status.INFEASIBLE and not fresh:
@@ -172,10 +186,16 @@ class CorridorQp(Method):
                         rec.mark_renewed(system.last_jacobian)
                         fresh = True
                         continue
-                    return exc.status, f"step {k + 1}: {exc}"
-            q_new = self.clip(problem, system, q + x[:n])
+                    if exc.status is Status.SOLVER_FAILED and not reset:
+                        qp.solver, reset, rule = None, True, "qp-reset"  # cold start: set up anew
+                        continue
+                    # iteration cap, inaccurate or infeasible with a fresh G: the closed form
+                    dq, rule = self._fallback(G, r, r_s, target, u, lo, hi), "fallback"
+                    break
+            q_new = self.clip(problem, system, q + dq)
             if not rec.moved(q, q_new):
                 return Status.STALLED, STALLED_MESSAGE.format(k=k + 1, e=e)
+            self._rules.append(rule)
             dq, q = q_new - q, q_new
             r_pred, r_prev = r + G @ dq, r
             r = system.observe(q)
@@ -197,9 +217,37 @@ class CorridorQp(Method):
             elif self.secant:                                 # STEP 2, G corrected for free
                 G = system.secant_update(G, dq, r - r_prev)
                 rec.mark_renewed("secant")
+            history.append(problem.error_norm(target - r))
+            if len(history) > self.progress_window:
+                best_old = min(history[:-self.progress_window])
+                if min(history[-self.progress_window:]) > self.progress_ratio * best_old:
+                    return Status.NO_PROGRESS, (
+                        f"error {history[-1]:.3g} has not fallen below {self.progress_ratio} x "
+                        f"{best_old:.3g} in {self.progress_window} joint updates")
         if problem.stop_test == "before_step" and problem.error_norm(target - r) < problem.tol:
             return Status.CONVERGED, ""
         return Status.MAX_ITER, f"no convergence in {problem.max_iter} joint updates"
+
+    def solve(self, problem: Problem, system: System, task: str = "position") -> IKResult:
+        self._rules: list[str] = []
+        res = super().solve(problem, system, task)
+        res.step_rules = tuple(self._rules)  # type: ignore[attr-defined]
+        return res
+
+    def _fallback(self, G, r, r_s, target, u, lo, hi) -> np.ndarray:
+        """The step that needs no iterative solver: the damped least-squares step toward the
+        point of the line rho-reachable ahead, dr = (progress) u - w (w the lateral offset),
+        joints clamped to the box lo..hi (trust region and limits), scaled into the box."""
+        d = r - r_s
+        w = d - (d @ u) * u
+        dr = max(float(u @ (target - r)), 0.0) * u - w
+        lam = self.eps * float(np.sum(G * G)) / 3.0 + 1e-12
+        lo_, hi_ = np.minimum(lo, 0.0), np.maximum(hi, 0.0)
+        dq = G.T @ np.linalg.solve(G @ G.T + lam * np.eye(3), dr)
+        big = float(np.max(np.abs(dq) / np.maximum(np.where(dq < 0, -lo_, hi_), 1e-300)))
+        if big > 1.0:
+            dq = dq / big          # the whole step scaled into the box (direction kept)
+        return np.clip(dq, lo_, hi_)
 
     def _qp(self, G, r, r_s, target, u, N, Pu, half, lo, hi):
         """(P, c, A, l, u) of the step's QP in x = (dq, s)."""

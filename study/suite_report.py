@@ -1,0 +1,355 @@
+"""Suite tables, head-to-head, Pareto fronts over the suite, figures and the index section.
+
+Everything here is computed from the run rows of :mod:`study.suite` (``runs.csv``), never kept
+apart.  Per (arm, split, system, method label) over all its scenarios (failed runs included:
+their counts and deviation are what the run cost and did):
+
+- ``success_rate`` and its bootstrap 95 % interval;
+- median and p90 (numpy's linear quantile) of joint, Jacobian and secant updates,
+  observations, largest path deviation [m], final error [m] and wall time per solve [s];
+- bootstrap 95 % intervals of the success rate and of the medians: ``bootstrap`` resamples of
+  the scenarios with replacement, drawn by ``numpy.random.default_rng(bootstrap_seed)`` as
+  one (bootstrap x scenarios) index matrix per group, the 2.5 and 97.5 percentiles of the
+  resampled statistic.
+
+Head-to-head with ``newton-adaptive`` (the paper's controllable h) per scenario: the ratios
+joint / joint_ref, Jacobian / Jacobian_ref and deviation / deviation_ref (median, p10, p90) and
+the fraction of scenarios where both succeed and the method is at least as straight with
+<= 1/10 of the joint and <= 1/20 of the Jacobian updates.
+
+Standalone (a larger suite, e.g. the 200-scenario evidence run):
+``python -m study.suite_report --config study/suite_large.toml --out reports/suite_large``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+import methods  # noqa: E402
+
+from .report import write_table  # noqa: E402
+from .style import style  # noqa: E402
+from .suite import run_suite  # noqa: E402
+
+REFERENCE = "newton-adaptive"
+GROUP = ["arm", "split", "system", "label"]
+#: (runs.csv column, summary column stem, unit suffix)
+METRICS = [("joint_updates", "joint_updates", ""), ("jacobian_updates", "jacobian_updates", ""),
+           ("secant_updates", "secant_updates", ""), ("observations", "observations", ""),
+           ("deviation_m", "deviation", "_m"), ("final_error_m", "final_error", "_m"),
+           ("wall_time_s", "time", "_s")]
+CI_METRICS = ("joint_updates", "jacobian_updates", "observations", "deviation_m")
+
+
+def _stem(col: str) -> tuple[str, str]:
+    for c, stem, unit in METRICS:
+        if c == col:
+            return stem, unit
+    raise KeyError(col)
+
+
+def bootstrap_ci(values: np.ndarray, stat, n: int, rng: np.random.Generator
+                 ) -> tuple[float, float]:
+    """(2.5 %, 97.5 %) percentiles of ``stat`` over ``n`` resamples (rows of one index
+    matrix drawn from ``rng``)."""
+    values = np.asarray(values, float)
+    idx = rng.integers(0, values.size, size=(n, values.size))
+    s = stat(values[idx], axis=1)
+    lo, hi = np.percentile(s, [2.5, 97.5])
+    return float(lo), float(hi)
+
+
+def summarize(runs: pd.DataFrame, n_boot: int = 1000, seed: int = 0) -> pd.DataFrame:
+    """One row per (arm, split, system, label): see the module docstring for the columns.
+
+    The bootstrap of a group draws, in this order, one index matrix for the success rate and
+    one per :data:`CI_METRICS` entry from ``default_rng([seed, group number])``.
+    """
+    rows = []
+    for g, (key, d) in enumerate(runs.groupby(GROUP, sort=True)):
+        d = d.sort_values("scenario")
+        row = dict(zip(GROUP, key))
+        row["method"] = d["method"].iloc[0]
+        row["scenarios"] = len(d)
+        succ = d["success"].astype(bool).to_numpy(float)
+        row["success_rate"] = float(succ.mean())
+        rng = np.random.default_rng([seed, g])
+        row["success_ci_low"], row["success_ci_high"] = bootstrap_ci(succ, np.mean, n_boot, rng)
+        for col, stem, unit in METRICS:
+            v = d[col].to_numpy(float)
+            row[f"{stem}_median{unit}"] = float(np.median(v))
+            row[f"{stem}_p90{unit}"] = float(np.quantile(v, 0.9))
+            if col in CI_METRICS:
+                lo, hi = bootstrap_ci(v, np.median, n_boot, rng)
+                row[f"{stem}_median_ci_low{unit}"], row[f"{stem}_median_ci_high{unit}"] = lo, hi
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+LEAD = ["arm", "system", "method", "label", "split", "scenarios", "success_rate",
+        "joint_updates_median", "jacobian_updates_median", "deviation_median_m", "deviation_p90_m"]
+
+
+def ordered(summary: pd.DataFrame) -> pd.DataFrame:
+    return summary[LEAD + [c for c in summary.columns if c not in LEAD]]
+
+
+def head_to_head(runs: pd.DataFrame, reference: str = REFERENCE) -> pd.DataFrame:
+    """Per (arm, split, system, label != reference): the per-scenario comparison with the
+    reference's default run (module docstring)."""
+    ref = runs[runs["label"] == reference]
+    key = ["arm", "split", "system", "scenario"]
+    m = runs[runs["label"] != reference].merge(ref[key + ["joint_updates", "jacobian_updates",
+                                                          "deviation_m", "success"]],
+                                               on=key, suffixes=("", "_ref"))
+    rows = []
+    for k, d in m.groupby(GROUP, sort=True):
+        ratios = {"joint": d.joint_updates / d.joint_updates_ref.clip(lower=1),
+                  "jacobian": d.jacobian_updates / d.jacobian_updates_ref.clip(lower=1),
+                  "deviation": d.deviation_m / d.deviation_m_ref.clip(lower=1e-12)}
+        wins = (d.success & d.success_ref & (d.deviation_m <= d.deviation_m_ref)
+                & (10 * d.joint_updates <= d.joint_updates_ref)
+                & (20 * d.jacobian_updates <= d.jacobian_updates_ref))
+        row = dict(zip(GROUP, k), scenarios=len(d), fraction_straighter_and_cheaper=float(wins.mean()))
+        for name, r in ratios.items():
+            row[f"{name}_ratio_median"] = float(np.median(r))
+            row[f"{name}_ratio_p10"] = float(np.quantile(r, 0.1))
+            row[f"{name}_ratio_p90"] = float(np.quantile(r, 0.9))
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+# ---------------------------------------------------------------------------- Pareto
+def pareto_points(par: pd.DataFrame) -> pd.DataFrame:
+    """One point per swept (method, parameter, value): medians over its scenarios."""
+    rows = []
+    for (name, key, value), d in par.groupby(["method", "parameter", "value"], sort=False):
+        rows.append({"method": name, "parameter": key, "value": value, "scenarios": len(d),
+                     "success_rate": float(d.success.mean()),
+                     "deviation_median_m": float(d.deviation_m.median()),
+                     "deviation_p90_m": float(d.deviation_m.quantile(0.9)),
+                     "jacobian_updates_median": float(d.jacobian_updates.median()),
+                     "joint_updates_median": float(d.joint_updates.median()),
+                     "default": _is_default(name, key, value)})
+    return pd.DataFrame(rows)
+
+
+def _is_default(name: str, key: str, value: Any) -> bool:
+    try:
+        return bool(np.isclose(float(methods.parameters(name)[key]), float(value)))
+    except (TypeError, ValueError, KeyError):
+        return False
+
+
+def non_dominated(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Indices of the points no other point dominates (<= in both, < in one), by x."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    keep = []
+    for i in range(x.size):
+        dom = (x <= x[i]) & (y <= y[i]) & ((x < x[i]) | (y < y[i]))
+        if not dom.any():
+            keep.append(i)
+    keep = np.array(keep, int)
+    return keep[np.lexsort((y[keep], x[keep]))] if keep.size else keep
+
+
+def pareto_figure(points: pd.DataFrame, path: Path, split: str) -> Path:
+    """Two panels (median and p90 deviation against median Jacobian updates), one marker per
+    swept point, its parameter value as label, defaults ringed, the non-dominated front as a
+    staircase."""
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5), sharey=True)
+    for ax, col in zip(axes, ("deviation_median_m", "deviation_p90_m")):
+        for name, d in points.groupby("method", sort=False):
+            st = style(name)
+            ax.scatter(d[col] * 1e3, d.jacobian_updates_median, color=st["color"],
+                       marker=st["marker"], s=30, label=f"{name} ({d.parameter.iloc[0]})", zorder=3)
+            for r in d.itertuples():
+                ax.annotate(f"{r.value:g}", (getattr(r, col) * 1e3, r.jacobian_updates_median),
+                            fontsize=6, xytext=(3, 3), textcoords="offset points")
+            dd = d[d["default"]]
+            ax.scatter(dd[col] * 1e3, dd.jacobian_updates_median, s=160, facecolors="none",
+                       edgecolors="k", zorder=4)
+        front = non_dominated(points[col].to_numpy(), points.jacobian_updates_median.to_numpy())
+        f = points.iloc[front]
+        ax.step(f[col] * 1e3, f.jacobian_updates_median, where="post", color="k", lw=1.2,
+                ls="--", label="non-dominated front", zorder=2)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(f"{'median' if 'median' in col else 'p90'} largest path deviation [mm]")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("median Jacobian updates")
+    axes[0].scatter([], [], s=160, facecolors="none", edgecolors="k", label="default parameter")
+    axes[0].legend(fontsize=7)
+    fig.suptitle(f"each method swept over its own parameter, paper arm, known system, {split} split")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, metadata={"Software": None})
+    plt.close(fig)
+    return path
+
+
+# ---------------------------------------------------------------------------- goal
+def goal_table(summary: pd.DataFrame, method: str, split: str = "evaluation",
+               reference: str = REFERENCE) -> pd.DataFrame:
+    """The issue's goal for ``method`` (default parameters) on ``split``: one row per criterion
+    with the value, the bound and whether it is met."""
+    s = summary[summary.split == split].set_index(["arm", "system", "label"])
+    rows = []
+
+    def add(what: str, value: float, bound: float, ok: bool) -> None:
+        rows.append({"criterion": what, "value": value, "bound": bound, "met": bool(ok)})
+
+    def get(arm, system, label, col):
+        try:
+            return float(s.loc[(arm, system, label), col])
+        except KeyError:
+            return float("nan")
+
+    for col, what in (("success_rate", "paper known: success >= reference's"),):
+        v, b = get("paper", "known", method, col), get("paper", "known", reference, col)
+        add(what, v, b, v >= b)
+    for col, what in (("deviation_median_m", "paper known: median deviation <= reference's [m]"),
+                      ("deviation_p90_m", "paper known: p90 deviation <= reference's [m]")):
+        v, b = get("paper", "known", method, col), get("paper", "known", reference, col)
+        add(what, v, b, v <= b)
+    v = get("paper", "known", method, "joint_updates_median")
+    add("paper known: median joint updates <= 48", v, 48, v <= 48)
+    v = get("paper", "known", method, "jacobian_updates_median")
+    add("paper known: median Jacobian updates <= 10", v, 10, v <= 10)
+    v = get("paper", "unknown", method, "observations_median")
+    add("paper unknown: median observations <= 100", v, 100, v <= 100)
+    v = get("panda", "known", method, "success_rate")
+    add("panda known: success >= 0.95", v, 0.95, v >= 0.95)
+    b = get("panda", "known", reference, "success_rate")
+    add("panda known: success >= reference's", v, b, v >= b)
+    return pd.DataFrame(rows)
+
+
+def _fmt(v: float, unit: str = "") -> str:
+    if unit == "mm":
+        return f"{v * 1e3:.1f} mm"
+    if unit == "%":
+        return f"{v * 100:.0f} %"
+    return f"{v:g}"
+
+
+def section(summary: pd.DataFrame, h2h: pd.DataFrame, goal: pd.DataFrame, suite: dict[str, Any],
+            method: str, folder: str = "suite") -> str:
+    """The index section (Markdown) computed from the tables: evaluation split first."""
+    ev = summary[summary.split == "evaluation"]
+    n_eval, n_tune = suite["evaluation"], suite["tuning"]
+    lines = ["## Results over scenario suites (evaluation split)", "",
+             f"Each arm's suite draws seeded (start, target) pairs ({n_eval} evaluation scenarios "
+             f"per arm, seeds {suite['evaluation_seed']}..{suite['evaluation_seed'] + n_eval - 1}; "
+             f"defaults may only be picked on the {n_tune}-scenario tuning split, seeds "
+             f"{suite['tuning_seed']}..{suite['tuning_seed'] + n_tune - 1}). Medians and p90 are over "
+             "all scenarios, failures included; path deviation is sampled at "
+             f"{suite['deviation_samples']} points per joint-space segment. "
+             f"Tables: [summary]({folder}/summary.md), [head-to-head]({folder}/head_to_head.md), "
+             f"[runs]({folder}/runs.csv).", ""]
+    hdr = ("| arm | system | method | success | joint upd. (median) | Jacobian upd. (median) "
+           "| observations (median) | deviation median | deviation p90 |")
+    lines += [hdr, "|---|---|---|---:|---:|---:|---:|---:|---:|"]
+    for r in ev.sort_values(["arm", "system", "label"]).itertuples():
+        lines.append(f"| {r.arm} | {r.system} | {r.label} | {_fmt(r.success_rate, '%')} "
+                     f"[{_fmt(r.success_ci_low, '%')}, {_fmt(r.success_ci_high, '%')}] "
+                     f"| {r.joint_updates_median:g} | {r.jacobian_updates_median:g} "
+                     f"| {r.observations_median:g} | {_fmt(r.deviation_median_m, 'mm')} "
+                     f"| {_fmt(r.deviation_p90_m, 'mm')} |")
+    lines += ["", "Brackets: bootstrap 95 % interval of the success rate.", ""]
+    if len(goal):
+        met = int(goal.met.sum())
+        lines += [f"**Goal for `{method}` (default parameters, evaluation split): "
+                  f"{met} of {len(goal)} criteria met.**", "",
+                  "| criterion | value | bound | met |", "|---|---:|---:|---|"]
+        for r in goal.itertuples():
+            unit = "mm" if "[m]" in r.criterion else ("%" if "success" in r.criterion else "")
+            lines.append(f"| {r.criterion.replace(' [m]', '')} | {_fmt(r.value, unit)} "
+                         f"| {_fmt(r.bound, unit)} | {'yes' if r.met else 'no'} |")
+        lines.append("")
+    hh = h2h[(h2h.split == "evaluation") & (h2h.system == "known")]
+    if len(hh):
+        lines += ["Head-to-head with `newton-adaptive` per scenario (known system): share of "
+                  "scenarios at least as straight with <= 1/10 of its joint and <= 1/20 of its "
+                  "Jacobian updates, and the median [p10, p90] of the ratios.", "",
+                  "| arm | method | straighter and cheaper | joint ratio | Jacobian ratio "
+                  "| deviation ratio |", "|---|---|---:|---:|---:|---:|"]
+        for r in hh.sort_values(["arm", "label"]).itertuples():
+            cells = [f"{getattr(r, f'{k}_ratio_median'):.3g} [{getattr(r, f'{k}_ratio_p10'):.3g}, "
+                     f"{getattr(r, f'{k}_ratio_p90'):.3g}]" for k in ("joint", "jacobian", "deviation")]
+            lines.append(f"| {r.arm} | {r.label} | {_fmt(r.fraction_straighter_and_cheaper, '%')} "
+                         f"| {' | '.join(cells)} |")
+        lines.append("")
+    paper = summary[(summary.split == "paper") & (summary.system == "known")]
+    if len(paper):
+        lines += ["The paper's own scenario (known system), one member reported apart: " + "; ".join(
+            f"`{r.label}` {r.joint_updates_median:g} / {r.jacobian_updates_median:g} updates, "
+            f"{_fmt(r.deviation_median_m, 'mm')}" for r in paper.itertuples()) + ".", ""]
+    lines += [f"![Pareto fronts over the suite]({folder}/pareto.png)", ""]
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------- writing
+def write_suite(cfg: dict[str, Any], out: Path, log=None) -> tuple[list[Path], str, dict]:
+    """Run the configured suite, write ``out`` (runs, summary, head-to-head, Pareto table and
+    figure); returns (files written, the index section text, the tables by name)."""
+    suite = cfg["suite"]
+    out.mkdir(parents=True, exist_ok=True)
+    runs, par = run_suite(cfg, log=log)
+    written = []
+    runs.to_csv(out / "runs.csv", index=False)
+    written.append(out / "runs.csv")
+    summary = ordered(summarize(runs, int(suite["bootstrap"]), int(suite["bootstrap_seed"])))
+    written += write_table(summary, out, "summary", "Suite summary per arm, split, system, method")
+    h2h = head_to_head(runs)
+    if len(h2h):
+        written += write_table(h2h, out, "head_to_head", "Head-to-head with newton-adaptive")
+    tables = {"suite_runs": runs, "suite_summary": summary, "suite_head_to_head": h2h}
+    if len(par):
+        par.to_csv(out / "pareto_runs.csv", index=False)
+        written.append(out / "pareto_runs.csv")
+        points = pareto_points(par)
+        written += write_table(points, out, "pareto", "Pareto points over the evaluation split")
+        written.append(pareto_figure(points, out / "pareto.png", "evaluation"))
+        tables["suite_pareto"] = points
+    method = suite["goal_method"]
+    goal = goal_table(summary, method)
+    written += write_table(goal, out, "goal", f"The issue's goal for {method}")
+    tables["suite_goal"] = goal
+    text = section(summary, h2h, goal, suite, method, folder=out.name)
+    return written, text, tables
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .config import ConfigError, load_config
+
+    p = argparse.ArgumentParser(prog="python -m study.suite_report",
+                                description="run a scenario suite and write its tables")
+    p.add_argument("--config", help="TOML overriding study/default.toml (e.g. study/suite_large.toml)")
+    p.add_argument("--out", default="reports/suite", help="output folder")
+    args = p.parse_args(argv)
+    try:
+        cfg = load_config(args.config)
+        t = time.perf_counter()
+        files, text, _ = write_suite(cfg, Path(args.out), log=print)
+    except (ConfigError, methods.MethodError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    (Path(args.out) / "section.md").write_text(text + "\n")
+    print(text)
+    print(f"wrote {len(files) + 1} files to {args.out}/ in {time.perf_counter() - t:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
