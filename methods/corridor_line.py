@@ -40,15 +40,16 @@ def clamped_step(G: np.ndarray, dr: np.ndarray, lam: float, lo: np.ndarray, hi: 
     """The damped step to ``dr`` within the box lo <= dq <= hi, by clamping.
 
     Joints whose step leaves the box are fixed at the bound they cross and the others solve
-    for what remains, G_F dq_F = dr - G_C dq_C (damped as in :func:`damped_step`); repeated
-    until no free joint leaves the box (at most n rounds).  Returns (dq, any joint clamped).
+    for what remains, G_F dq_F = dr - G_C dq_C (damped as in :func:`damped_step`, lam at
+    least 1e-12 tr(G G') once joints are clamped); repeated until no free joint leaves the box (at most n rounds).  Returns (dq, any joint clamped).
     """
     n = G.shape[1]
     free = np.ones(n, bool)
     dq = np.zeros(n)
-    for _ in range(n):
+    floor = 1e-12 * max(float(np.sum(G * G)), 1.0)  # fewer free joints than rows: keep definite
+    for i in range(n):
         rest = dr - G[:, ~free] @ dq[~free]
-        dq[free] = damped_step(G[:, free], rest, lam)
+        dq[free] = damped_step(G[:, free], rest, lam if i == 0 else max(lam, floor))
         out = free & ((dq < lo) | (dq > hi))
         if not out.any():
             break

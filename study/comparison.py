@@ -1,4 +1,7 @@
-"""Every registered method on the same work: the paper's scenario, both systems."""
+"""Every registered method on the same work: the paper's scenario, both systems.
+
+The parameter sweeps (Pareto fronts) are computed over the scenario suite instead
+(:mod:`study.suite_report`)."""
 
 from __future__ import annotations
 
@@ -50,15 +53,8 @@ def run_comparison(sc: Scenario, cfg: dict[str, Any], names: list[str]
 
 
 def run_pareto(sc: Scenario, cfg: dict[str, Any], names: list[str]) -> pd.DataFrame:
-    """Each method swept over its own parameter (config ``comparison.sweeps``), known system."""
-    rows = []
-    params_of = cfg["comparison"].get("params", {})
-    for name, sweep in cfg["comparison"].get("sweeps", {}).items():
-        if name not in names:
-            continue
-        for key, values in sweep.items():
-            for v in values:
-                p = {**params_of.get(name, {}), key: v}
-                res = sc.solve(name, p, "known")
-                rows.append({"parameter": key, "value": v, **_row(sc, res)})
-    return pd.DataFrame(rows)
+    """Replaced by the Pareto fronts over the scenario suite's evaluation split
+    (:mod:`study.suite_report`, ``reports/suite/pareto.png``): a front on the one scenario the
+    defaults were tuned on says nothing about fresh scenarios.  Returns an empty table, so the
+    one-scenario Pareto figure is no longer written."""
+    return pd.DataFrame()

@@ -386,6 +386,7 @@ def write_index(out: Path, cfg: dict[str, Any], sc: Scenario, runs: dict,
         "controllable step coefficient h, known and unknown systems).\n",
         "Files: " + ", ".join(f"[{p.name}]({p.name})" for p in sorted(written)
                               if p.suffix == ".md" and p.parent == out) + ".\n",
+        tables.get("suite_section", ""),  # study/suite_report.py: the evaluation split leads
         _headline(tables, runs),
         _interpretation(cfg, sc, r0),
         _table_section(tables["table1"], tables["table2"], tables.get("calibration_probe"),

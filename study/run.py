@@ -18,7 +18,7 @@ from typing import Any
 import methods
 import models
 
-from . import calibration, comparison, figures
+from . import calibration, comparison, figures, suite_report
 from .config import ConfigError, load_config
 from .index import controllable_params, write_index
 from .paper import PAPER_TABLE2, PAPER_TABLE3, count_table, figure_table, run_paper
@@ -119,6 +119,12 @@ def run_study(cfg: dict[str, Any], out: Path, only: list[str] | None = None,
         written += write_table(pareto, out, "pareto", "Parameter sweeps behind pareto.png")
         written.append(figures.pareto_figure(pareto, out / "pareto.png"))
     timings["comparison"] = time.perf_counter() - t
+
+    t = time.perf_counter()  # scenario suites: every headline over the evaluation split
+    files, tables["suite_section"], suite_tables = suite_report.write_suite(cfg, out / "suite")
+    written += files
+    tables.update(suite_tables)
+    timings["scenario suites"] = time.perf_counter() - t
 
     if arms:
         t = time.perf_counter()

@@ -41,7 +41,7 @@ def test_counts_equal_the_trace(paper_arm, paper_problem, name, kind):
     assert c.observations >= 1 + c.joint_updates      # every iterate is observed
     if kind != "known":                                # + the n forward-difference probes
         assert c.observations >= 1 + c.joint_updates + n * c.jacobian_updates
-    else:
+    elif name != "corridor-line":                      # corridor-line: secant by design
         assert c.secant_updates == 0
 
 

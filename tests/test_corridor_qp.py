@@ -83,10 +83,12 @@ class JumpySystem(KnownSystem):
         return r
 
 
-def test_infeasible_corridor_is_a_status(paper_arm, paper_problem):
+def test_infeasible_corridor_falls_back_to_the_closed_form(paper_arm, paper_problem):
+    # the corridor cannot be regained within the trust region: the closed-form step takes over
+    # (issue 7: an OSQP failure never ends the run) and the rule is recorded
     res = methods.get("corridor-qp", rho=0.001, rho_min=0.0).solve(paper_problem, JumpySystem(paper_arm))
-    assert res.status is methods.Status.INFEASIBLE
-    assert "OSQP: primal infeasible" in res.message
+    assert res.status is not methods.Status.INFEASIBLE
+    assert "fallback" in res.step_rules and len(res.step_rules) == res.counts.joint_updates
 
 
 @pytest.mark.parametrize("params,match", [({"delta": 0.0}, "delta"), ({"aim": 1.5}, "aim"),

@@ -29,6 +29,16 @@ h = [0.05, 0.5]
 [comparison.sweeps.newton-adaptive]
 orbit_tol = [0.0108]
 
+[suite]
+arms = ["paper"]
+methods = ["newton-adaptive", "corridor-line"]
+tuning = 2
+evaluation = 3
+pareto_methods = ["corridor-line"]
+
+[suite.arm.paper]
+systems = ["known", "unknown"]
+
 [arms]
 names = ["panda"]
 targets = 2
@@ -40,7 +50,8 @@ EXPECTED = [
     "fig4.png", "fig5.png", "fig6.png", "fig7.png", "convergence.png", "calibration.png",
     "calibration_stop_rule.csv", "calibration_probe.csv", "calibration_grid.csv",
     "calibration_sensitivity.csv", "calibration_readings.csv", "comparison.csv",
-    "comparison.md", "comparison_orbits.png", "pareto.csv", "pareto.png", "MANIFEST.txt",
+    "comparison.md", "comparison_orbits.png", "suite/summary.csv", "suite/summary.md", "suite/runs.csv",
+    "suite/pareto.png", "MANIFEST.txt",
     "arms/panda/summary.md", "arms/panda/sweep.csv", "arms/panda/success_vs_budget.png",
 ]
 
