@@ -35,13 +35,16 @@ def damped_step(G: np.ndarray, dr: np.ndarray, lam: float) -> np.ndarray:
     return G.T @ solve_spd(G @ G.T + lam * np.eye(m), dr)
 
 
-def clamped_step(G: np.ndarray, dr: np.ndarray, lam: float, lo: np.ndarray, hi: np.ndarray
-                 ) -> tuple[np.ndarray, bool]:
+def clamped_step(G: np.ndarray, dr: np.ndarray, lam: float, lo: np.ndarray, hi: np.ndarray,
+                 z: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
     """The damped step to ``dr`` within the box lo <= dq <= hi, by clamping.
 
     Joints whose step leaves the box are fixed at the bound they cross and the others solve
     for what remains, G_F dq_F = dr - G_C dq_C (damped as in :func:`damped_step`, lam at
-    least 1e-12 tr(G G') once joints are clamped); repeated until no free joint leaves the box (at most n rounds).  Returns (dq, any joint clamped).
+    least 1e-12 tr(G G') once joints are clamped); repeated until no free joint leaves the box
+    (at most n rounds).  ``z`` (optional, [rad]) is added projected onto the null space of the
+    free joints' G_F, z_F - G_F' (G_F G_F' + lam I)^-1 G_F z_F: a motion that leaves the
+    predicted end point in place.  Returns (dq, any joint clamped).
     """
     n = G.shape[1]
     free = np.ones(n, bool)
@@ -49,7 +52,10 @@ def clamped_step(G: np.ndarray, dr: np.ndarray, lam: float, lo: np.ndarray, hi: 
     floor = 1e-12 * max(float(np.sum(G * G)), 1.0)  # fewer free joints than rows: keep definite
     for i in range(n):
         rest = dr - G[:, ~free] @ dq[~free]
-        dq[free] = damped_step(G[:, free], rest, lam if i == 0 else max(lam, floor))
+        lam_i = lam if i == 0 else max(lam, floor)
+        if z is not None:
+            rest = rest - G[:, free] @ z[free]
+        dq[free] = damped_step(G[:, free], rest, lam_i) + (0.0 if z is None else z[free])
         out = free & ((dq < lo) | (dq > hi))
         if not out.any():
             break
@@ -115,6 +121,8 @@ class CorridorLine(Method):
     aim : target miss of the next step as a fraction of the corridor, (0, 1].
     secant : Broyden corrections of the held G between renewals.
     damping : lam relative to tr(G G') / 3, >= 0.
+    centering : with joint limits enforced, a null-space motion z = centering * rho *
+        clip((q_mid - q) / half range, -1, 1) toward mid-range is added to every step, >= 0.
     progress_window, progress_ratio : the no-progress test (window >= 1, 0 < ratio <= 1).
     """
 
@@ -129,6 +137,7 @@ class CorridorLine(Method):
     aim: float = 0.6
     secant: bool = True
     damping: float = 1e-6
+    centering: float = 0.0
     dq_max: float = 0.5
     progress_window: int = 100
     progress_ratio: float = 0.99
@@ -147,6 +156,8 @@ class CorridorLine(Method):
         positive("progress_ratio", self.progress_ratio, at_most=1.0)
         if not (isinstance(self.growth, (int, float)) and self.growth >= 1):
             raise InvalidParameter(f"parameter growth must be >= 1, got {self.growth!r}")
+        if not (isinstance(self.centering, (int, float)) and 0 <= self.centering <= 10):
+            raise InvalidParameter(f"parameter centering must be in [0, 10], got {self.centering!r}")
         if not (isinstance(self.damping, (int, float)) and math.isfinite(self.damping)
                 and self.damping >= 0):
             raise InvalidParameter(f"parameter damping must be >= 0, got {self.damping!r}")
@@ -198,7 +209,11 @@ class CorridorLine(Method):
             lam = self.damping * float(np.sum(G * G)) / 3.0
             lo, hi = self._box(problem, system, q, rho)
             try:
-                dq_free, clamped = clamped_step(G, dr, lam, lo, hi)
+                z = None
+                if problem.enforce_limits and self.centering > 0:   # null-space pull to mid-range
+                    mid, half = (system.upper + system.lower) / 2, (system.upper - system.lower) / 2
+                    z = self.centering * rho * np.clip((mid - q) / np.maximum(half, 1e-12), -1, 1)
+                dq_free, clamped = clamped_step(G, dr, lam, lo, hi, z)
             except SingularJacobian:
                 if fresh:
                     raise

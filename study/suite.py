@@ -16,8 +16,10 @@ paper arm, split ``"paper"``, reported on its own.
 
 Arms (``[suite.ARM]``): the band is ``band_m`` [m] or ``band_reach`` (fractions of the arm's
 reach, the largest distance of the end point from the first joint's axis origin over 2000
-seeded configurations); ``tol`` [m], ``enforce_limits``.  The norm, stop test and iteration
-cap are the default config's ``[scenario]`` ones.
+seeded configurations); ``tol`` [m], ``enforce_limits``, ``stop_test`` (empty: the default
+config's, which the paper arm uses; the real arms test before the step, so the final q is the
+one that met the tolerance).  The norm and the iteration cap are the default config's
+``[scenario]`` ones.
 
 Every run is one row (:data:`RUN_COLUMNS`: arm, split, scenario, system, method label, status,
 counts, largest path deviation, final error, wall time); summaries are computed from the rows
@@ -151,7 +153,8 @@ def scenarios(cfg: dict[str, Any], arm: str, split: str) -> list[SuiteScenario]:
         raise SuiteError(f"suite: no [suite.arm.{arm}] table; arms configured: "
                          f"{sorted(suite.get('arm', {}))}")
     spec = suite["arm"][arm]
-    common = dict(tol=float(spec["tol"]), norm=base["norm"], stop_test=base["stop_test"],
+    common = dict(tol=float(spec["tol"]), norm=base["norm"],
+                  stop_test=spec.get("stop_test") or base["stop_test"],
                   max_iter=int(base["max_iter"]), enforce_limits=bool(spec["enforce_limits"]))
     if split == "paper":
         sc = Scenario.from_config(cfg)
