@@ -86,7 +86,10 @@ class CorridorLine(Method):
 
     - STEP 3: m_k > corridor -> G is renewed at q_{k+1} (a Jacobian update);
     - STEP 2: else, with ``secant``, G <- G + (dr - G dq) dq' / dq'dq (Broyden's rank-one
-      correction: no observation, no analytic evaluation; a secant update);
+      correction: no observation, no analytic evaluation; a secant update).  On the Broyden
+      system the system's own estimate is asked at every step instead (the same rank-one
+      correction from the previous step, kept by the system, so that its STEP-3 "renewal"
+      does not start from an estimate many steps old);
     - the controllable h: with c = clip((aim * corridor / m_k) ** power, 1/2, growth), the next
       line step is s_{k+1} = c * (the Cartesian step actually taken), in [step_min L,
       step_max L], and rho_{k+1} = c * ||dq_k||_inf in [rho_min, dq_max].  s_0 = step_first L;
@@ -257,7 +260,10 @@ class CorridorLine(Method):
                 fresh = True
             else:                                               # STEP 2
                 fresh = False
-                if self.secant:
+                if self.secant and system.kind == "broyden":  # the system's own per-step secant
+                    G = system.jacobian(q, r)
+                    rec.mark_renewed(system.last_jacobian)
+                elif self.secant:
                     G = system.secant_update(G, dq, r - r_prev)
                     rec.mark_renewed("secant")
             e_new = problem.error_norm(target - r)

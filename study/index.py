@@ -280,8 +280,8 @@ def _comparison_section(tables: dict[str, Any], runs: dict) -> str:
              "![orbits](comparison_orbits.png)", ""]
     if len(pareto):
         lines += ["![pareto](pareto.png)", ""]
-    both = pd.concat([comp[comp.system == "known"].assign(parameter="default", value=np.nan),
-                      pareto], ignore_index=True) if len(pareto) else comp[comp.system == "known"]
+    both = pd.concat([comp[comp.system == "known"].assign(parameter="default", value=np.nan)]
+                     + ([pareto] if len(pareto) else []), ignore_index=True)
     good = both[(both.status == "converged") & (both.max_path_deviation <= ref * (1 + 1e-9))]
     lines.append(
         f"**Goal** (issue 3): at a largest path deviation no worse than the calibrated "

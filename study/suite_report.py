@@ -266,7 +266,13 @@ def section(summary: pd.DataFrame, h2h: pd.DataFrame, goal: pd.DataFrame, suite:
                      f"| {r.joint_updates_median:g} | {r.jacobian_updates_median:g} "
                      f"| {r.observations_median:g} | {_fmt(r.deviation_median_m, 'mm')} "
                      f"| {_fmt(r.deviation_p90_m, 'mm')} |")
-    lines += ["", "Brackets: bootstrap 95 % interval of the success rate.", ""]
+    lines += ["", "Brackets: bootstrap 95 % interval of the success rate.", "",
+              "Where the defaults come from: `corridor-line`'s were picked by hand on the paper "
+              "arm's tuning split (100 scenarios, seeds 1000-1099, known system; about 20 settings, "
+              "the one with median joint updates <= 48 and Jacobian updates <= 10 whose median and p90 "
+              "deviation stayed farthest below newton-adaptive's; its docstring says so). "
+              "`corridor-qp`'s and `newton-adaptive`'s were calibrated on the paper's own scenario "
+              "(issue 3; Table 2), not on a split: the evaluation split is fresh to all three.", ""]
     if len(goal):
         met = int(goal.met.sum())
         lines += [f"**Goal for `{method}` (default parameters, evaluation split): "

@@ -19,7 +19,8 @@ def cfg():
     c = load_config()
     c = copy.deepcopy(c)
     c["suite"].update(tuning=3, evaluation=4, arms=["paper"],
-                      methods=["newton-adaptive", "corridor-line"], bootstrap=200)
+                      methods=["newton-adaptive", "corridor-line"], bootstrap=200,
+                      pareto_methods=["corridor-line"])
     c["suite"]["arm"]["paper"]["systems"] = ["known", "unknown"]
     return c
 
@@ -162,5 +163,5 @@ def test_pareto_points_and_figure(runs):
     out, _, tables = runs
     pts = tables["suite_pareto"]
     assert (out / "pareto.png").is_file()
-    assert set(pts.method) <= {"newton-adaptive", "corridor-qp", "corridor-line"}
+    assert set(pts.method) == {"corridor-line"}
     assert pts["default"].any()
