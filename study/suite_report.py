@@ -256,7 +256,10 @@ def section(summary: pd.DataFrame, h2h: pd.DataFrame, goal: pd.DataFrame, suite:
              "all scenarios, failures included; path deviation is sampled at "
              f"{suite['deviation_samples']} points per joint-space segment. "
              f"Tables: [summary]({folder}/summary.md), [head-to-head]({folder}/head_to_head.md), "
-             f"[runs]({folder}/runs.csv).", ""]
+             f"[runs]({folder}/runs.csv). A small suite keeps `python -m study run` quick; medians "
+             "over a few dozen scenarios move by a few units between seeds (see the intervals in the "
+             "summary). The larger evidence run: `python -m study.suite_report --config "
+             "study/suite_large.toml --out reports/suite_large` (200 evaluation scenarios per arm).", ""]
     hdr = ("| arm | system | method | success | joint upd. (median) | Jacobian upd. (median) "
            "| observations (median) | deviation median | deviation p90 |")
     lines += [hdr, "|---|---|---|---:|---:|---:|---:|---:|---:|"]
