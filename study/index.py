@@ -506,8 +506,8 @@ def comparison_section(ctx: IndexContext) -> str | None:
                   "![orbits](comparison_orbits.png)", ""]
     if len(pareto) and ctx.wrote("pareto.png"):
         lines += ["![pareto](pareto.png)", ""]
-    both = pd.concat([comp[comp.system == "known"].assign(parameter="default", value=np.nan),
-                      pareto], ignore_index=True) if len(pareto) else comp[comp.system == "known"]
+    both = pd.concat([comp[comp.system == "known"].assign(parameter="default", value=np.nan)]
+                     + ([pareto] if len(pareto) else []), ignore_index=True)
     good = both[(both.status == "converged") & (both.max_path_deviation <= ref * (1 + 1e-9))]
     lines.append(
         f"**Goal**: at a largest path deviation no worse than {_ref_name(ctx)} "
@@ -687,3 +687,11 @@ for _slot, _render in (("title", title_section), ("headline", headline_section),
                        ("calibration", calibration_section), ("comparison", comparison_section),
                        ("arms", arms_section), ("run_time", run_time_section)):
     register_section(_slot, _render)
+
+
+def suite_section(ctx: IndexContext) -> str | None:
+    """The evaluation-split results of the scenario suites (study/suite_report.py)."""
+    return ctx.tables.get("suite_section") or None
+
+
+register_section("suite", suite_section)

@@ -297,7 +297,7 @@ def accuracy_figure(summary: pd.DataFrame, spec: Spec, path: Path) -> Path:
             ax.set_yscale("log")
             ax.set_title(f"{arm}, sigma = {sigma * 1e3:g} mm", fontsize=9)
             if a == len(arms) - 1:
-                ax.set_xlabel("observations (median per target)")
+                ax.set_xlabel("observations, median per target [count]")
             if n == 0:
                 ax.set_ylabel("true final error, median [m]")
     legend: dict[str, Any] = {}

@@ -21,7 +21,7 @@ from typing import Any
 import methods
 import models
 
-from . import calibration, comparison, figures, robustness
+from . import calibration, comparison, figures, robustness, suite_report
 from .config import ConfigError, load_config
 from .index import IndexContext, controllable_params, write_index
 from .paper import (
@@ -196,6 +196,12 @@ def run_study(cfg: dict[str, Any], out: Path, only: list[str] | None = None,
         written.append(figures.pareto_figure(pareto, out / "pareto.png"))
     bar.close()
     timings["comparison"] = time.perf_counter() - t
+
+    t = time.perf_counter()  # scenario suites: every headline over the evaluation split
+    files, tables["suite_section"], suite_tables = suite_report.write_suite(cfg, out / "suite")
+    written += files
+    tables.update(suite_tables)
+    timings["scenario suites"] = time.perf_counter() - t
 
     if arms:
         t = time.perf_counter()

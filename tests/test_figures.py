@@ -83,7 +83,7 @@ def rendered(tmp_path_factory) -> dict[str, Figure]:
 
 
 EXPECTED = {"fig4.png", "fig5.png", "fig6.png", "fig7.png", "convergence.png", "calibration.png",
-            "comparison_orbits.png", "pareto.png", "arms/panda/success_vs_budget.png",
+            "comparison_orbits.png", "suite/pareto.png", "arms/panda/success_vs_budget.png",
             "arms/panda/wall_time.png"}
 
 
