@@ -7,6 +7,7 @@ import functools
 import math
 import numbers
 import time
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -71,15 +72,99 @@ def pinv_step(G: np.ndarray, f: np.ndarray) -> np.ndarray:
     return G.T @ solve_spd(G @ G.T, f)
 
 
+class Progress:
+    """The problem's run bounds, checked after every joint update: the no-progress test and
+    the wall-clock ``time_limit`` (one rule for every loop; see :class:`Problem`).
+
+    With e_k the error after joint update k (e_0 at the start) and b_k = min(e_0 .. e_k), the
+    run has made no progress at update k >= K = ``problem.progress_window`` when
+
+        b_k >= rho * b_(k-K),   rho = ``problem.progress_ratio``,
+
+    i.e. the smallest error over the last K updates is not below rho times the smallest error
+    before them.  A ring of the last K + 1 prefix minima makes this O(1) per update.
+    ``update(e)`` returns ``(status, message)`` when the run must end, else None.
+    """
+
+    __slots__ = ("ratio", "best", "ring", "deadline", "time_limit", "updates")
+
+    def __init__(self, problem: Problem, e0: float, t0: float | None = None):
+        window = problem.progress_window
+        self.ratio = problem.progress_ratio
+        self.best = e0
+        self.ring: deque[float] | None = None if window is None else deque([e0], maxlen=window + 1)
+        self.time_limit = problem.time_limit
+        start = time.perf_counter() if t0 is None else t0
+        self.deadline = None if problem.time_limit is None else start + problem.time_limit
+        self.updates = 0
+
+    def update(self, e: float) -> tuple[Status, str] | None:
+        """Record the error after one more joint update; the status to end with, or None."""
+        self.updates += 1
+        if e < self.best:
+            self.best = e
+        ring = self.ring
+        if ring is not None:
+            ring.append(self.best)
+            if len(ring) == ring.maxlen and self.best >= self.ratio * ring[0]:
+                k = ring.maxlen - 1
+                return Status.NO_PROGRESS, (
+                    f"no progress: after {self.updates} joint updates the smallest error of the "
+                    f"last {k}, {self.best:.6g}, is not below {self.ratio:g} times the smallest "
+                    f"before them, {ring[0]:.6g}")
+        if self.deadline is not None and time.perf_counter() >= self.deadline:
+            return Status.TIME_LIMIT, (f"time limit {self.time_limit:g} s reached after "
+                                       f"{self.updates} joint updates (error {e:.6g})")
+        return None
+
+
+def pose_progress_error(problem: Problem, e: float, w: float) -> float:
+    """The unitless error the pose loops hand to :class:`Progress`: max(e / tol, w / rot_tol)."""
+    return max(e / problem.tol, w / problem.rot_tol)
+
+
 def positive(name: str, value: float, at_most: float | None = None) -> None:
     """Raise :class:`InvalidParameter` unless ``value`` is a finite number > 0 (and
     <= ``at_most`` when given)."""
-    ok = (isinstance(value, numbers.Real) and not isinstance(value, bool)
-          and math.isfinite(value) and value > 0)
+    ok = real(value) and math.isfinite(value) and value > 0
     if not ok:
         raise InvalidParameter(f"parameter {name} must be a positive number, got {value!r}")
     if at_most is not None and value > at_most:
         raise InvalidParameter(f"parameter {name} must be at most {at_most}, got {value!r}")
+
+
+def real(value: object) -> bool:
+    """True for a real number (int, float, numpy scalar; inf allowed) that is not a bool."""
+    return (isinstance(value, (numbers.Real, np.floating, np.integer))
+            and not isinstance(value, (bool, np.bool_)) and not math.isnan(value))
+
+
+def nonnegative(name: str, value: float) -> None:
+    """Raise :class:`InvalidParameter` unless ``value`` is a finite number >= 0."""
+    if not (real(value) and math.isfinite(value) and value >= 0):
+        raise InvalidParameter(f"parameter {name} must be a number >= 0, got {value!r}")
+
+
+def integer(name: str, value: int, at_least: int | None = None) -> None:
+    """Raise :class:`InvalidParameter` unless ``value`` is an int (not a bool, not 2.7),
+    >= ``at_least`` when given."""
+    ok = isinstance(value, (numbers.Integral, np.integer)) and not isinstance(value, (bool, np.bool_))
+    if not ok or (at_least is not None and value < at_least):
+        bound = f" >= {at_least}" if at_least is not None else ""
+        raise InvalidParameter(f"parameter {name} must be an integer{bound}, got {value!r}")
+
+
+def boolean(name: str, value: bool) -> None:
+    """Raise :class:`InvalidParameter` unless ``value`` is True or False (a string such as
+    "no" is not a bool)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise InvalidParameter(f"parameter {name} must be true or false, got {value!r}")
+
+
+def choice(name: str, value: str, valid: tuple[str, ...]) -> None:
+    """Raise :class:`InvalidParameter` unless ``value`` is one of the strings ``valid``."""
+    if not (isinstance(value, str) and value in valid):
+        raise InvalidParameter(f"parameter {name}={value!r} is not one of {list(valid)}")
 
 
 @functools.lru_cache(maxsize=None)
@@ -101,7 +186,16 @@ class Method:
         """The method's parameters by name (a shallow dict of its dataclass fields)."""
         return {name: getattr(self, name) for name in _field_names(type(self))}
 
-    def solve(self, problem: Problem, system: System, task: str = "position") -> IKResult:
+    def solve(self, problem: Problem, system: System, task: str | None = None) -> IKResult:
+        """Solve ``problem`` on ``system``.
+
+        ``task`` None means "pose" when ``problem.target_rotation`` is given, else "position";
+        an explicit "position" with a target rotation is an :class:`InvalidProblem` (the
+        rotation is never silently ignored).  A start that already meets the stop rule
+        (position task) is ``converged`` with 0 joint updates, without calling the method.
+        """
+        if task is None:
+            task = "pose" if problem.target_rotation is not None else "position"
         if task not in self.tasks:
             raise UnsupportedTask(
                 f"method {self.name!r} supports task(s) {list(self.tasks)}, not {task!r}"
@@ -111,24 +205,37 @@ class Method:
         if task == "pose" and problem.target_rotation is None:
             raise InvalidProblem("task 'pose' needs problem.target_rotation (3 x 3)")
         if task == "position" and problem.target_rotation is not None:
-            problem = dataclasses.replace(problem, target_rotation=None)  # position: ignore R_d
+            raise InvalidProblem(
+                "task 'position' was asked for a problem with a target_rotation: the rotation "
+                "would be ignored; ask for task 'pose' (or task=None), or drop target_rotation"
+            )
         problem.check_start(system.lower, system.upper)
         system.reset_counts()
         t0 = time.perf_counter()
-        r0 = system.observe(problem.q0)
-        rec = Recorder(problem.q0, r0)
-        try:
-            status, message = self._solve(problem, system, rec)
-        except SingularJacobian as exc:
-            status, message = Status.SINGULAR, str(exc)
-        except ConfigurationError as exc:  # a plant refusing a non-finite q the method made
-            status, message = Status.DIVERGED, str(exc)
+        r0 = np.asarray(system.observe(problem.q0))
+        if r0.shape != (3,):
+            raise InvalidProblem(
+                f"system {system.name!r} ({system.kind}) observed an end point of shape "
+                f"{r0.shape} at q0; expected (3,)")
+        rec = Recorder(problem.q0, r0, t0)
+        e0 = problem.error_norm(problem.target - r0)
+        if task == "position" and e0 < problem.tol:
+            status, message = Status.CONVERGED, ""  # no step needed: 0 joint updates
+        else:
+            try:
+                status, message = self._solve(problem, system, rec)
+            except SingularJacobian as exc:
+                status, message = Status.SINGULAR, str(exc)
+            except ConfigurationError as exc:  # a plant refusing a non-finite q the method made
+                status, message = Status.DIVERGED, str(exc)
         wall = time.perf_counter() - t0
         system.counts.joint_updates = rec.joint_updates
         q, r = rec.q[-1], rec.r[-1]
         err = problem.error_norm(problem.target - r)
         if not np.isfinite(err):
             status, message = Status.DIVERGED, message or "non-finite end point"
+        elif status is Status.CONVERGED:
+            status, message = self._honest(problem, system, q, err, status, message)
         return IKResult(
             method=self.name, system=system.kind, status=status, q=q, r=r, error=err,
             counts=system.counts.copy(), trace_q=np.array(rec.q),
@@ -137,6 +244,28 @@ class Method:
             wall_time_s=wall, message=message,
             params=self.params(),
         )
+
+    @staticmethod
+    def _honest(problem: Problem, system: System, q: np.ndarray, err: float, status: Status,
+                message: str) -> tuple[Status, str]:
+        """A last check that a ``converged`` result's q meets tol (and rot_tol): a loop that
+        claims convergence at a q that does not is reported as ``solver_failed``."""
+        if err >= problem.tol:
+            return Status.SOLVER_FAILED, (
+                f"the method reported convergence but the returned q has error {err:.6g} "
+                f">= tol {problem.tol:g}" + (f" ({message})" if message else ""))
+        if problem.target_rotation is not None:
+            forward_pose = getattr(system, "_forward_pose", None)
+            try:
+                _, R = forward_pose(q)  # uncounted: a check, not the method's observation
+            except Exception:  # noqa: BLE001 - a system without a pose: nothing to check
+                return status, message
+            w = float(np.linalg.norm(pin.log3(problem.target_rotation @ R.T)))
+            if w >= problem.rot_tol:
+                return Status.SOLVER_FAILED, (
+                    f"the method reported convergence but the returned q has rotation error "
+                    f"{w:.6g} rad >= rot_tol {problem.rot_tol:g}")
+        return status, message
 
     def _solve(self, problem: Problem, system: System, rec: Recorder) -> tuple[Status, str]:
         raise NotImplementedError  # pragma: no cover
@@ -199,26 +328,34 @@ class JacobianEveryStep(Method):
             return self._solve_pose(problem, system, rec)
         q, r = rec.q[-1], rec.r[-1]
         e0 = problem.error_norm(problem.target - r)
+        watch = Progress(problem, e0, rec.t0)
         state = self.prepare(problem, system)
-        test_before = problem.stop_test == "before_step"
+        e_before = None   # the error at the previous iterate (None at the start)
         for k in range(problem.max_iter):
             f = problem.target - r
             e = problem.error_norm(f)
-            if test_before and e < problem.tol:
+            if problem.met(e, e_before):
                 return Status.CONVERGED, ""
             if self.diverged(problem, e, e0):
                 return Status.DIVERGED, f"error {e:.3g} exceeds the divergence bound"
-            G = system.jacobian(q, r)
-            rec.mark_renewed(system.last_jacobian)
+            if k:
+                end = watch.update(e)
+                if end is not None:
+                    return end
             try:
+                G = system.jacobian(q, r)
+                rec.mark_renewed(system.last_jacobian)
                 q = self._next_q(state, problem, system, rec, q, G, f, k, e)
-            except StepFailed as exc:
-                return exc.status, str(exc)
+            except (StepFailed, SingularJacobian) as exc:
+                if e < problem.tol:  # "after_step": no step from here, but q meets tol
+                    return Status.CONVERGED, f"the step from a point within tol failed: {exc}"
+                if isinstance(exc, StepFailed):
+                    return exc.status, str(exc)
+                raise
             r = system.observe(q)
             rec.step(q, r, self.step_coefficient)
-            if not test_before and e < problem.tol:
-                return Status.CONVERGED, ""
-        if test_before and problem.error_norm(problem.target - r) < problem.tol:
+            e_before = e
+        if problem.met(problem.error_norm(problem.target - r), e_before):
             return Status.CONVERGED, ""
         return Status.MAX_ITER, f"no convergence in {problem.max_iter} joint updates"
 
@@ -227,6 +364,7 @@ class JacobianEveryStep(Method):
         state = self.prepare(problem, system)
         p, R = system.observe_pose(q)
         e0 = problem.error_norm(problem.target - p)
+        watch = None
         for k in range(problem.max_iter):
             f = np.concatenate([problem.target - p, pin.log3(problem.target_rotation @ R.T)])
             e, w = problem.error_norm(f[:3]), math.sqrt(float(f[3:] @ f[3:]))
@@ -234,6 +372,12 @@ class JacobianEveryStep(Method):
                 return Status.CONVERGED, ""
             if self.diverged(problem, e, e0):
                 return Status.DIVERGED, f"error {e:.3g} exceeds the divergence bound"
+            if watch is None:
+                watch = Progress(problem, pose_progress_error(problem, e, w), rec.t0)
+            else:
+                end = watch.update(pose_progress_error(problem, e, w))
+                if end is not None:
+                    return end
             G = system.pose_jacobian(q)
             rec.mark_renewed()
             try:

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import STALLED_MESSAGE, Method, StepFailed, positive
+from .base import STALLED_MESSAGE, Method, Progress, StepFailed, positive
 from .errors import InvalidParameter
 from .problem import Problem
 from .qp_osqp import InfeasibleStep, OsqpQP, step_bounds
@@ -151,13 +151,16 @@ class CorridorQp(Method):
         G = system.jacobian(q, r)          # STEP 1
         rec.mark_renewed(system.last_jacobian)
         fresh, rho = True, self.rho
+        watch, e_before = Progress(problem, e0, rec.t0), None
         for k in range(problem.max_iter):
             f = target - r
             e = problem.error_norm(f)
-            if problem.stop_test == "before_step" and e < problem.tol:
+            if problem.met(e, e_before):
                 return Status.CONVERGED, ""
             if self.diverged(problem, e, e0):
                 return Status.DIVERGED, f"error {e:.3g} exceeds the divergence bound"
+            if k and (end := watch.update(e)) is not None:
+                return end
             try:
                 lo, hi = step_bounds(problem, system, q, rho)
             except InfeasibleStep as exc:
@@ -180,9 +183,9 @@ class CorridorQp(Method):
             r_pred, r_prev = r + G @ dq, r
             r = system.observe(q)
             rec.step(q, r)
-            fresh = False
-            if problem.stop_test == "after_step" and e < problem.tol:
-                return Status.CONVERGED, ""
+            fresh, e_before = False, e
+            if problem.met(problem.error_norm(target - r), e) and e < problem.tol:
+                return Status.CONVERGED, ""   # "after_step": the step from within tol landed within tol
             miss = r - r_pred
             if self.pred_test == "lateral":
                 miss = Pu @ miss
@@ -197,7 +200,7 @@ class CorridorQp(Method):
             elif self.secant:                                 # STEP 2, G corrected for free
                 G = system.secant_update(G, dq, r - r_prev)
                 rec.mark_renewed("secant")
-        if problem.stop_test == "before_step" and problem.error_norm(target - r) < problem.tol:
+        if problem.met(problem.error_norm(target - r), e_before):
             return Status.CONVERGED, ""
         return Status.MAX_ITER, f"no convergence in {problem.max_iter} joint updates"
 

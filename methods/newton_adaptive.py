@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import STALLED_MESSAGE, Method, pinv_step, positive
+from .base import STALLED_MESSAGE, Method, Progress, SingularJacobian, pinv_step, positive
 from .path import line_distances
 from .errors import InvalidParameter
 from .problem import Problem
@@ -111,30 +111,47 @@ class NewtonAdaptive(Method):
         q, r = rec.q[-1], rec.r[-1]
         r_start = anchor = r
         e0 = problem.error_norm(problem.target - r)
+        watch = Progress(problem, e0, rec.t0)
         G = system.jacobian(q, r)                     # STEP 1
         rec.mark_renewed(system.last_jacobian)
         h = h_before = self.h_min
         trials, fresh = 0, True    # fresh: G was computed at the current q
+        e_before, watched = None, 0   # error at the previous iterate; updates checked
+        after_step = problem.stop_test == "after_step"
         while rec.joint_updates < problem.max_iter and trials < 2 * problem.max_iter:
             trials += 1
             f = problem.target - r
             e = problem.error_norm(f)
-            if problem.stop_test == "before_step" and e < problem.tol:
+            if problem.met(e, e_before):
                 return Status.CONVERGED, ""
             if self.diverged(problem, e, e0):
                 return Status.DIVERGED, f"error {e:.3g} exceeds the divergence bound"
-            q_new = self.clip(problem, system, q + h * pinv_step(G, f))
+            if rec.joint_updates > watched:
+                watched = rec.joint_updates
+                end = watch.update(e)
+                if end is not None:
+                    return end
+            try:
+                q_new = self.clip(problem, system, q + h * pinv_step(G, f))
+            except SingularJacobian:
+                if e < problem.tol:   # "after_step": no step from here, but q meets tol
+                    return Status.CONVERGED, ""
+                raise
             if not rec.moved(q, q_new):
+                if e < problem.tol:
+                    return Status.CONVERGED, ""
                 return Status.STALLED, STALLED_MESSAGE.format(k=rec.joint_updates + 1, e=e)
             r_new = system.observe(q_new)
-            done = problem.stop_test == "after_step" and e < problem.tol
+            # "after_step": the step from a point within tol ends the run if it lands within tol
+            done = (after_step and e < problem.tol
+                    and problem.error_norm(problem.target - r_new) < problem.tol)
             left = not done and self.left_orbit(r_new, r, f, h, r_start, anchor, problem.target)
             if left and self.on_leave == "reject" and not fresh:
                 G = system.jacobian(q, r)             # STEP 3 at the current q; retry
                 rec.mark_renewed(system.last_jacobian)
                 h, anchor, fresh = self.former(h, h_before), r, True
                 continue
-            q, r, fresh = q_new, r_new, False
+            q, r, fresh, e_before = q_new, r_new, False, e
             rec.step(q, r, h)
             if done:
                 return Status.CONVERGED, ""
@@ -144,6 +161,6 @@ class NewtonAdaptive(Method):
                 h, anchor, fresh = self.former(h, h_before), r, True
             else:                                     # STEP 2
                 h_before, h = h, self.enlarged(h)
-        if problem.stop_test == "before_step" and problem.error_norm(problem.target - r) < problem.tol:
+        if problem.met(problem.error_norm(problem.target - r), e_before):
             return Status.CONVERGED, ""
         return Status.MAX_ITER, f"no convergence in {problem.max_iter} joint updates"

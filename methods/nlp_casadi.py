@@ -9,7 +9,7 @@ from typing import Any, Callable
 import casadi as ca
 import numpy as np
 
-from .base import Method, positive
+from .base import Method, Progress, boolean, nonnegative, positive
 from .errors import InvalidParameter, MethodError, MethodUnavailable
 from .problem import Problem
 from .registry import register
@@ -131,8 +131,9 @@ class NlpCasadi(Method):
     counted apart.  Observations = the start's plus
     IPOPT's objective evaluations (``n_call_nlp_f``, trial points of the line search
     included).  solver calls = 1, solver iterations = IPOPT's ``iter_count``.  A start that
-    already meets the stop rule ("before_step") calls no solver: 0 Jacobian updates, 0 solver
-    calls, nothing marked renewed.
+    already meets the stop rule calls no solver (:meth:`Method.solve`): 0 Jacobian updates, 0
+    solver calls, nothing marked renewed.  An exception raised by CasADi/IPOPT (bad numbers)
+    becomes status ``solver_failed`` with its message.
 
     The NLP (symbolic g and the ``nlpsol`` Function) is built once per arm model object, end
     frame, joint order, weight and IPOPT options, and cached (:func:`cached_solver`); q0 and
@@ -142,7 +143,8 @@ class NlpCasadi(Method):
     hessian : "exact" (Newton, CasADi's exact Hessian of the Lagrangian) or
         "limited-memory" (IPOPT's L-BFGS).
     follow_stop_rule : stop IPOPT (user-requested stop) when the problem's stop rule holds at
-        an iterate ("before_step": ||f(q_k)|| < tol; "after_step": ||f(q_(k-1))|| < tol);
+        an iterate (:meth:`Problem.met`: "before_step": ||f(q_k)|| < tol; "after_step": also
+        ||f(q_(k-1))|| < tol), or when the problem's no-progress test or time limit ends the run;
         False lets IPOPT converge to its own ``ipopt_tol``.
     ipopt_tol : IPOPT's convergence tolerance ``tol`` (on the scaled KKT error), > 0.
 
@@ -158,9 +160,8 @@ class NlpCasadi(Method):
     ipopt_tol: float = 1e-10
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.weight, (int, float)) and np.isfinite(self.weight)
-                and self.weight >= 0):
-            raise InvalidParameter(f"parameter weight must be >= 0, got {self.weight!r}")
+        nonnegative("weight", self.weight)
+        boolean("follow_stop_rule", self.follow_stop_rule)
         if self.hessian not in HESSIANS:
             raise InvalidParameter(f"parameter hessian={self.hessian!r} is not one of {list(HESSIANS)}")
         positive("ipopt_tol", self.ipopt_tol)
@@ -186,14 +187,13 @@ class NlpCasadi(Method):
             )
         q0 = rec.q[0]
         e0 = problem.error_norm(problem.target - rec.r[0])
-        if problem.stop_test == "before_step" and e0 < problem.tol:
-            return Status.CONVERGED, ""  # no IPOPT call: no gradient, no Jacobian update
+        watch = Progress(problem, e0, rec.t0)
         rec.mark_renewed()  # IPOPT's first gradient is at q0
-        built = self._built(arm, int(problem.max_iter))
+        built = self._built(arm, min(int(problem.max_iter), 2**31 - 1))  # IPOPT's int
         fk = built.fk
         n = arm.dof
         errors = [e0]
-        state = {"stopped": False}
+        state: dict[str, Any] = {"stopped": False, "end": None}
 
         def visit(qk: np.ndarray) -> bool:
             if np.array_equal(qk, rec.q[-1]):
@@ -201,10 +201,13 @@ class NlpCasadi(Method):
             rk = np.asarray(fk(qk), float).ravel()
             rec.step(qk, rk)
             rec.mark_renewed()
-            errors.append(problem.error_norm(problem.target - rk))
-            prev = errors[-2] if problem.stop_test == "after_step" else errors[-1]
-            state["stopped"] = self.follow_stop_rule and prev < problem.tol
-            return state["stopped"] or rec.joint_updates >= problem.max_iter
+            e = problem.error_norm(problem.target - rk)
+            errors.append(e)
+            state["stopped"] = self.follow_stop_rule and problem.met(e, errors[-2])
+            if not state["stopped"]:
+                state["end"] = watch.update(e)
+            return (state["stopped"] or state["end"] is not None
+                    or rec.joint_updates >= problem.max_iter)
 
         inf = np.inf
         lbx = system.lower if problem.enforce_limits else np.full(n, -inf)
@@ -213,6 +216,9 @@ class NlpCasadi(Method):
         try:
             out = built.solver(x0=q0, p=np.concatenate([q0, problem.target]), lbx=lbx, ubx=ubx)
             st = built.solver.stats()
+        except Exception as exc:  # noqa: BLE001 - CasADi/IPOPT raise RuntimeError on bad numbers
+            system.counts.solver_calls += 1
+            return Status.SOLVER_FAILED, f"IPOPT raised {type(exc).__name__}: {exc}"
         finally:
             built.callback.visit = None  # the cached solver keeps no reference to this solve
         c = system.counts
@@ -231,8 +237,10 @@ class NlpCasadi(Method):
             "points")
         ret = str(st.get("return_status", ""))
         e = problem.error_norm(problem.target - rec.r[-1])
-        if state["stopped"]:
+        if state["stopped"] and e < problem.tol:   # the stop rule held at the returned q
             return Status.CONVERGED, note.lstrip("; ")
+        if state["end"] is not None:
+            return state["end"][0], state["end"][1] + note
         if ret in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
             if e < problem.tol:
                 return Status.CONVERGED, note.lstrip("; ")

@@ -56,7 +56,7 @@ import pinocchio as pin
 
 from models import Arm
 
-from .base import Method, positive
+from .base import STALLED_MESSAGE, Method, Progress, boolean, integer, nonnegative, pose_progress_error, positive
 from .errors import InvalidParameter, InvalidProblem, MethodError, MethodUnavailable
 from .problem import Problem
 from .registry import register, register_unavailable
@@ -153,8 +153,10 @@ else:
             positive("gain", self.gain)
             if self.gain > 1.0:
                 raise InvalidParameter(f"parameter gain must be in (0, 1], got {self.gain!r}")
-            if not (self.damping >= 0 and self.lm_damping >= 0):
-                raise InvalidParameter("parameters damping and lm_damping must be >= 0")
+            nonnegative("damping", self.damping)
+            nonnegative("lm_damping", self.lm_damping)
+            if not isinstance(self.solver, str):
+                raise InvalidParameter(f"parameter solver must be a string, got {self.solver!r}")
 
         def _run(self, problem: Problem, system: KnownSystem, arm: Arm, rec: Recorder,
                  pose: bool) -> tuple[Status, str]:
@@ -171,22 +173,41 @@ else:
             frame_task.set_target(pin.SE3(np.asarray(R_target, float), problem.target))
             limits = [ConfigurationLimit(arm.model)]
             counts = system.counts  # the start's observation is counted by Method.solve
+            watch = None
             for _ in range(problem.max_iter):
                 T = config.get_transform_frame_to_world(arm.end_frame)
                 if _converged(problem, T.translation, T.rotation, pose):
                     return Status.CONVERGED, ""
+                e = problem.error_norm(problem.target - T.translation)
+                if not np.isfinite(e):
+                    return Status.DIVERGED, f"non-finite end point {T.translation}"
+                if pose:
+                    e = pose_progress_error(problem, e, rotation_error(problem.target_rotation,
+                                                                       T.rotation))
+                if watch is None:
+                    watch = Progress(problem, e, rec.t0)
+                else:
+                    end = watch.update(e)
+                    if end is not None:
+                        return end
                 try:
                     v = pink.solve_ik(config, [frame_task], self.dt, solver=self.solver,
                                       damping=self.damping, limits=limits)
-                except pink.exceptions.PinkError as exc:
-                    return Status.SOLVER_FAILED, f"{type(exc).__name__}: {exc}"
+                except Exception as exc:  # noqa: BLE001 - pink, qpsolvers, daqp on bad numbers
+                    counts.solver_calls += 1
+                    return Status.SOLVER_FAILED, f"pink.solve_ik raised {type(exc).__name__}: {exc}"
                 counts.jacobian_updates += 1  # the QP's frame Jacobian, at the current q
                 counts.solver_calls += 1
                 rec.mark_renewed()
+                if v is None or not np.all(np.isfinite(v)):
+                    return Status.SOLVER_FAILED, f"pink.solve_ik returned no finite velocity ({v})"
+                q_before = rec.q[-1]
                 config.integrate_inplace(v, self.dt)  # pink's forward kinematics at the new q
                 counts.observations += 1
-                rec.step(arm.user_configuration(config.q),
-                         config.get_transform_frame_to_world(arm.end_frame).translation)
+                q_new = arm.user_configuration(config.q)
+                if not rec.moved(q_before, q_new):
+                    return Status.STALLED, STALLED_MESSAGE.format(k=rec.joint_updates + 1, e=e)
+                rec.step(q_new, config.get_transform_frame_to_world(arm.end_frame).translation)
             T = config.get_transform_frame_to_world(arm.end_frame)
             if _converged(problem, T.translation, T.rotation, pose):
                 return Status.CONVERGED, ""
@@ -195,6 +216,9 @@ else:
 
 # --------------------------------------------------------------------------- rtb-lm
 _RTB_MISSING = _missing(("roboticstoolbox",))
+#: ik_LM's C++ loop cannot be stopped by the problem's no-progress test or time limit, so its
+#: iterations per search are capped here (1e5 iterations take about 0.4 s on panda)
+RTB_MAX_ILIMIT = 100_000
 _RTB_CACHE: dict[tuple, tuple] = {}
 
 
@@ -264,7 +288,8 @@ else:
 
         slimit : searches (the toolbox restarts from random q internally, unseeded).
         ilimit : iterations per search (None: the problem's ``max_iter``; the toolbox's own
-            default is 30 with ``slimit=100``).
+            default is 30 with ``slimit=100``), at most ``RTB_MAX_ILIMIT``: the C++ loop
+            cannot be stopped by the problem's no-progress test or ``time_limit``.
         k : Chan's damping gain lambda, unitless (W_n = k E I).
         method : the toolbox's damping rule, "chan", "wampler" or "sugihara".
         joint_limits : reject solutions outside the toolbox's joint limits.
@@ -277,10 +302,10 @@ else:
         joint_limits: bool = True
 
         def __post_init__(self) -> None:
-            if self.ilimit is not None and int(self.ilimit) < 1:
-                raise InvalidParameter(f"parameter ilimit must be >= 1, got {self.ilimit!r}")
-            if int(self.slimit) < 1:
-                raise InvalidParameter(f"parameter slimit must be >= 1, got {self.slimit!r}")
+            if self.ilimit is not None:
+                integer("ilimit", self.ilimit, at_least=1)
+            integer("slimit", self.slimit, at_least=1)
+            boolean("joint_limits", self.joint_limits)
             positive("k", self.k)
             if self.method not in ("chan", "wampler", "sugihara"):
                 raise InvalidParameter(
@@ -290,7 +315,7 @@ else:
             """Raise :class:`UnsupportedArm` if the toolbox cannot represent ``arm``."""
             _rtb_chain(arm, self.name)
 
-        def solve(self, problem: Problem, system: System, task: str = "position") -> IKResult:
+        def solve(self, problem: Problem, system: System, task: str | None = None) -> IKResult:
             res = super().solve(problem, system, task)
             # every ik_LM iteration moves q, but the trace (start, returned q) holds only the
             # last of them: joint updates are the iterations, not the trace's single step
@@ -310,11 +335,16 @@ else:
                 mask = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
             ilimit = int(problem.max_iter if self.ilimit is None else
                          min(self.ilimit, problem.max_iter))
-            sol = ets.ik_LM(
-                Tep, q0=problem.q0[perm], ilimit=ilimit, slimit=int(self.slimit),
-                tol=0.5 * problem.tol ** 2, mask=mask, joint_limits=self.joint_limits,
-                k=self.k, method=self.method,
-            )
+            ilimit = min(ilimit, RTB_MAX_ILIMIT)  # its C++ loop has no no-progress test
+            try:
+                sol = ets.ik_LM(
+                    Tep, q0=problem.q0[perm], ilimit=ilimit, slimit=int(self.slimit),
+                    tol=0.5 * problem.tol ** 2, mask=mask, joint_limits=self.joint_limits,
+                    k=self.k, method=self.method,
+                )
+            except Exception as exc:  # noqa: BLE001 - the toolbox on bad numbers
+                system.counts.solver_calls = 1
+                return Status.SOLVER_FAILED, f"ik_LM raised {type(exc).__name__}: {exc}"
             q = np.empty(arm.dof)
             q[perm] = sol.q
             if continuous.size:
@@ -323,6 +353,11 @@ else:
             c = system.counts
             c.jacobian_updates, c.observations = it, it + searches  # derived, see module doc
             c.solver_calls, c.solver_iterations = 1, it
+            if not np.all(np.isfinite(q)):
+                return Status.DIVERGED, f"ik_LM returned a non-finite q {q}"
+            if it == 0 or not rec.moved(rec.q[-1], q):  # no move: nothing to record
+                return (Status.CONVERGED, "") if sol.success else (
+                    Status.STALLED, f"ik_LM returned the start after {it} iterations")
             rec.step(q, arm.fk(q, check=False))  # for the trace: not an ik_LM evaluation
             if sol.success:
                 return Status.CONVERGED, ""

@@ -51,8 +51,15 @@ class CasadiBoxQP:
         bad = np.flatnonzero(l > u)
         if bad.size:
             raise StepFailed(Status.INFEASIBLE, f"bounds l > u at joint index(es) {bad.tolist()}")
-        out = self.solver(h=P, g=c, lbx=l, ubx=u)
-        st = self.solver.stats()
+        if not (np.isfinite(P).all() and np.isfinite(c).all()):
+            raise StepFailed(Status.DIVERGED, "non-finite QP data (the Jacobian or the error "
+                                              "has non-finite entries); the solver not called")
+        try:
+            out = self.solver(h=P, g=c, lbx=l, ubx=u)
+            st = self.solver.stats()
+        except Exception as exc:  # noqa: BLE001 - CasADi raises RuntimeError from its plugins
+            raise StepFailed(Status.SOLVER_FAILED, f"CasADi conic plugin {self.plugin!r} raised "
+                                                   f"{type(exc).__name__}: {exc}") from exc
         self.counts.solver_calls += 1
         if int(st.get("iter_count", -1)) > 0:
             self.counts.solver_iterations += int(st["iter_count"])

@@ -13,7 +13,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from .base import JacobianEveryStep, StepFailed, positive
+from .base import JacobianEveryStep, StepFailed, boolean, integer, nonnegative, positive, real
 from .errors import InvalidParameter
 from .problem import Problem
 from .registry import register
@@ -74,6 +74,15 @@ def _dense_csc(mask: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray]
     return M, rows, cols
 
 
+def check_osqp_settings(*, eps_abs: float, eps_rel: float, polish: bool, max_iter: int) -> None:
+    """:class:`InvalidParameter` unless the OSQP settings have the types OSQP needs (checked
+    before OSQP sees them: its binding fails late with a ``TypeError``)."""
+    positive("eps_abs", eps_abs)
+    positive("eps_rel", eps_rel)
+    boolean("polish", polish)
+    integer("solver_max_iter", max_iter, at_least=1)
+
+
 class OsqpQP:
     """min 1/2 x'Px + c'x  s.t.  l <= A x <= u, with OSQP, dense patterns fixed once.
 
@@ -85,6 +94,7 @@ class OsqpQP:
 
     def __init__(self, n: int, A_mask: np.ndarray, counts: Counts, *, eps_abs: float = 1e-6,
                  eps_rel: float = 1e-6, polish: bool = True, max_iter: int = 4000):
+        check_osqp_settings(eps_abs=eps_abs, eps_rel=eps_rel, polish=polish, max_iter=max_iter)
         self.n = n
         self.counts = counts
         self._P, self._pr, self._pc = _dense_csc(np.triu(np.ones((n, n), bool)))
@@ -105,14 +115,22 @@ class OsqpQP:
             raise StepFailed(Status.INFEASIBLE,
                                 f"constraint bounds l > u at row(s) {bad.tolist()}")
         Px, Ax = P[self._pr, self._pc], A[self._ar, self._ac]
-        if self.solver is None:
-            self.solver = osqp.OSQP()
-            Pm, Am = self._P.copy(), self._A.copy()
-            Pm.data, Am.data = Px.copy(), Ax.copy()
-            self.solver.setup(Pm, c, Am, l, u, **self.settings)
-        else:
-            self.solver.update(q=c, l=l, u=u, Px=Px, Ax=Ax)
-        res = self.solver.solve(raise_error=False)
+        if not (np.isfinite(Px).all() and np.isfinite(Ax).all() and np.isfinite(c).all()):
+            raise StepFailed(Status.DIVERGED, "non-finite QP data (the Jacobian or the error "
+                                              "has non-finite entries); OSQP not called")
+        try:
+            if self.solver is None:
+                solver = osqp.OSQP()
+                Pm, Am = self._P.copy(), self._A.copy()
+                Pm.data, Am.data = Px.copy(), Ax.copy()
+                solver.setup(Pm, c, Am, l, u, **self.settings)
+                self.solver = solver
+            else:
+                self.solver.update(q=c, l=l, u=u, Px=Px, Ax=Ax)
+            res = self.solver.solve(raise_error=False)
+        except Exception as exc:  # noqa: BLE001 - OSQP's own errors (OSQPException, ValueError)
+            raise StepFailed(Status.SOLVER_FAILED,
+                             f"OSQP raised {type(exc).__name__}: {exc}") from exc
         info = self.last_info = res.info
         self.counts.solver_calls += 1
         self.counts.solver_iterations += int(info.iter)
@@ -156,18 +174,13 @@ class TrackingQP(JacobianEveryStep):
     solver_max_iter: int = 4000
 
     def __post_init__(self) -> None:
-        for name in ("weight", "eps_abs", "eps_rel"):
-            positive(name, getattr(self, name))
+        positive("weight", self.weight)
         positive("h", self.h, at_most=1.0)
-        if not (isinstance(self.dq_max, (int, float)) and self.dq_max > 0):  # inf: no bound
+        check_osqp_settings(eps_abs=self.eps_abs, eps_rel=self.eps_rel, polish=self.polish,
+                            max_iter=self.solver_max_iter)
+        if not (real(self.dq_max) and self.dq_max > 0):  # inf: no bound
             raise InvalidParameter(f"parameter dq_max must be > 0 (inf for none), got {self.dq_max!r}")
-        if not (isinstance(self.damping, (int, float)) and np.isfinite(self.damping)
-                and self.damping >= 0):
-            raise InvalidParameter(f"parameter damping must be >= 0, got {self.damping!r}")
-        if not (isinstance(self.solver_max_iter, int) and self.solver_max_iter >= 1):
-            raise InvalidParameter(
-                f"parameter solver_max_iter must be an integer >= 1, got {self.solver_max_iter!r}"
-            )
+        nonnegative("damping", self.damping)
 
     def make_qp(self, n: int, counts: Counts):
         """A solver object with ``solve(P, c, l, u) -> dq`` for box constraints l <= dq <= u."""

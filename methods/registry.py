@@ -8,6 +8,10 @@ is registered as unavailable with the reason, and asking for it raises that reas
 from __future__ import annotations
 
 import dataclasses
+import functools
+import numbers
+import types
+import typing
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -92,13 +96,66 @@ def parameters(name: str) -> dict[str, Any]:
     return out
 
 
+@functools.lru_cache(maxsize=None)
+def parameter_types(name: str) -> dict[str, tuple[type, ...]]:
+    """Each parameter's accepted kinds from the dataclass annotations: a tuple of ``float``,
+    ``int``, ``bool``, ``str``, ``type(None)``; a parameter with another annotation is
+    absent (not checked here; the method's own ``__post_init__`` checks it)."""
+    cls = entry(name).cls
+    try:
+        hints = typing.get_type_hints(cls)
+    except Exception:  # noqa: BLE001 - an annotation that cannot be resolved: no type check
+        return {}
+    out = {}
+    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+        hint = hints.get(f.name)
+        args = typing.get_args(hint) if isinstance(hint, types.UnionType) or \
+            typing.get_origin(hint) is typing.Union else (hint,)
+        if args and all(a in (float, int, bool, str, type(None)) for a in args):
+            out[f.name] = tuple(args)
+    return out
+
+
+def type_matches(value: Any, kinds: tuple[type, ...]) -> bool:
+    """``value`` is of one of ``kinds``: a bool is not a number, an int is a float, a float
+    (even 3.0) is not an int, a string is not a bool."""
+    for kind in kinds:
+        if kind is type(None) and value is None:
+            return True
+        if kind is bool and isinstance(value, bool):
+            return True
+        if isinstance(value, bool):
+            continue
+        if kind is int and isinstance(value, numbers.Integral):
+            return True
+        if kind is float and isinstance(value, numbers.Real):
+            return True
+        if kind is str and isinstance(value, str):
+            return True
+    return False
+
+
+def _kind_names(kinds: tuple[type, ...]) -> str:
+    names = {float: "a number", int: "an integer", bool: "true or false", str: "a string",
+             type(None): "None"}
+    return " or ".join(names[k] for k in kinds)
+
+
 def get(name: str, **params: Any) -> Any:
-    """An instance of method ``name`` with ``params``; unknown names and parameters raise."""
+    """An instance of method ``name`` with ``params``; unknown names and parameters raise
+    :class:`UnknownParameter`, a value of the wrong type (checked against the dataclass
+    annotation: bools are not numbers, strings are not bools) :class:`InvalidParameter`."""
     e = entry(name)
     valid = list(parameters(name))
     bad = [p for p in params if p not in valid]
     if bad:
         raise UnknownParameter(name, bad, valid)
+    kinds = parameter_types(name)
+    for p, value in params.items():
+        if p in kinds and not type_matches(value, kinds[p]):
+            raise InvalidParameter(
+                f"method {name!r}: parameter {p} must be {_kind_names(kinds[p])}, got {value!r} "
+                f"({type(value).__name__})")
     try:
         return e.cls(**params)  # type: ignore[misc]
     except (TypeError, ValueError) as exc:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
@@ -78,7 +79,9 @@ class Recorder:
     :meth:`moved` tells them.
     """
 
-    def __init__(self, q0: np.ndarray, r0: np.ndarray):
+    def __init__(self, q0: np.ndarray, r0: np.ndarray, t0: float | None = None):
+        #: when the solve started (``time.perf_counter()``), for the problem's time_limit
+        self.t0 = time.perf_counter() if t0 is None else t0
         self.q = [np.array(q0, float)]
         self.r = [np.array(r0, float)]
         self.h = [np.nan]
