@@ -56,7 +56,9 @@ import pinocchio as pin
 
 from models import Arm
 
-from .base import STALLED_MESSAGE, Method, Progress, boolean, integer, nonnegative, pose_progress_error, positive
+from .base import (
+    STALLED_MESSAGE, Method, Progress, boolean, integer, nonnegative, pose_progress_error, positive,
+)
 from .errors import InvalidParameter, InvalidProblem, MethodError, MethodUnavailable
 from .problem import Problem
 from .registry import register, register_unavailable

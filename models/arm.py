@@ -61,6 +61,10 @@ class Arm:
                     "supported: lock it or replace it"
                 )
         model_joints = self.independent_joint_names(self.model)
+        if not model_joints:
+            raise ModelError(
+                f"{self.source or self.name}: the arm has no movable joint (0 degrees of freedom: "
+                "only fixed joints, or every joint locked); IK needs at least one")
         for j in self.joint_names:
             if j not in model_joints:
                 raise JointNotFound(j, self.source or self.name, model_joints)
@@ -92,6 +96,20 @@ class Arm:
                     upper.append(np.pi)
             self.lower = np.array(lower)[self._to_user]
             self.upper = np.array(upper)[self._to_user]
+        self._check_limits()
+
+    def _check_limits(self) -> None:
+        """Refuse non-finite or inverted joint limits, naming the joint (a URDF without a
+        <limit> on a revolute joint gives Pinocchio's +-inf...: refused too, so that limits
+        are always usable)."""
+        for i, j in enumerate(self.joint_names):
+            lo, hi = float(self.lower[i]), float(self.upper[i])
+            if not (np.isfinite(lo) and np.isfinite(hi)):
+                raise ModelError(f"{self.source or self.name}: joint {j!r} has non-finite limits "
+                                 f"[{lo}, {hi}]")
+            if lo > hi:
+                raise ModelError(f"{self.source or self.name}: joint {j!r} has inverted limits: "
+                                 f"lower {lo:g} > upper {hi:g}")
 
     # ------------------------------------------------------------------ structure
     @staticmethod

@@ -59,14 +59,39 @@ def example_robot_data_dir() -> Path:
 
 
 def _lock(model: pin.Model, locked: list[str], source: str) -> pin.Model:
+    """``model`` with the joints ``locked`` fixed at their neutral value.  A name that is not
+    a joint, is given twice, or is a mimic joint (it has no coordinate of its own: lock the
+    joint it copies) raises a :class:`ModelError` naming it."""
+    if isinstance(locked, str):
+        raise ModelError(f"{source}: locked_joints must be a list of joint names, got the string "
+                         f"{locked!r}")
     if not locked:
         return model
     names = list(model.names)[1:]
     ids = []
+    seen: set[str] = set()
     for j in locked:
+        if not isinstance(j, str):
+            raise ModelError(f"{source}: locked joint names must be strings, got {j!r}")
         if not model.existJointName(j):
             raise JointNotFound(j, source, names)
+        if j in seen:
+            raise ModelError(f"{source}: joint {j!r} is listed twice in locked_joints")
+        seen.add(j)
         ids.append(model.getJointId(j))
+    for jid in range(1, model.njoints):   # a mimic relation is locked whole or not at all
+        jm = model.joints[jid]
+        if jm.nv != 0:
+            continue
+        primary = next((p for p in range(1, model.njoints) if model.joints[p].nv > 0
+                        and model.joints[p].idx_q == jm.idx_q), None)
+        if primary is None:
+            continue
+        mimic, main = model.names[jid], model.names[primary]
+        if (mimic in seen) != (main in seen):
+            raise ModelError(
+                f"{source}: joint {main!r} is mimicked by joint {mimic!r}; lock both or "
+                f"neither (locked_joints names only {(mimic if mimic in seen else main)!r})")
     q_ref = pin.neutral(model)
     if hasattr(pin, "buildReducedModel"):
         return pin.buildReducedModel(model, ids, q_ref)

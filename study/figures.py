@@ -81,14 +81,16 @@ def convergence_figure(runs: dict[str, methods.IKResult], target: np.ndarray, to
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     for label, res in runs.items():
         e = np.linalg.norm(target - res.trace_r, axis=1)
-        ax1.semilogy(e, label=label)
+        label = label if res.converged else f"{label} ({res.status})"  # a run that ended badly
+        ax1.semilogy(np.where(e > 0, e, np.nan), label=label)
         ax2.plot(np.arange(len(res.trace_h)), res.trace_h, label=label, lw=1)
     ax1.axhline(tol, color="k", ls=":", lw=1, label=f"stop threshold {tol} m")
     ax1.set_ylabel("||r_d - g(q_k)|| [m]")
     ax1.legend(fontsize=8)
     ax2.set_ylabel("h used for step k")
     ax2.set_xlabel("joint update k")
-    ax2.set_yscale("log")
+    if any(np.any(np.asarray(r.trace_h) > 0) for r in runs.values()):  # none: e.g. no step taken
+        ax2.set_yscale("log")
     return _save(fig, path)
 
 
