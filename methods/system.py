@@ -135,7 +135,8 @@ class UnknownSystem(System):
 
     def __init__(self, plant: Plant, probe: float = 1e-6, scheme: str = "forward"):
         super().__init__(plant.name, plant.dof, plant.lower, plant.upper)
-        if not (isinstance(probe, numbers.Real) and math.isfinite(probe) and probe != 0.0):
+        if not (isinstance(probe, numbers.Real) and not isinstance(probe, bool)
+                and math.isfinite(probe) and probe != 0.0):
             raise InvalidParameter(f"probe displacement must be a non-zero number, got {probe!r}")
         if scheme not in ("forward", "central"):
             raise InvalidParameter(f"scheme must be 'forward' or 'central', got {scheme!r}")
