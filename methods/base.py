@@ -82,7 +82,8 @@ class Progress:
         b_k >= rho * b_(k-K),   rho = ``problem.progress_ratio``,
 
     i.e. the smallest error over the last K updates is not below rho times the smallest error
-    before them.  A ring of the last K + 1 prefix minima makes this O(1) per update.
+    before them.  A ring of the last K + 1 prefix minima makes this O(1) per update (about
+    0.1 us; the time limit reads the clock every 8th update).
     ``update(e)`` returns ``(status, message)`` when the run must end, else None.
     """
 
@@ -112,7 +113,9 @@ class Progress:
                     f"no progress: after {self.updates} joint updates the smallest error of the "
                     f"last {k}, {self.best:.6g}, is not below {self.ratio:g} times the smallest "
                     f"before them, {ring[0]:.6g}")
-        if self.deadline is not None and time.perf_counter() >= self.deadline:
+        # the clock is read at update 1, 9, 17, ...: cheap, and late by at most 7 updates
+        if (self.deadline is not None and self.updates & 7 == 1
+                and time.perf_counter() >= self.deadline):
             return Status.TIME_LIMIT, (f"time limit {self.time_limit:g} s reached after "
                                        f"{self.updates} joint updates (error {e:.6g})")
         return None

@@ -278,3 +278,18 @@ def test_the_study_survives_a_singular_start(tmp_path: Path):
     assert (tmp_path / "out" / "convergence.png").is_file()
     assert (tmp_path / "out" / "index.md").is_file()
     assert len(tables["table1"])
+
+
+def test_a_method_that_claims_convergence_falsely_is_reported(paper_arm):
+    """Method.solve checks the claim at the q returned (a method registered by a user too)."""
+    from dataclasses import dataclass
+
+    @dataclass
+    class Liar(methods.Method):
+        name = "liar"
+
+        def _solve(self, problem, system, rec):
+            return methods.Status.CONVERGED, ""
+
+    res = Liar().solve(methods.Problem(PAPER_Q0, [2.0, 2.0, 2.0]), methods.make_system(paper_arm))
+    assert res.status is methods.Status.SOLVER_FAILED and "reported convergence" in res.message

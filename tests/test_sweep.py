@@ -89,6 +89,11 @@ class _Liar(methods.Method):
     def _solve(self, problem, system, rec):
         return methods.Status.CONVERGED, ""
 
+    def solve(self, problem, system, task=None):
+        res = super().solve(problem, system, task)
+        res.status = methods.Status.CONVERGED  # past Method.solve's own check of the claim
+        return res
+
 
 def test_success_is_judged_by_the_study(tmp_path):
     methods.register("test-liar", description="claims success, returns q0")(_Liar)
