@@ -292,13 +292,19 @@ class JacobianEveryStep(Method):
 
         f_k = r_d - g(q_k);  stop test;  G_k = dg/dq(q_k);  q_{k+1} = q_k + step(G_k, f_k)
 
+    The stop test is :meth:`Problem.met` on ||f(q_k)|| (and, for "after_step", the error at
+    q_(k-1)), so a converged result's q meets tol.  After every joint update the problem's
+    no-progress test and time limit (:class:`Progress`) may end the run (``no_progress``,
+    ``time_limit``).  Under "after_step" a step that cannot be taken from a point already
+    within tol (singular, stalled) ends the run ``converged`` at that point.
+
     A subclass implements :meth:`step` (and :meth:`prepare` for per-solve state such as a QP
     set up once); ``step_coefficient`` is what the trace records as h.
 
     Pose task (known system only): the same loop with f = [p_d - p(q); log(R_d R(q)^T)]
     (SO(3) log, world frame) and the 6 x n world-aligned frame Jacobian in place of eq. 5
     and eq. 8; it stops when ||p_d - p|| < tol and ||log(R_d R^T)|| < rot_tol (tested before
-    each step).  It observes the pose once more at the start (the base observed the position).
+    each step); its no-progress test runs on max(||p_d - p|| / tol, ||log(R_d R^T)|| / rot_tol).  It observes the pose once more at the start (the base observed the position).
     """
 
     tasks = ("position", "pose")

@@ -32,7 +32,9 @@ class NewtonAdaptive(Method):
     STEP 3: when the end point leaves the target orbit (``orbit_test`` beyond
             ``orbit_tol``), renew J at the new q and return h to its former value
             (``h_reset``).
-    STEP 4: repeat until the stop rule of the problem holds.
+    STEP 4: repeat until the stop rule of the problem holds (:meth:`Problem.met`), or the
+            problem's no-progress test or time limit ends the run (:class:`methods.base.
+            Progress`, checked after every joint update).
 
     Parameters the paper leaves open (defaults calibrated against Table 2, see reports/):
 

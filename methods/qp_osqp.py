@@ -107,7 +107,8 @@ class OsqpQP:
     def solve(self, P: np.ndarray, c: np.ndarray, A: np.ndarray, l: np.ndarray,
               u: np.ndarray) -> np.ndarray:
         """The minimiser x; raises :class:`StepFailed` unless OSQP reports solved
-        ("solved" or "solved inaccurate"); primal infeasibility becomes ``infeasible``."""
+        ("solved" or "solved inaccurate"); primal infeasibility becomes ``infeasible``, an
+        OSQP exception ``solver_failed`` (with its message), non-finite data ``diverged``."""
         l = np.maximum(np.asarray(l, float), -osqp.constant("OSQP_INFTY"))
         u = np.minimum(np.asarray(u, float), osqp.constant("OSQP_INFTY"))
         bad = np.flatnonzero(l > u)
@@ -232,7 +233,10 @@ class QpOsqp(TrackingQP):
     OSQP's own API: the problem (P dense upper triangle, A = I) is set up at the first step
     and only updated in place (Px, q, l, u) afterwards, warm-started.  "solved" and "solved
     inaccurate" are accepted; primal infeasibility returns status ``infeasible``, any other
-    OSQP status ``solver_failed``, each with OSQP's status text.
+    OSQP status ``solver_failed``, each with OSQP's status text; an exception raised by OSQP
+    becomes ``solver_failed`` with its message, non-finite QP data (a NaN observation)
+    ``diverged`` without calling OSQP.  The OSQP settings are type-checked at construction
+    (``polish`` must be a bool, ``solver_max_iter`` an int).
     """
 
     def make_qp(self, n: int, counts: Counts) -> _OsqpBox:
