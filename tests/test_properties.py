@@ -1,6 +1,6 @@
 """Property test over random problems (hypothesis): every registered method, both stop tests.
 
-On the paper's arm and panda, for random starts and targets (reachable: the end point of a
+On the paper's arm and panda, on every system a method supports, for random starts and targets (reachable: the end point of a
 random configuration, or anywhere in a box around the arm), tolerances and norms: a
 ``converged`` result has an error <= tol by an independent forward kinematics (a freshly
 loaded arm), its q is finite whatever the status, and its counts match its trace.
@@ -40,20 +40,24 @@ def _check(res: methods.IKResult, problem: methods.Problem, arm_name: str, exter
 
 
 @pytest.mark.parametrize("name,arm_name", CASES)
-@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(seed=st.integers(0, 2**32 - 1), reachable=st.booleans(),
        tol=st.sampled_from([1e-2, 1e-4, 1e-6]), norm=st.sampled_from(sorted(NORMS)),
-       limits=st.booleans())
-def test_converged_results_are_honest(name, arm_name, seed, reachable, tol, norm, limits):
+       limits=st.booleans(), kind=st.sampled_from(["known", "unknown", "broyden"]))
+def test_converged_results_are_honest(name, arm_name, seed, reachable, tol, norm, limits, kind):
     arm = ARMS[arm_name]
     rng = np.random.default_rng(seed)
     q0 = arm.random_configuration(rng)
     target = arm.fk(arm.random_configuration(rng)) if reachable else rng.uniform(-1.5, 1.5, 3) * (
         6.0 if arm_name == "paper" else 1.0)
     entry = methods.entry(name)
+    kind = kind if kind in entry.systems else "known"
     method = methods.get(name)
     for stop_test in ("before_step", "after_step"):
         problem = methods.Problem(q0, target, tol=tol, norm=norm, stop_test=stop_test,
                                   max_iter=200, enforce_limits=limits)
-        res = method.solve(problem, methods.make_system(arm))
+        res = method.solve(problem, methods.make_system(arm, kind))
         _check(res, problem, arm_name, entry.external)
+        if kind == "unknown":   # every finite-difference Jacobian costs n probe observations
+            c = res.counts
+            assert c.observations >= 1 + c.joint_updates + arm.dof * c.jacobian_updates
