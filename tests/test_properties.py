@@ -1,7 +1,8 @@
 """Property test over random problems (hypothesis): every registered method, both stop tests.
 
-On the paper's arm and panda, on every system a method supports, for random starts and targets (reachable: the end point of a
-random configuration, or anywhere in a box around the arm), tolerances and norms: a
+On the paper's arm and panda, on every system a method supports, for random starts and
+targets (reachable: the end point of a random configuration, or anywhere in a box around the
+arm), tolerances and norms: a
 ``converged`` result has an error <= tol by an independent forward kinematics (a freshly
 loaded arm), its q is finite whatever the status, and its counts match its trace.
 """
