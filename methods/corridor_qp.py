@@ -184,7 +184,7 @@ class CorridorQp(Method):
             r = system.observe(q)
             rec.step(q, r)
             fresh, e_before = False, e
-            if problem.met(problem.error_norm(target - r), e) and e < problem.tol:
+            if e < problem.tol and problem.met(problem.error_norm(target - r), e):
                 return Status.CONVERGED, ""   # "after_step": the step from within tol landed within tol
             miss = r - r_pred
             if self.pred_test == "lateral":
