@@ -293,3 +293,12 @@ def test_a_method_that_claims_convergence_falsely_is_reported(paper_arm):
 
     res = Liar().solve(methods.Problem(PAPER_Q0, [2.0, 2.0, 2.0]), methods.make_system(paper_arm))
     assert res.status is methods.Status.SOLVER_FAILED and "reported convergence" in res.message
+
+
+def test_full_newton_from_the_paper_start_to_the_origin_is_converged_not_singular(paper_arm):
+    """The issue's case: the last step lands at 1e-9 m on the folded (singular) arm; under
+    "after_step" the step from there cannot be taken, and the q returned meets tol."""
+    problem = methods.Problem(PAPER_Q0, [0.0, 0.0, 0.0], tol=1e-4, stop_test="after_step")
+    res = methods.get("newton-const", h=1.0).solve(problem, methods.make_system(paper_arm))
+    assert res.status is methods.Status.CONVERGED, res.message
+    assert fk_error("paper", res.q, np.zeros(3)) < 1e-4
