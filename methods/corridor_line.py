@@ -13,11 +13,12 @@ limits clamp joints).
 from __future__ import annotations
 
 import math
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
-from .base import Method, SingularJacobian, positive, solve_spd
+from .base import Method, Progress, SingularJacobian, positive, solve_spd
 from .errors import InvalidParameter
 from .problem import Problem
 from .registry import register
@@ -168,7 +169,7 @@ class CorridorLine(Method):
             raise InvalidParameter(
                 f"parameter progress_window must be an integer >= 1, got {self.progress_window!r}")
 
-    def solve(self, problem: Problem, system: System, task: str = "position") -> IKResult:
+    def solve(self, problem: Problem, system: System, task: str | None = None) -> IKResult:
         self._rules: list[str] = []
         res = super().solve(problem, system, task)
         res.step_rules = tuple(self._rules)  # type: ignore[attr-defined]
@@ -198,11 +199,12 @@ class CorridorLine(Method):
         rho = min(self.dq_max, math.sqrt(self.aim * self.corridor / max(lever, 1e-12)))
         fresh, to_goal = True, False
         history = [e0]
-        after = problem.stop_test == "after_step"
+        # the problem's time limit (this method's own no-progress test is below)
+        clock, e_before = Progress(dataclasses.replace(problem, progress_window=None), e0, rec.t0), None
         for k in range(problem.max_iter):
             f = target - r
             e = problem.error_norm(f)
-            if not after and e < problem.tol:
+            if problem.met(e, e_before):
                 return Status.CONVERGED, ""
             if self.diverged(problem, e, e0):
                 return Status.DIVERGED, f"error {e:.3g} exceeds the divergence bound"
@@ -240,8 +242,9 @@ class CorridorLine(Method):
             q, r = q_new, system.observe(q_new)
             rec.step(q, r, rho)
             self._rules.append(("goal" if goal else "line") + ("-clamped" if clamped else ""))
-            if after and e < problem.tol:
-                return Status.CONVERGED, ""
+            e_before = e
+            if e < problem.tol and problem.met(problem.error_norm(target - r), e):
+                return Status.CONVERGED, ""   # "after_step": the step from within tol landed within tol
             miss_v = r - r_pred
             if self.lateral and not goal:
                 miss_v = miss_v - (miss_v @ u) * u
@@ -267,6 +270,8 @@ class CorridorLine(Method):
                     G = system.secant_update(G, dq, r - r_prev)
                     rec.mark_renewed("secant")
             e_new = problem.error_norm(target - r)
+            if (end := clock.update(e_new)) is not None:
+                return end
             history.append(e_new)
             if len(history) > self.progress_window:
                 old = min(history[:-self.progress_window])
@@ -280,6 +285,6 @@ class CorridorLine(Method):
                     return Status.NO_PROGRESS, (
                         f"error {e_new:.3g} has not fallen below {self.progress_ratio} x "
                         f"{old:.3g} in {self.progress_window} joint updates")
-        if not after and problem.error_norm(target - r) < problem.tol:
+        if problem.met(problem.error_norm(target - r), e_before):
             return Status.CONVERGED, ""
         return Status.MAX_ITER, f"no convergence in {problem.max_iter} joint updates"

@@ -9,11 +9,12 @@ the prediction.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
-from .base import STALLED_MESSAGE, Method, StepFailed, positive
+from .base import STALLED_MESSAGE, Method, Progress, StepFailed, positive
 from .errors import InvalidParameter
 from .problem import Problem
 from .qp_osqp import InfeasibleStep, OsqpQP, step_bounds
@@ -163,14 +164,18 @@ class CorridorQp(Method):
         G = system.jacobian(q, r)          # STEP 1
         rec.mark_renewed(system.last_jacobian)
         fresh, rho = True, self.rho
-        history = [e0]
+        own = dataclasses.replace(problem, progress_window=self.progress_window,
+                                  progress_ratio=self.progress_ratio)  # this method's own test
+        watch, e_before = Progress(own, e0, rec.t0), None
         for k in range(problem.max_iter):
             f = target - r
             e = problem.error_norm(f)
-            if problem.stop_test == "before_step" and e < problem.tol:
+            if problem.met(e, e_before):
                 return Status.CONVERGED, ""
             if self.diverged(problem, e, e0):
                 return Status.DIVERGED, f"error {e:.3g} exceeds the divergence bound"
+            if k and (end := watch.update(e)) is not None:
+                return end
             try:
                 lo, hi = step_bounds(problem, system, q, rho)
             except InfeasibleStep as exc:
@@ -200,9 +205,9 @@ class CorridorQp(Method):
             r_pred, r_prev = r + G @ dq, r
             r = system.observe(q)
             rec.step(q, r)
-            fresh = False
-            if problem.stop_test == "after_step" and e < problem.tol:
-                return Status.CONVERGED, ""
+            fresh, e_before = False, e
+            if e < problem.tol and problem.met(problem.error_norm(target - r), e):
+                return Status.CONVERGED, ""   # "after_step": the step from within tol landed within tol
             miss = r - r_pred
             if self.pred_test == "lateral":
                 miss = Pu @ miss
@@ -217,18 +222,11 @@ class CorridorQp(Method):
             elif self.secant:                                 # STEP 2, G corrected for free
                 G = system.secant_update(G, dq, r - r_prev)
                 rec.mark_renewed("secant")
-            history.append(problem.error_norm(target - r))
-            if len(history) > self.progress_window:
-                best_old = min(history[:-self.progress_window])
-                if min(history[-self.progress_window:]) > self.progress_ratio * best_old:
-                    return Status.NO_PROGRESS, (
-                        f"error {history[-1]:.3g} has not fallen below {self.progress_ratio} x "
-                        f"{best_old:.3g} in {self.progress_window} joint updates")
-        if problem.stop_test == "before_step" and problem.error_norm(target - r) < problem.tol:
+        if problem.met(problem.error_norm(target - r), e_before):
             return Status.CONVERGED, ""
         return Status.MAX_ITER, f"no convergence in {problem.max_iter} joint updates"
 
-    def solve(self, problem: Problem, system: System, task: str = "position") -> IKResult:
+    def solve(self, problem: Problem, system: System, task: str | None = None) -> IKResult:
         self._rules: list[str] = []
         res = super().solve(problem, system, task)
         res.step_rules = tuple(self._rules)  # type: ignore[attr-defined]

@@ -41,8 +41,11 @@ AVERAGE_BAND = 2.0
 _NORM_FACTOR = {"2": 1.0, "inf": 1.0, "1": math.sqrt(3.0)}
 
 
-class InvalidObservation(MethodError):
-    """A plant returned an observation of the wrong shape or with non-finite entries."""
+class InvalidObservation(InvalidProblem):
+    """A plant returned an observation of the wrong shape or with non-finite entries.
+
+    At the start this is a bad input (raised by ``Method.solve``); during a run it ends the
+    run with status ``diverged`` and this message (nothing computed so far is lost)."""
 
 
 class ToleranceBelowNoise(InvalidProblem):
@@ -320,7 +323,8 @@ class UnknownSystem(PlantSystem):
     def __init__(self, plant: Plant, probe: float = 1e-6, scheme: str = "forward",
                  repeats: int = 1):
         super().__init__(plant, repeats)
-        if not (isinstance(probe, numbers.Real) and math.isfinite(probe) and probe != 0.0):
+        if not (isinstance(probe, numbers.Real) and not isinstance(probe, bool)
+                and math.isfinite(probe) and probe != 0.0):
             raise InvalidParameter(f"probe displacement must be a non-zero number, got {probe!r}")
         if scheme not in ("forward", "central"):
             raise InvalidParameter(f"scheme must be 'forward' or 'central', got {scheme!r}")

@@ -130,7 +130,8 @@ def convergence_figure(runs: dict[str, methods.IKResult], target: np.ndarray, to
         kw = dict(color=st["color"], ls=dash, lw=2.4 if twin is None else 1.2,
                   alpha=0.55 if twin is None else 1.0)
         e = np.linalg.norm(target - res.trace_r, axis=1)
-        ax1.semilogy(e, label=text, **kw)
+        text = text if res.converged else f"{text} ({res.status})"  # a run that ended badly
+        ax1.semilogy(np.where(e > 0, e, np.nan), label=text, **kw)
         ax2.plot(np.arange(len(res.trace_h)), res.trace_h, label=text, **kw)
     ax1.axhline(tol, color="k", ls=":", lw=1, label=f"stop threshold {tol:g} m")
     ax1.set_ylabel("error ||r_d - g(q_k)|| [m]")
@@ -138,7 +139,8 @@ def convergence_figure(runs: dict[str, methods.IKResult], target: np.ndarray, to
     ax1.grid(alpha=0.3, which="both")
     ax2.set_ylabel("step coefficient h of step k [1]")
     ax2.set_xlabel("joint update k [1]")
-    ax2.set_yscale("log")
+    if any(np.any(np.asarray(r.trace_h) > 0) for r in runs.values()):  # none: e.g. no step taken
+        ax2.set_yscale("log")
     ax2.legend(fontsize=7)
     ax2.grid(alpha=0.3, which="both")
     return _save(fig, path)

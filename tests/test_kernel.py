@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -227,7 +229,13 @@ def test_no_progress_ends_an_attempt():
     problem = methods.Problem(np.radians([30, 45, 30, 15]), [20.0, 0.0, 0.0], max_iter=300)
     res = methods.get("kernel-lm").solve(problem, methods.make_system(arm))
     assert res.status is methods.Status.NO_PROGRESS and res.counts.joint_updates < 300
-    off = methods.get("kernel-lm", stall_window=0).solve(problem, methods.make_system(arm))
+    # window 0: the problem's own (default) no-progress test applies instead, and ends it later
+    own = methods.get("kernel-lm", stall_window=0).solve(problem, methods.make_system(arm))
+    assert own.status is methods.Status.NO_PROGRESS
+    assert res.counts.joint_updates < own.counts.joint_updates < 300
+    # both off: the iteration cap
+    off = methods.get("kernel-lm", stall_window=0).solve(
+        dataclasses.replace(problem, progress_window=None), methods.make_system(arm))
     assert off.status is methods.Status.MAX_ITER and off.counts.joint_updates == 300
 
 

@@ -13,8 +13,9 @@ Restarts: ``restarts`` more attempts from seeded starts (:mod:`.starts`) after a
 step, divergence, a step the limits cut to zero (stalled), or no progress: the smallest error
 over the last ``stall_window`` joint updates is not below ``stall_ratio`` times the smallest
 before them (5 and 10^-0.5: ||f||^2 falling less than 10x over 5 updates; 10 updates for the
-pose task, ``pose_stall_window``; the problem's ``progress_window`` / ``progress_ratio``
-replace them when it sets them).  Chosen on a tuning split (targets of seed 12345, not the
+pose task, ``pose_stall_window``; with the window set to 0 the problem's own
+``progress_window`` / ``progress_ratio`` apply instead, and with that None too the test is
+off).  Chosen on a tuning split (targets of seed 12345, not the
 bench's seed 0), 300 targets, 20 restarts of 30 updates: on panda position the window 5 cut
 the mean updates per target from 16.6 to 9.6 at equal success (299/300); on panda pose 5 cost
 success (294 vs 298/300) and 10 kept it at 40 instead of 79 updates.
@@ -280,8 +281,9 @@ class KernelMethod(Method):
             raise InvalidProblem("task 'pose' needs problem.target_rotation (3 x 3)")
         problem.check_start(system.lower, system.upper)
         rotation = problem.target_rotation if task == "pose" else None
-        window = getattr(problem, "progress_window", None)
-        ratio = getattr(problem, "progress_ratio", None)
+        own = self.window(rotation is not None)   # the method's test, else the problem's
+        window, ratio = (own, self.stall_ratio) if own > 0 else (
+            problem.progress_window or 0, problem.progress_ratio)
         kernel = kernel_for(system.arm)
         code, w, w_n, alpha = self.rule()
         t0 = time.perf_counter()
@@ -290,8 +292,7 @@ class KernelMethod(Method):
             tol=problem.tol, rot_tol=problem.rot_tol, max_iter=problem.max_iter,
             restarts=self.restarts, seed=self.seed, limits=problem.enforce_limits, rule=code, w=w,
             w_n=w_n, alpha=alpha,
-            stall_window=self.window(rotation is not None) if window is None else int(window),
-            stall_ratio=self.stall_ratio if ratio is None else float(ratio),
+            stall_window=int(window), stall_ratio=float(ratio),
             lower=_c(system.lower),
             upper=_c(system.upper),
             norm=NORM_CODES[problem.norm], after_step=problem.stop_test == "after_step",
