@@ -18,10 +18,17 @@ a method error ends the row with status ``error``: the row's q is that attempt's
 nothing is judged (errors and limit violation NaN, the limit check empty: not applicable, so
 ``summary.csv`` counts the row under ``errors``, never under ``limit_violations``).
 
-Output (``out``): ``sweep.json`` (the arguments that fix the numbers), ``sweep.csv`` (one
-row per method and target, appended and flushed as it goes; a rerun with the same arguments
-skips the rows already written), ``summary.csv``, ``summary.md`` and figures
-``success_vs_budget.png`` and ``wall_time.png``.
+Execution (:mod:`study.engine`): ``jobs=1`` runs in this process; ``jobs=N`` on a Dask
+``LocalCluster`` of N worker processes; ``scheduler=ADDRESS`` on a running Dask cluster.  The
+rows are the same whatever the execution, apart from ``wall_time_s``.
+
+Output (``out``): ``sweep.sqlite``, the store (:mod:`study.store`): one row per (arm, task,
+method, target), written one transaction per chunk as chunks complete, with the code version
+and the sweep's arguments; a rerun with the same arguments computes only the rows it lacks
+(``resuming: N of M done``), and refuses a store written by another code version unless
+``fresh``.  Exported from it: ``sweep.json`` (arguments and code version), ``sweep.csv``
+(rows in key order: method as listed, then target), ``summary.csv``, ``summary.md`` and
+figures ``success_vs_budget.png`` and ``wall_time.png`` (once every row is present).
 """
 
 from __future__ import annotations
@@ -29,10 +36,8 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
 import sys
 import time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
@@ -44,6 +49,9 @@ import pinocchio as pin
 import methods
 import models
 
+from . import engine
+from .engine import EngineError
+from .store import Store, StoreError, write_csv
 from .sweep_report import plot, summarize, summary_markdown
 
 TASKS = ("position", "pose")
@@ -53,10 +61,20 @@ COLUMNS = (["arm", "task", "method", "target", "attempts", "success", "status",
             "pos_error", "rot_error", "within_limits", "limit_violation"]
            + list(COUNT_FIELDS)
            + ["wall_time_s", "target_x", "target_y", "target_z", "q", "message"])
+#: the store's key columns, in key order
+KEY = ("arm", "task", "method", "target")
+#: columns that differ between executions of the same sweep (everything else is identical)
+TIMING_COLUMNS = ("wall_time_s",)
 LIMIT_SLACK = 1e-9
 #: the default restart policy, ik_LM's own: many short searches from random starts
 DEFAULT_RESTARTS, DEFAULT_MAX_ITER = 20, 30
-
+STORE = "sweep.sqlite"
+#: slow imports of the peers, done once in the local workers' fork server (see study.engine)
+PRELOAD = {"rtb-lm": ("roboticstoolbox", "roboticstoolbox.models.URDF.URDFRobot", "xacrodoc"),
+           "pink": ("pink", "qpsolvers", "daqp")}
+#: the files a sweep writes into its folder (``fresh`` removes exactly these)
+OUTPUTS = (STORE, "sweep.json", "sweep.csv", "summary.csv", "summary.md",
+           "success_vs_budget.png", "wall_time.png")
 
 class SweepError(Exception):
     """Bad sweep input (arm, task, methods, sizes, an out folder of another sweep)."""
@@ -156,32 +174,56 @@ def judge(arm: models.Arm, q: np.ndarray, target: np.ndarray, R_target: np.ndarr
     return Judgement(bool(ok), pos, rot, bool(within), violation)
 
 
+
 # ----------------------------------------------------------------------------- worker
 @dataclass
 class _Context:
+    """What a worker builds once per sweep configuration and keeps between chunks."""
+
     cfg: SweepConfig
     arm: models.Arm
     judge_arm: models.Arm
     system: Any
     solvers: dict[str, Any] = field(default_factory=dict)
 
-
-_CTX: _Context | None = None
-
-
-def _init(cfg: SweepConfig, specs: list[MethodSpec]) -> None:
-    global _CTX
-    arm = cfg.load_arm()
-    _CTX = _Context(cfg, arm, cfg.load_arm(), methods.make_system(arm, cfg.system),
-                    {s.label: s.make() for s in specs})
+    def solver(self, spec: MethodSpec) -> Any:
+        if spec.label not in self.solvers:
+            solver = self.solvers[spec.label] = spec.make()
+            if hasattr(solver, "check_arm"):  # peers build their own model of the arm here
+                solver.check_arm(self.arm)
+        return self.solvers[spec.label]
 
 
-def solve_target(label: str, i: int) -> dict[str, Any]:
-    """One row: method ``label`` on target ``i``, with the restart policy; needs :func:`_init`."""
-    ctx = _CTX
-    assert ctx is not None, "worker not initialised"  # internal invariant, not input checking
+@dataclass(frozen=True)
+class SweepWorkload:
+    """The sweep as an :mod:`study.engine` workload: a job is ``(method label, target i)``.
+
+    The worker cache is keyed by the configuration, so a worker keeps its arms, system and
+    solvers for every chunk of the sweep, and across sweeps of the same configuration."""
+
+    cfg: SweepConfig
+    specs: tuple[MethodSpec, ...]
+
+    def cache_key(self) -> tuple[str, SweepConfig]:
+        return ("sweep", self.cfg)
+
+    def setup(self) -> _Context:
+        arm = self.cfg.load_arm()
+        ctx = _Context(self.cfg, arm, self.cfg.load_arm(), methods.make_system(arm, self.cfg.system))
+        for spec in self.specs:
+            ctx.solver(spec)
+        return ctx
+
+    def run(self, ctx: _Context, job: tuple[str, int]) -> dict[str, Any]:
+        label, i = job
+        spec = next(s for s in self.specs if s.label == label)
+        return solve_target(ctx, spec, int(i))
+
+
+def solve_target(ctx: _Context, spec: MethodSpec, i: int) -> dict[str, Any]:
+    """One row: method ``spec`` on target ``i``, with the restart policy."""
     cfg, arm = ctx.cfg, ctx.arm
-    method = ctx.solvers[label]
+    method = ctx.solver(spec)
     q_t = target_configuration(arm, cfg.seed, i)
     T_t = ctx.judge_arm.placement(q_t)
     target = T_t.translation.copy()
@@ -213,71 +255,113 @@ def solve_target(label: str, i: int) -> dict[str, Any]:
         if verdict.success:
             break
     return {
-        "arm": arm.name, "task": cfg.task, "method": label, "target": i,
+        "arm": arm.name, "task": cfg.task, "method": spec.label, "target": i,
         "attempts": attempts, "success": verdict.success, "status": status,
         "pos_error": verdict.pos_error, "rot_error": verdict.rot_error,
         "within_limits": verdict.within_limits, "limit_violation": verdict.limit_violation,
         **totals, "wall_time_s": wall,
-        "target_x": target[0], "target_y": target[1], "target_z": target[2],
+        "target_x": float(target[0]), "target_y": float(target[1]), "target_z": float(target[2]),
         "q": " ".join(repr(float(x)) for x in np.asarray(q, float)),
         "message": message.replace("\n", " ")[:300],
     }
 
 
 # ----------------------------------------------------------------------------- files
-def read_rows(path: Path) -> pd.DataFrame:
-    """Rows already written; a last line cut by an interruption is removed from the file."""
-    if not path.exists():
-        return pd.DataFrame(columns=COLUMNS)
-    data = path.read_bytes()
-    if data and not data.endswith(b"\n"):
-        data = data[: data.rfind(b"\n") + 1]
-        path.write_bytes(data)
-    if not data.strip():
-        path.write_bytes(b"")
-        return pd.DataFrame(columns=COLUMNS)
-    df = pd.read_csv(path, dtype=str, keep_default_na=False, na_values=[])  # exact floats below
-    if list(df.columns) != COLUMNS:
-        raise SweepError(f"{path} has columns {list(df.columns)}, expected {COLUMNS}")
-    return _typed(df)
+def read_rows(path: str | Path) -> pd.DataFrame:
+    """The rows of an exported ``sweep.csv``, typed; a malformed file raises
+    :class:`SweepError` naming the file and the line."""
+    path = Path(path)
+    try:
+        with path.open(newline="") as fh:
+            reader = csv.reader(fh)
+            header = next(reader, None)
+            if header != COLUMNS:
+                raise SweepError(f"{path}, line 1: columns {header}, expected {COLUMNS}")
+            lines = []
+            for row in reader:
+                if len(row) != len(COLUMNS):
+                    raise SweepError(f"{path}, line {reader.line_num}: {len(row)} fields, "
+                                     f"expected {len(COLUMNS)}")
+                lines.append(row)
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise SweepError(f"{path}: cannot read ({exc})") from exc
+    df = pd.DataFrame(lines, columns=COLUMNS)
+    try:
+        return _typed(df)
+    except (ValueError, TypeError) as exc:
+        raise SweepError(f"{path}: {exc}") from exc
 
 
 def _typed(df: pd.DataFrame) -> pd.DataFrame:
+    """Columns to their types (bool, nullable bool, int, float, str); a value that does not
+    convert raises ValueError naming the column and the line of a CSV with a header."""
     df = df.copy()
-    df["success"] = df["success"].map(lambda v: v if isinstance(v, bool) else str(v) == "True")
-    df["within_limits"] = df["within_limits"].map(_bool_or_na).astype("boolean")
+
+    def convert(col: str, fn: Any) -> pd.Series:
+        out = []
+        for n, v in enumerate(df[col]):
+            try:
+                out.append(fn(v))
+            except (ValueError, TypeError) as exc:
+                raise ValueError(f"line {n + 2}: column {col!r}: {v!r} ({exc})") from None
+        return pd.Series(out, index=df.index, dtype=object)
+
+    df["success"] = convert("success", _bool).astype(bool)
+    df["within_limits"] = convert("within_limits", _bool_or_na).astype("boolean")
     for c in ("target", "attempts", *COUNT_FIELDS):
-        df[c] = df[c].map(int).astype(int)
+        df[c] = convert(c, int).astype(int)
     for c in ("pos_error", "rot_error", "limit_violation", "wall_time_s",
               "target_x", "target_y", "target_z"):  # Python's float() round-trips repr exactly
-        df[c] = df[c].map(float).astype(float)
+        df[c] = convert(c, lambda v: float("nan") if v is None else float(v)).astype(float)
     for c in ("message", "q", "status", "method", "arm", "task"):
         df[c] = df[c].astype(str)
     return df
 
 
-def _bool_or_na(v: Any) -> Any:
-    """True / False, or NA for a not-applicable check (None, NA, or "" in the CSV)."""
-    if v is None or v is pd.NA:
-        return pd.NA
+def _bool(v: Any) -> bool:
     if isinstance(v, (bool, np.bool_)):
         return bool(v)
-    return {"True": True, "False": False}.get(str(v), pd.NA)
+    if str(v) in ("True", "False"):
+        return str(v) == "True"
+    raise ValueError("expected True or False")
 
 
-def _check_meta(out: Path, cfg: SweepConfig) -> None:
-    meta = out / "sweep.json"
-    want = cfg.as_json()
-    if meta.exists():
-        have = json.loads(meta.read_text())
-        if have != want:
-            diff = {k: (have.get(k), want[k]) for k in want if have.get(k) != want[k]}
-            raise SweepError(
-                f"{out} holds a sweep with other arguments {diff} (written, requested); "
-                "use another --out folder or delete it"
-            )
-    else:
-        meta.write_text(json.dumps(want, indent=2) + "\n")
+def _bool_or_na(v: Any) -> Any:
+    """True / False, or NA for a not-applicable check (None, NA, or "" in the CSV)."""
+    if v is None or v is pd.NA or v == "":
+        return pd.NA
+    return _bool(v)
+
+
+def _open_store(path: Path, cfg: SweepConfig, version: str, fresh: bool) -> set[tuple]:
+    """The keys already in the store at ``path`` (empty when there is none or ``fresh``);
+    refuses a store of other arguments or another code version, and a folder with a
+    ``sweep.csv`` but no store (an older format), unless ``fresh``."""
+    if fresh:
+        return set()
+    if not path.exists():
+        csv_path = path.with_name("sweep.csv")
+        if csv_path.exists():
+            raise SweepError(f"{csv_path} has no store {path.name} beside it (a sweep of an older "
+                             "version); rerun with --fresh to start over, or use another --out")
+        return set()
+    try:
+        with Store(path, KEY) as store:
+            meta = store.meta()
+            want = cfg.as_json()
+            have = meta.get("config", {})
+            if have != want:
+                diff = {k: (have.get(k), want[k]) for k in want if have.get(k) != want[k]}
+                raise SweepError(f"{path} holds a sweep with other arguments {diff} (stored, "
+                                 "requested); use another --out folder, or --fresh to start over")
+            if meta.get("code_version") != version:
+                raise SweepError(
+                    f"{path} was written by code version {meta.get('code_version')}, this is "
+                    f"{version}; its rows would mix two versions: rerun with --fresh to start "
+                    "over, or use another --out folder")
+            return store.keys()
+    except StoreError as exc:
+        raise SweepError(str(exc)) from exc
 
 
 # ----------------------------------------------------------------------------- run
@@ -330,16 +414,23 @@ def run_sweep(
     end_frame: str | None = None, locked_joints: Iterable[str] | None = None,
     system: str = "known", restarts: int = DEFAULT_RESTARTS, tol: float = 1e-4,
     rot_tol: float = 1e-3, max_iter: int = DEFAULT_MAX_ITER, jobs: int | None = None,
-    max_rows: int | None = None,
-    progress: bool = False, figures: bool = True, **kwargs: Any,
+    scheduler: str | None = None, fresh: bool = False, chunk_size: int | None = None,
+    connect_timeout: float = engine.CONNECT_TIMEOUT_S, max_rows: int | None = None,
+    progress: bool = False, figures: bool = True, keep_store: bool = True, **kwargs: Any,
 ) -> pd.DataFrame:
-    """Run (or resume) a sweep into ``out``; returns the per-target rows as a DataFrame.
+    """Run (or resume) a sweep into ``out``; returns the per-target rows as a DataFrame in key
+    order (its ``attrs["engine"]`` holds the run's :class:`study.engine.RunStats` figures).
 
     ``methods_`` (alias keyword ``methods``) are method specs ``name[:param=value...]``;
     None runs every available method that supports the task, system and arm.
-    ``max_rows`` stops after that many new rows (for tests of resuming); the summary and
-    figures are written only once every (method, target) row is present.
-    Raises :class:`SweepError` for bad input (``models.ModelError`` for a bad arm).
+    ``jobs``: 1 in this process, N > 1 on a Dask LocalCluster of N processes, None every core;
+    ``scheduler``: the address of a running Dask cluster instead.  ``fresh`` starts over in a
+    folder that holds another sweep.  ``chunk_size``: jobs per task (default sized by the
+    engine).  ``max_rows`` stops after that many new rows (for tests of resuming); the summary
+    and figures are written only once every (method, target) row is present.
+    ``keep_store=False`` deletes ``sweep.sqlite`` once the sweep is complete (for reports).
+    Raises :class:`SweepError` for bad input, an unusable store or cluster (nothing is
+    written into a new folder then), ``models.ModelError`` for a bad arm.
     """
     if "methods" in kwargs:
         methods_ = kwargs.pop("methods")
@@ -353,104 +444,118 @@ def run_sweep(
         raise SweepError(f"task {task!r} is not one of {list(TASKS)}")
     if int(restarts) < 0 or int(max_iter) < 1 or not (tol > 0 and rot_tol > 0):
         raise SweepError("restarts must be >= 0, max_iter >= 1, tol and rot_tol > 0")
+    if chunk_size is not None and int(chunk_size) < 1:
+        raise SweepError(f"chunk size must be a positive integer, got {chunk_size}")
+    try:
+        engine.check_jobs(jobs, scheduler)
+    except EngineError as exc:
+        raise SweepError(str(exc)) from exc
     cfg = SweepConfig(str(arm), end_frame, None if locked_joints is None else tuple(locked_joints),
                       task, system, int(seed), float(tol), float(rot_tol), int(max_iter),
                       int(restarts))
     arm_model = cfg.load_arm()
     specs, skipped = resolve_methods(methods_, task, system, arm_model, methods_ is not None)
+    labels = [s.label for s in specs]
+    n_targets = int(targets)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    _check_meta(out, cfg)
-    path = out / "sweep.csv"
-    done = read_rows(path)
-    have = set(zip(done["method"], done["target"]))
+    version = engine.code_version()
+    have = _open_store(out / STORE, cfg, version, fresh)
     # target-major order: every method meets a slow spell of the machine on the same targets,
     # so time ratios between methods measured in one run stay fair
-    todo = [(s.label, i) for i in range(int(targets)) for s in specs if (s.label, i) not in have]
-    if max_rows is not None:
-        todo = todo[: max(0, int(max_rows))]
-    jobs = (os.cpu_count() or 1) if jobs is None else max(1, int(jobs))
-    new = _execute(cfg, specs, todo, path, jobs, progress)
-    frames = [f for f in (done, pd.DataFrame(new, columns=COLUMNS)) if len(f)]
-    rows = _typed(pd.concat(frames, ignore_index=True) if frames else done)
-    labels = [s.label for s in specs]
-    rows = rows[rows["method"].isin(labels) & (rows["target"] < int(targets))]
-    rows = rows.sort_values(["method", "target"], key=_method_order(labels)).reset_index(drop=True)
-    if len(rows) == len(labels) * int(targets):
-        summary = summarize(rows)
+    missing = [(s.label, i) for i in range(n_targets) for s in specs
+               if (arm_model.name, task, s.label, i) not in have]
+    total = len(labels) * n_targets
+    done = total - len(missing)
+    todo = missing if max_rows is None else missing[: max(0, int(max_rows))]
+    say = (lambda text: print(text, file=sys.stderr, flush=True)) if progress else (lambda _: None)
+    workload = SweepWorkload(cfg, tuple(specs))
+    stats = None
+    try:
+        preload = ["study.sweep", *(m for s in specs for m in PRELOAD.get(s.name, ()))]
+        executor = engine.open_executor(jobs, scheduler, connect_timeout=connect_timeout,
+                                        preload=preload) if todo else None
+    except EngineError as exc:  # before any file is written
+        raise SweepError(str(exc)) from exc
+    try:
+        if executor is not None:
+            executor.warm(workload)  # workers build their context while the client goes on
+        if fresh:
+            for name in OUTPUTS:
+                (out / name).unlink(missing_ok=True)
+        out.mkdir(parents=True, exist_ok=True)
+        with Store(out / STORE, KEY) as store:
+            store.set_meta(schema_note="rows keyed by (arm, task, method, target)",
+                           config=cfg.as_json(), code_version=version,
+                           arguments={"targets": n_targets, "methods": labels})
+            (out / "sweep.json").write_text(json.dumps(
+                {**cfg.as_json(), "code_version": version, "targets": n_targets,
+                 "methods": labels}, indent=2) + "\n")
+            if done and todo:
+                say(f"resuming: {done} of {total} done")
+            if todo:
+                stats = _execute(workload, todo, executor, store, n_targets, labels, have,
+                                 arm_model.name, chunk_size, progress)
+            rows = _store_rows(store, arm_model.name, task, labels, n_targets)
+    except (StoreError, EngineError) as exc:
+        raise SweepError(str(exc)) from exc
+    finally:
+        if executor is not None:
+            executor.close()
+    write_csv(out / "sweep.csv", COLUMNS, rows)
+    df = _typed(pd.DataFrame(rows, columns=COLUMNS))
+    if len(df) == total:
+        summary = summarize(df)
         summary.to_csv(out / "summary.csv", index=False)
-        (out / "summary.md").write_text(summary_markdown(summary, cfg, int(targets), specs, skipped))
+        (out / "summary.md").write_text(summary_markdown(summary, cfg, n_targets, specs, skipped))
         if figures:
-            plot(rows, cfg, out)
+            plot(df, cfg, out)
+        if not keep_store:
+            (out / STORE).unlink()
+    df.attrs["engine"] = stats.as_dict() if stats is not None else {}
+    return df
+
+
+def _store_rows(store: Store, arm: str, task: str, labels: list[str],
+                targets: int) -> list[dict[str, Any]]:
+    """The sweep's rows in key order (method as listed, then target)."""
+    rank = {m: k for k, m in enumerate(labels)}
+    rows = [r for r in store.rows() if r.get("arm") == arm and r.get("task") == task
+            and r.get("method") in rank and 0 <= int(r.get("target", -1)) < targets]
+    rows.sort(key=lambda r: (rank[r["method"]], r["target"]))
+    for r in rows:
+        if list(r) != COLUMNS:
+            raise StoreError(f"{store.path}: the row keyed {tuple(r[k] for k in KEY)} has "
+                             f"columns {list(r)}, expected {COLUMNS}")
     return rows
 
 
-def _method_order(labels: list[str]):
-    rank = {m: k for k, m in enumerate(labels)}
-    return lambda col: col.map(rank) if col.name == "method" else col
+def _execute(workload: SweepWorkload, todo: list[tuple[str, int]], executor: Any, store: Store,
+             targets: int, labels: list[str], have: set[tuple], arm: str,
+             chunk_size: int | None, progress: bool) -> engine.RunStats:
+    """Run ``todo`` on the engine, each chunk into the store in one transaction, with a
+    progress bar of targets done (every method's row present)."""
+    task = workload.cfg.task
+    left = {i: sum((arm, task, m, i) not in have for m in labels) for i in range(targets)}
+    complete = sum(v == 0 for v in left.values())
+    bar = engine.Progress(targets, complete, "targets", enabled=progress)
+    new = 0
 
+    def on_chunk(result: engine.ChunkResult) -> None:
+        nonlocal complete, new
+        inserted, ignored = store.write(result.rows)
+        if ignored:  # another client wrote them first: kept once by the key constraint
+            print(f"note: {ignored} row(s) already in {store.path} were not written twice",
+                  file=sys.stderr)
+        for r in result.rows:
+            left[r["target"]] -= 1
+            complete += left[r["target"]] == 0
+        new += len(result.rows)
+        bar.update(complete, new / len(todo))
 
-def _execute(cfg: SweepConfig, specs: list[MethodSpec], todo: list[tuple[str, int]],
-             path: Path, jobs: int, progress: bool) -> list[dict[str, Any]]:
-    new: list[dict[str, Any]] = []
-    if not todo:
-        return new
-    bar = _Progress(len(todo), enabled=progress)
-    header = not path.exists() or path.stat().st_size == 0
-    with path.open("a", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=COLUMNS)
-        if header:
-            writer.writeheader()
-            fh.flush()
-
-        def emit(row: dict[str, Any]) -> None:
-            writer.writerow(row)
-            fh.flush()
-            new.append(row)
-            bar.step()
-
-        if jobs == 1 or len(todo) == 1:
-            _init(cfg, specs)
-            for label, i in todo:
-                emit(solve_target(label, i))
-        else:
-            with ProcessPoolExecutor(max_workers=jobs, initializer=_init,
-                                     initargs=(cfg, specs)) as pool:
-                pending = set()
-                it = iter(todo)
-                for label, i in it:  # keep a bounded number of tasks in flight
-                    pending.add(pool.submit(solve_target, label, i))
-                    if len(pending) >= 4 * jobs:
-                        finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-                        for fut in finished:
-                            emit(fut.result())
-                for fut in pending:
-                    emit(fut.result())
-    bar.close()
-    return new
-
-
-class _Progress:
-    """A one-line progress bar on stderr: ``[#####.....] 50/100 12.3 s``."""
-
-    def __init__(self, total: int, enabled: bool, width: int = 30):
-        self.total, self.enabled, self.width = total, enabled, width
-        self.n, self.t0, self.last = 0, time.perf_counter(), 0.0
-
-    def step(self) -> None:
-        self.n += 1
-        now = time.perf_counter()
-        if self.enabled and (now - self.last > 0.2 or self.n == self.total):
-            self.last = now
-            k = int(self.width * self.n / self.total)
-            sys.stderr.write(f"\r[{'#' * k}{'.' * (self.width - k)}] {self.n}/{self.total} "
-                             f"{now - self.t0:.1f} s")
-            sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
+    try:
+        return engine.run(workload, todo, executor, on_chunk, size=chunk_size)
+    finally:
+        bar.close()
 
 
 # ----------------------------------------------------------------------------- CLI
@@ -493,7 +598,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rot-tol", type=_positive_float, default=1e-3,
                    help="orientation tolerance [rad] (pose)")
     p.add_argument("--out", default=None, help="output folder (default sweep-out/ARM_TASK_sSEED)")
-    p.add_argument("--jobs", type=_positive_int, default=None, help="worker processes (all cores)")
+    run = p.add_argument_group("execution (results are the same whatever the execution)")
+    run.add_argument("--jobs", type=_positive_int, default=None,
+                     help="1: run in this process; N: a Dask LocalCluster of N worker processes, "
+                          "started and closed by the sweep (default: one per core)")
+    run.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                     help="run on a running Dask cluster instead, e.g. tcp://host:8786 (started "
+                          "with `dask scheduler` and `dask worker ADDRESS`; every worker needs "
+                          "this project at the same code version)")
+    run.add_argument("--connect-timeout", type=_positive_float, default=engine.CONNECT_TIMEOUT_S,
+                     help=f"seconds to wait for --scheduler (default {engine.CONNECT_TIMEOUT_S:g})")
+    run.add_argument("--chunk-size", type=_positive_int, default=None,
+                     help="(method, target) rows per task (default: about "
+                          f"{engine.CHUNKS_PER_WORKER} tasks per worker, at most {engine.MAX_CHUNK})")
+    run.add_argument("--fresh", action="store_true",
+                     help="start over in a folder that holds another sweep (other arguments or "
+                          "code version): its files are removed")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -505,12 +625,15 @@ def main(args: argparse.Namespace) -> int:
             end_frame=args.end_frame,
             locked_joints=None if args.lock is None else [j for j in args.lock.split(",") if j],
             system=args.system, restarts=args.restarts, tol=args.tol, rot_tol=args.rot_tol,
-            max_iter=args.max_iter, jobs=args.jobs, progress=True,
+            max_iter=args.max_iter, jobs=args.jobs, scheduler=args.scheduler,
+            fresh=args.fresh, chunk_size=args.chunk_size, connect_timeout=args.connect_timeout,
+            progress=True,
         )
     except (SweepError, models.ModelError, methods.MethodError) as exc:
         print(f"python -m study sweep: error: {exc}", file=sys.stderr)
         return 2
     summary_md = Path(out) / "summary.md"
     print(summary_md.read_text() if summary_md.exists() else rows.to_string())
-    print(f"wrote {out}/sweep.csv, summary.csv, summary.md, success_vs_budget.png, wall_time.png")
+    print(f"wrote {out}/{STORE}, sweep.csv, summary.csv, summary.md, success_vs_budget.png, "
+          "wall_time.png")
     return 0
