@@ -3,8 +3,12 @@ bad input."""
 
 from __future__ import annotations
 
+import json
+import os
+import signal
 import subprocess
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
@@ -14,12 +18,14 @@ import pytest
 
 import methods
 from methods import registry
-from study.sweep import SweepError, read_rows, run_sweep
+from study import engine
+from study.store import Store
+from study.sweep import KEY, SweepError, read_rows, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 FAST = ["newton-const:h=1.0", "newton-adaptive:h_min=0.3"]
 SMALL = dict(arm="ur5", task="position", targets=3, seed=1, restarts=1, max_iter=200, jobs=1)
-FILES = ["sweep.json", "sweep.csv", "summary.csv", "summary.md", "success_vs_budget.png",
+FILES = ["sweep.sqlite", "sweep.json", "sweep.csv", "summary.csv", "summary.md", "success_vs_budget.png",
          "wall_time.png"]
 
 
@@ -43,22 +49,113 @@ def test_sweep_writes_every_file(tmp_path):
     assert rows.groupby("target")[["target_x", "target_y", "target_z"]].nunique().max().max() == 1
 
 
-def test_interrupted_sweep_resumes_to_the_uninterrupted_result(tmp_path):
+def test_interrupted_sweep_resumes_to_the_uninterrupted_result(tmp_path, capsys):
     whole = run_sweep(methods=FAST, out=tmp_path / "whole", **SMALL)
     part = tmp_path / "part"
     first = run_sweep(methods=FAST, out=part, max_rows=2, **SMALL)
     assert len(first) == 2 and not (part / "summary.csv").exists()
-    # an interruption in the middle of writing a row leaves a cut last line
-    with (part / "sweep.csv").open("a") as fh:
-        fh.write("ur5,position,newton-const:h=1.0,2,1,Tr")
-    resumed = run_sweep(methods=FAST, out=part, **SMALL)
+    assert len(read_rows(part / "sweep.csv")) == 2  # the export holds what the store holds
+    resumed = run_sweep(methods=FAST, out=part, progress=True, **SMALL)
+    assert "resuming: 2 of 6 done" in capsys.readouterr().err
+    assert resumed.attrs["engine"]["rows"] == 4  # only the missing rows were computed
     pd.testing.assert_frame_equal(_numbers(resumed), _numbers(whole), check_exact=True)
     written = read_rows(part / "sweep.csv")
     assert len(written) == 6 and not written.duplicated(["method", "target"]).any()
-    # a rerun recomputes nothing
+    # a rerun recomputes nothing (and starts no executor)
     again = run_sweep(methods=FAST, out=part, **SMALL)
+    assert again.attrs["engine"] == {}
     pd.testing.assert_frame_equal(again, resumed, check_exact=True)
     assert len(pd.read_csv(part / "sweep.csv")) == 6
+
+
+_KILLED_CLIENT = """
+import sys, time
+import study.store as st
+flag, at = sys.argv[1], int(sys.argv[2])
+calls = [0]
+encode = st._encode
+def paused(row):          # encoding happens inside the store's transaction
+    calls[0] += 1
+    if calls[0] == at:
+        open(flag, "w").close()
+        time.sleep(120)
+    return encode(row)
+st._encode = paused
+from study.__main__ import main
+sys.exit(main(sys.argv[3:]))
+"""
+
+
+def test_client_killed_mid_transaction_resumes_to_the_same_rows(tmp_path):
+    """SIGKILL of the client inside a chunk's transaction: the store keeps the chunks before,
+    the rerun says so and computes the rest; the rows equal an uninterrupted run's."""
+    args = ["sweep", "--arm", "ur5", "--targets", "6", "--seed", "1", "--restarts", "1",
+            "--max-iter", "200", "--methods", ",".join(FAST), "--jobs", "1", "--chunk-size", "4"]
+    whole = run_sweep(methods=FAST, out=tmp_path / "whole", **{**SMALL, "targets": 6})
+    out, flag = tmp_path / "killed", tmp_path / "flag"
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
+    proc = subprocess.Popen([sys.executable, "-c", _KILLED_CLIENT, str(flag), "6", *args,
+                             "--out", str(out)], cwd=ROOT, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while not flag.exists():
+            assert proc.poll() is None, "the client ended before the pause"
+            assert time.monotonic() < deadline, "the client never reached the pause"
+            time.sleep(0.05)
+        assert (out / "sweep.sqlite-journal").exists()  # inside the 2nd chunk's transaction
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=30)
+    with Store(out / "sweep.sqlite", KEY) as s:
+        assert len(s) == 4 and s.integrity() == "ok"  # the first chunk, whole; nothing of the 2nd
+    rerun = subprocess.run([sys.executable, "-m", "study", *args, "--out", str(out)], cwd=ROOT,
+                           env=env, capture_output=True, text=True, timeout=120)
+    assert rerun.returncode == 0, rerun.stderr
+    assert "resuming: 4 of 12 done" in rerun.stderr
+    with Store(out / "sweep.sqlite", KEY) as s:
+        assert len(s) == 12 and len(s.keys()) == 12
+    pd.testing.assert_frame_equal(_numbers(read_rows(out / "sweep.csv")), _numbers(whole),
+                                  check_exact=True)
+
+
+def test_other_code_version_is_refused_unless_fresh(tmp_path, monkeypatch):
+    run_sweep(methods=FAST[:1], out=tmp_path, **{**SMALL, "targets": 1})
+    monkeypatch.setattr(engine, "_VERSION", "0.1.0+000000000000")
+    with pytest.raises(SweepError, match="written by code version .* this is 0.1.0.000000000000.*--fresh"):
+        run_sweep(methods=FAST[:1], out=tmp_path, **{**SMALL, "targets": 1})
+    rows = run_sweep(methods=FAST[:1], out=tmp_path, fresh=True, **{**SMALL, "targets": 2})
+    assert len(rows) == 2 and rows.attrs["engine"]["rows"] == 2  # computed again, all of it
+    with Store(tmp_path / "sweep.sqlite", KEY) as s:
+        assert s.meta()["code_version"] == "0.1.0+000000000000"
+    assert json.loads((tmp_path / "sweep.json").read_text())["code_version"] == "0.1.0+000000000000"
+
+
+def test_unusable_files_are_named(tmp_path):
+    (tmp_path / "sweep.sqlite").write_bytes(b"garbage " * 200)
+    with pytest.raises(SweepError, match=f"{tmp_path / 'sweep.sqlite'} is not a readable store"):
+        run_sweep(methods=FAST[:1], out=tmp_path, **SMALL)
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "sweep.csv").write_text("arm,task\n")
+    with pytest.raises(SweepError, match="sweep.csv has no store sweep.sqlite.*--fresh"):
+        run_sweep(methods=FAST[:1], out=old, **SMALL)
+    assert len(run_sweep(methods=FAST[:1], out=old, fresh=True, **SMALL)) == 3
+
+
+def test_malformed_sweep_csv_is_named_with_its_line(tmp_path):
+    run_sweep(methods=FAST[:1], out=tmp_path, **SMALL)
+    path = tmp_path / "sweep.csv"
+    lines = path.read_text().splitlines()
+    path.write_text("\n".join(lines[:2] + [lines[2].replace(",1,", ",x,", 1)] + lines[3:]) + "\n")
+    with pytest.raises(SweepError, match=f"{path}: line 3: column 'target': 'x'"):
+        read_rows(path)
+    path.write_text("\n".join(lines[:3] + ["ur5,position,cut"]) + "\n")
+    with pytest.raises(SweepError, match=f"{path}, line 4: 3 fields"):
+        read_rows(path)
 
 
 def test_other_arguments_in_the_same_folder_are_refused(tmp_path):
