@@ -11,6 +11,7 @@ SUBCOMMANDS = {
     "run": ("study.run", "run the default study (the paper reproduction and comparison) into reports/"),
     "sweep": ("study.sweep", "random-target sweep of methods on one arm"),
     "bench": ("study.bench", "median time per solve against the Robotics Toolbox ik_LM"),
+    "scaling": ("study.scaling", "how sweeps scale on the execution engine (prints figures)"),
 }
 
 

@@ -374,6 +374,36 @@ def open_executor(jobs: int | None = None, scheduler: str | None = None, *,
     return ex
 
 
+class Starting:
+    """:func:`open_executor` in a background thread, so that a cluster starts (and its workers
+    import) while the client does its own set-up.  :meth:`get` waits for it and returns the
+    executor (or raises the error it met); :meth:`close` closes whatever it started."""
+
+    def __init__(self, *args: Any, **kwargs: Any):
+        self._result: Any = None
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._open, args=args, kwargs=kwargs,
+                                        name="ikreform-executor-start", daemon=True)
+        self._thread.start()
+
+    def _open(self, *args: Any, **kwargs: Any) -> None:
+        try:
+            self._result = open_executor(*args, **kwargs)
+        except BaseException as exc:  # noqa: BLE001 - handed to the caller by get()
+            self._error = exc
+
+    def get(self) -> InProcess | DaskExecutor:
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+        return self._result
+
+    def close(self) -> None:
+        self._thread.join()
+        if self._result is not None:
+            self._result.close()
+
+
 def _check_workers(ex: DaskExecutor, worker_timeout: float) -> None:
     try:
         ex.client.wait_for_workers(1, timeout=worker_timeout)

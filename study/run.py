@@ -50,7 +50,7 @@ def run_arm_sweeps(spec: dict[str, Any], out: Path) -> dict[str, Path]:
             shutil.rmtree(folder)
         run_sweep(arm, "position", spec["targets"], spec["seed"], spec["methods"], folder,
                   restarts=spec["restarts"], max_iter=spec["max_iter"], tol=spec["tol"],
-                  jobs=1)  # one process: undisturbed times per solve
+                  jobs=1, keep_store=False)  # one process: undisturbed times per solve
         results[arm] = folder
     return results
 

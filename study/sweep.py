@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import ctypes
 import json
 import sys
 import time
@@ -220,6 +221,28 @@ class SweepWorkload:
         return solve_target(ctx, spec, int(i))
 
 
+def _c_srand() -> Any:
+    try:
+        return ctypes.CDLL(None).srand
+    except (OSError, AttributeError):  # no C library to seed here: nothing to do
+        return None
+
+
+_SRAND = _c_srand()
+
+
+def seed_c_rand(seed: int, i: int, attempt: int) -> None:
+    """Seed the C library's ``rand()`` for attempt ``attempt`` on target ``i``.
+
+    The Robotics Toolbox's C++ ``ik_LM`` draws from ``rand()`` (its restarts, and with
+    ``joint_limits`` on a failed search); unseeded, two runs of the same sweep then differ on
+    its failed rows, whatever the execution.  Seeded per attempt, a row depends on its job
+    only, in any process (the generator is per process: workers run one thread each).
+    """
+    if _SRAND is not None:
+        _SRAND(int(np.random.SeedSequence([seed, 2, i, attempt]).generate_state(1)[0]))
+
+
 def solve_target(ctx: _Context, spec: MethodSpec, i: int) -> dict[str, Any]:
     """One row: method ``spec`` on target ``i``, with the restart policy."""
     cfg, arm = ctx.cfg, ctx.arm
@@ -238,6 +261,7 @@ def solve_target(ctx: _Context, spec: MethodSpec, i: int) -> dict[str, Any]:
         problem = methods.Problem(q0, target, tol=cfg.tol, max_iter=cfg.max_iter,
                                   enforce_limits=True, target_rotation=R_t, rot_tol=cfg.rot_tol)
         attempts += 1
+        seed_c_rand(cfg.seed, i, k)
         t0 = time.perf_counter()
         try:
             res = method.solve(problem, ctx.system, cfg.task)
@@ -453,52 +477,68 @@ def run_sweep(
     cfg = SweepConfig(str(arm), end_frame, None if locked_joints is None else tuple(locked_joints),
                       task, system, int(seed), float(tol), float(rot_tol), int(max_iter),
                       int(restarts))
-    arm_model = cfg.load_arm()
-    specs, skipped = resolve_methods(methods_, task, system, arm_model, methods_ is not None)
-    labels = [s.label for s in specs]
-    n_targets = int(targets)
     out = Path(out)
-    version = engine.code_version()
-    have = _open_store(out / STORE, cfg, version, fresh)
-    # target-major order: every method meets a slow spell of the machine on the same targets,
-    # so time ratios between methods measured in one run stay fair
-    missing = [(s.label, i) for i in range(n_targets) for s in specs
-               if (arm_model.name, task, s.label, i) not in have]
-    total = len(labels) * n_targets
-    done = total - len(missing)
-    todo = missing if max_rows is None else missing[: max(0, int(max_rows))]
-    say = (lambda text: print(text, file=sys.stderr, flush=True)) if progress else (lambda _: None)
-    workload = SweepWorkload(cfg, tuple(specs))
-    stats = None
+    arm_model = cfg.load_arm()
+    for raw in methods_ or ():  # unknown names fail now, before any cluster starts
+        name = MethodSpec.parse(raw).name
+        if name not in methods.unavailable():
+            try:
+                methods.entry(name)
+            except methods.MethodError as exc:
+                raise SweepError(str(exc)) from exc
+    # a new sweep on Dask: start the cluster now, so that it starts and its workers import
+    # while this process sets up the methods (the Robotics Toolbox takes seconds)
+    starting = None
+    if (jobs != 1 or scheduler is not None) and not (out / STORE).exists():
+        starting = engine.Starting(jobs, scheduler, connect_timeout=connect_timeout,
+                                   preload=_preload(methods_))
+    executor = None
     try:
-        preload = ["study.sweep", *(m for s in specs for m in PRELOAD.get(s.name, ()))]
-        executor = engine.open_executor(jobs, scheduler, connect_timeout=connect_timeout,
-                                        preload=preload) if todo else None
-    except EngineError as exc:  # before any file is written
-        raise SweepError(str(exc)) from exc
-    try:
-        if executor is not None:
+        specs, skipped = resolve_methods(methods_, task, system, arm_model, methods_ is not None)
+        labels = [s.label for s in specs]
+        n_targets = int(targets)
+        version = engine.code_version()
+        have = _open_store(out / STORE, cfg, version, fresh)
+        # target-major order: every method meets a slow spell of the machine on the same
+        # targets, so time ratios between methods measured in one run stay fair
+        missing = [(s.label, i) for i in range(n_targets) for s in specs
+                   if (arm_model.name, task, s.label, i) not in have]
+        total = len(labels) * n_targets
+        done = total - len(missing)
+        todo = missing if max_rows is None else missing[: max(0, int(max_rows))]
+        workload = SweepWorkload(cfg, tuple(specs))
+        stats = None
+        if todo:
+            try:  # before any file is written
+                executor = starting.get() if starting is not None else engine.open_executor(
+                    jobs, scheduler, connect_timeout=connect_timeout, preload=_preload(labels))
+            except EngineError as exc:
+                raise SweepError(str(exc)) from exc
+            finally:
+                starting = None
             executor.warm(workload)  # workers build their context while the client goes on
         if fresh:
             for name in OUTPUTS:
                 (out / name).unlink(missing_ok=True)
         out.mkdir(parents=True, exist_ok=True)
         with Store(out / STORE, KEY) as store:
-            store.set_meta(schema_note="rows keyed by (arm, task, method, target)",
-                           config=cfg.as_json(), code_version=version,
+            store.set_meta(config=cfg.as_json(), code_version=version,
                            arguments={"targets": n_targets, "methods": labels})
             (out / "sweep.json").write_text(json.dumps(
                 {**cfg.as_json(), "code_version": version, "targets": n_targets,
                  "methods": labels}, indent=2) + "\n")
-            if done and todo:
-                say(f"resuming: {done} of {total} done")
+            if done and todo and progress:
+                print(f"resuming: {done} of {total} done", file=sys.stderr, flush=True)
             if todo:
                 stats = _execute(workload, todo, executor, store, n_targets, labels, have,
                                  arm_model.name, chunk_size, progress)
+                store.set_meta(last_run=stats.as_dict())  # for benchmarks and the curious
             rows = _store_rows(store, arm_model.name, task, labels, n_targets)
     except (StoreError, EngineError) as exc:
         raise SweepError(str(exc)) from exc
     finally:
+        if starting is not None:  # started for nothing (bad input, nothing to do)
+            starting.close()
         if executor is not None:
             executor.close()
     write_csv(out / "sweep.csv", COLUMNS, rows)
@@ -513,6 +553,19 @@ def run_sweep(
             (out / STORE).unlink()
     df.attrs["engine"] = stats.as_dict() if stats is not None else {}
     return df
+
+
+def _preload(names: Iterable[str] | None) -> list[str]:
+    """Modules for the local workers' fork server: the sweep, and the slow peers named."""
+    if names is None:
+        names = list(PRELOAD)
+    found = []
+    for n in names:
+        try:
+            found.append(MethodSpec.parse(n).name)
+        except SweepError:  # reported by resolve_methods
+            pass
+    return ["study.sweep", *(m for n in found for m in PRELOAD.get(n, ()))]
 
 
 def _store_rows(store: Store, arm: str, task: str, labels: list[str],
