@@ -306,7 +306,7 @@ def check_jobs(jobs: int | None, scheduler: str | None) -> int:
     return jobs
 
 
-def _forkserver(preload: Sequence[str]) -> None:
+def _forkserver(preload: Sequence[str]) -> dict[str, str | None]:
     """Local workers fork from a server process that imported ``preload`` once, instead of
     each importing everything (Python's ``forkserver``; Dask's default ``spawn`` would also
     re-run the client's ``__main__`` in every worker).  A method chosen in Dask's config
@@ -316,7 +316,7 @@ def _forkserver(preload: Sequence[str]) -> None:
     import dask
 
     if dask.config.get("distributed.worker.multiprocessing-method", "spawn") != "spawn":
-        return
+        return {}
     dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"})
     import distributed.utils as du
 
@@ -324,6 +324,16 @@ def _forkserver(preload: Sequence[str]) -> None:
         multiprocessing.get_context("forkserver").set_forkserver_preload(
             ["distributed", "study.engine", *preload])
         du._forkserver_preload_set = True
+    # The fork server imports numpy (and its BLAS) before Dask can set a worker's
+    # environment, so single-threaded BLAS and OpenMP must be in the server's own: one thread
+    # per worker process, as Dask gives spawned workers (else the workers' thread pools fight
+    # over the cores).  The server starts from this environment with the first worker; the
+    # caller restores it (returned: the values before) once the cluster is up.
+    before = {}
+    for name, value in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items():
+        before[name] = os.environ.get(name)
+        os.environ.setdefault(name, str(value))
+    return before
 
 
 def open_executor(jobs: int | None = None, scheduler: str | None = None, *,
@@ -347,10 +357,17 @@ def open_executor(jobs: int | None = None, scheduler: str | None = None, *,
     from distributed import Client, LocalCluster
 
     if scheduler is None:
-        _forkserver(preload)
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None,
-                               silence_logs=logging.ERROR)
+        before = _forkserver(preload)
+        try:
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   host="127.0.0.1", dashboard_address=None,
+                                   silence_logs=logging.ERROR)
+        finally:
+            for name, value in before.items():
+                if value is None:
+                    os.environ.pop(name, None)
+                else:
+                    os.environ[name] = value
         try:
             client = Client(cluster, set_as_default=False)
         except BaseException:

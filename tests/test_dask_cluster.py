@@ -59,6 +59,7 @@ class Cluster:
         file = folder / "scheduler.json"
         self.procs.append(subprocess.Popen(
             [DASK, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+             "--dashboard-address", "127.0.0.1:0",
              "--scheduler-file", str(file), "--idle-timeout", "600"],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=folder))
         deadline = time.monotonic() + START_TIMEOUT_S
@@ -151,11 +152,12 @@ def test_a_worker_killed_mid_sweep_loses_nothing(cluster, reference, tmp_path):
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + START_TIMEOUT_S
-        committed = 0
-        while committed == 0:  # wait for the first chunk in the store, then kill
+        committed, busy = 0, []
+        while committed == 0 or not busy:  # a chunk stored, one running on the victim: kill
             assert proc.poll() is None, proc.communicate()[1]
             assert time.monotonic() < deadline, "no chunk was written"
-            time.sleep(0.05)
+            time.sleep(0.02)
+            busy = list(cluster.client.processing([victim.address]).get(victim.address, ()))
             if (out / STORE).exists():
                 try:
                     with Store(out / STORE, KEY) as s:
@@ -168,6 +170,7 @@ def test_a_worker_killed_mid_sweep_loses_nothing(cluster, reference, tmp_path):
         _stop([proc, victim])
     assert proc.returncode == 0, err
     assert committed < 2 * SWEEP["targets"], "the sweep was over before the kill"
+    assert any(str(k).startswith("ikreform-chunk-") for k in busy)  # a chunk died with it
     with Store(out / STORE, KEY) as s:
         assert len(s) == 2 * SWEEP["targets"] and s.integrity() == "ok"
         stored = pd.DataFrame(s.rows())
