@@ -13,6 +13,7 @@ from . import (  # noqa: F401  (registration)
     corridor_qp, dls, lm, newton_adaptive, newton_const, nlp_casadi, qp_casadi, qp_osqp,
 )
 from . import peers  # noqa: F401,E402  (external peers: pink, rtb-lm)
+from . import kernel  # noqa: F401,E402  (compiled kernel methods, or unavailable with the reason)
 from .base import Method, pinv_step
 from .errors import (
     InvalidParameter, InvalidProblem, MethodError, MethodUnavailable, UnknownMethod,
@@ -21,12 +22,17 @@ from .errors import (
 from .problem import Problem
 from .registry import available, entry, get, parameters, register, register_unavailable, unavailable
 from .result import IKResult, Status
-from .system import Counts, KnownSystem, System, UnknownSystem, make_system
+from .solve import solve
+from .system import (
+    Counts, InvalidObservation, KnownSystem, NominalSystem, PlantSystem, System, ToleranceBelowNoise,
+    UnknownSystem, make_system,
+)
 
 __all__ = [
     "available", "get", "register", "register_unavailable", "unavailable", "parameters",
     "entry", "Method", "Problem", "IKResult", "Status", "Counts", "System", "KnownSystem",
-    "UnknownSystem", "make_system", "pinv_step", "MethodError", "UnknownMethod",
+    "UnknownSystem", "NominalSystem", "PlantSystem", "InvalidObservation", "ToleranceBelowNoise",
+    "make_system", "pinv_step", "MethodError", "UnknownMethod",
     "UnknownParameter", "InvalidParameter", "InvalidProblem", "UnsupportedTask",
-    "MethodUnavailable",
+    "MethodUnavailable", "solve",
 ]

@@ -31,6 +31,8 @@ def _pose_problem(arm, seed=3, near=None, **kw):
 
 POSE_METHODS = {"newton-const": {"h": 1.0}, "dls": {"damping": 0.05}, "lm": {"w": 0.1},
                 "qp-osqp": {"h": 1.0, "dq_max": 0.5}, "qp-casadi": {"h": 1.0, "dq_max": 0.5}}
+if methods.kernel.AVAILABLE:   # the compiled every-step-Jacobian rules
+    POSE_METHODS.update({"kernel-lm": {"w": 0.1}, "kernel-newton": {"h": 1.0}})
 
 
 def test_pose_capable_methods_are_the_every_step_ones():
@@ -58,10 +60,20 @@ def test_pose_jacobian_is_counted(panda):
     np.testing.assert_allclose(p, panda.fk(q))
 
 
-def test_unknown_system_refuses_pose(panda):
+def test_position_only_plant_refuses_pose(panda):
+    """The unknown system observes poses (issue 12) when its plant can; one that observes
+    positions only refuses the pose task."""
+    class PositionOnly:
+        def __init__(self, arm):
+            self._plant = models.Plant(arm)
+            self.name, self.dof, self.lower, self.upper = arm.name, arm.dof, arm.lower, arm.upper
+
+        def observe(self, q):
+            return self._plant.observe(q)
+
     problem, _ = _pose_problem(panda)
     with pytest.raises(methods.UnsupportedTask, match="position only"):
-        methods.get("newton-const").solve(problem, methods.make_system(panda, "unknown"), "pose")
+        methods.get("newton-const").solve(problem, methods.UnknownSystem(PositionOnly(panda)), "pose")
 
 
 @pytest.mark.parametrize("name", [m for m in methods.available()

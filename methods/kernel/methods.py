@@ -1,0 +1,381 @@
+"""``kernel-lm`` and ``kernel-newton``: the every-step-Jacobian rules of :mod:`methods.lm` and
+:mod:`methods.newton_const`, run whole inside one compiled call (:func:`._jit.solve`).
+
+Rule (same as the Python methods, same floating-point step to 1e-12, tested):
+q_{k+1} = clip(q_k + alpha G^T (G G^T + lambda_k I)^-1 f_k), G = dg/dq (3 x n, position task)
+or the 6 x n world-aligned frame Jacobian with f = [p_d - p; log(R_d R^T)] (pose task);
+lambda_k = w E_k + w_n (Sugihara), w E_k (Chan-Lawrence), 0 (Newton, alpha = h),
+E_k = f_k' f_k / 2.
+
+Restarts: ``restarts`` more attempts from seeded starts (:mod:`.starts`) after a failed one
+(``restarts = 0``, the default of the registered methods, is one attempt like every method;
+:func:`methods.solve` passes its own).  An attempt fails on the iteration cap, a singular
+step, divergence, a step the limits cut to zero (stalled), or no progress: the smallest error
+over the last ``stall_window`` joint updates is not below ``stall_ratio`` times the smallest
+before them (5 and 10^-0.5: ||f||^2 falling less than 10x over 5 updates; 10 updates for the
+pose task, ``pose_stall_window``; the problem's ``progress_window`` / ``progress_ratio``
+replace them when it sets them).  Chosen on a tuning split (targets of seed 12345, not the
+bench's seed 0), 300 targets, 20 restarts of 30 updates: on panda position the window 5 cut
+the mean updates per target from 16.6 to 9.6 at equal success (299/300); on panda pose 5 cost
+success (294 vs 298/300) and 10 kept it at 40 instead of 79 updates.
+
+Counts (DESIGN.md convention, over all attempts): joint updates = changes of q; Jacobian
+updates = Jacobians computed; observations = forward kinematics evaluated (each attempt's
+start and one per joint update); ``restarts`` = attempts - 1 (also in ``message``).
+Reduced trace: the iterates of the last attempt only (the one whose q is returned), with
+``trace_renewed`` where that attempt computed a Jacobian; with one attempt (the registered
+default) that is the whole run, so counts equal the trace.
+
+The problem's ``time_limit`` is not checked inside the compiled loop: its work is bounded by
+(restarts + 1) x max_iter joint updates.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from models import Arm
+
+from ..base import Method, positive
+from ..errors import InvalidParameter, InvalidProblem, UnsupportedTask
+from ..lm import VARIANTS, W_N_DEFAULT
+from ..problem import Problem
+from ..registry import register, register_unavailable
+from ..result import IKResult, Status
+from ..system import Counts, KnownSystem, System
+from .chain import Chain, build_chain
+from .starts import draw_box
+
+#: status codes of the compiled solve, in order
+STATUSES = (Status.CONVERGED, Status.MAX_ITER, Status.SINGULAR, Status.DIVERGED, Status.STALLED,
+            Status.NO_PROGRESS)
+STATUS_MESSAGES = ("", "no convergence in {max_iter} joint updates", "G G^T + lambda I is "
+                   "numerically singular", "error exceeds the divergence bound", "the step leaves "
+                   "q unchanged (cut to zero by the joint limits)", "no progress: the error fell "
+                   "less than 1/ratio over the last window of joint updates")
+SUGIHARA, CHAN, NEWTON = 0, 1, 2
+BAD_START = 6
+NORM_CODES = {"2": 0, "inf": 1, "1": 2}
+STALL_WINDOW, STALL_RATIO = 5, 10 ** -0.5
+#: the pose task's window: 5 cut panda pose success on the tuning split (294/300 vs 298/300
+#: without the test), 10 keeps it (298/300) at half the updates (40 vs 79 per target)
+POSE_STALL_WINDOW = 10
+#: kernel method -> the Python method of the same rule (what methods.solve falls back to)
+KERNEL_METHODS = {"kernel-lm": "lm", "kernel-newton": "newton-const"}
+_HAS_RESTARTS_COUNT = "restarts" in {f.name for f in dataclasses.fields(Counts)}
+
+
+def _c(x: Any) -> np.ndarray:
+    """x as a writeable C-contiguous float array: the one layout the kernel is compiled for
+    (numba compiles again for a read-only or Fortran-ordered array)."""
+    return np.require(x, dtype=float, requirements=["C", "W"])
+
+
+class KernelRun(NamedTuple):
+    """What one compiled solve returns (see :func:`methods.kernel._jit.solve`)."""
+
+    status: Status
+    q: np.ndarray
+    attempts: int
+    joint_updates: int
+    jacobian_updates: int
+    observations: int
+    trace_q: np.ndarray
+    trace_p: np.ndarray
+    trace_jac: np.ndarray   # bool: a Jacobian was computed at this iterate
+    trace_h: np.ndarray     # the step coefficient (alpha or h) that reached the iterate; nan at 0
+    error: float            # final ||p_d - p|| (2-norm, or the problem's norm) [m]
+    rot_error: float        # final ||log(R_d R^T)|| [rad] (0 for the position task)
+
+
+class ArmKernel:
+    """The compiled solve bound to one arm's :class:`Chain` (build with :func:`kernel_for`)."""
+
+    def __init__(self, arm: Arm):
+        from . import _jit  # compiled (or loaded from numba's cache) at first call
+
+        self._jit = _jit
+        self.arm = arm
+        self.chain: Chain = build_chain(arm)
+        self.arrays = self.chain.arrays()
+        self.lower, self.upper = np.array(arm.lower, float), np.array(arm.upper, float)
+        self.draw_lo, self.draw_hi = draw_box(self.lower, self.upper)
+        self.box = np.ascontiguousarray(np.stack([self.lower, self.upper, self.draw_lo, self.draw_hi]))
+        self._eye = np.eye(3)
+        self._solve = _jit.solve
+        # reused inputs (not thread-safe: one ArmKernel per thread; Dask workers are processes)
+        self._target = np.zeros(12)
+        self._target[3:] = np.eye(3).reshape(9)
+        self.n = self.chain.dof
+
+    def pack(self, *, tol: float, rot_tol: float, max_iter: int, restarts: int, limits: bool,
+             rule: int, w: float, w_n: float, alpha: float, pose: bool,
+             stall_window: int = STALL_WINDOW, stall_ratio: float = STALL_RATIO, norm: int = 0,
+             after_step: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """The settings packed as the compiled solve takes them (``fpar``, ``ipar``); a caller
+        that solves many targets with the same settings packs once."""
+        return (np.array([tol, rot_tol if pose else math.inf, w, w_n, alpha, stall_ratio], float),
+                np.array([pose, norm, after_step, max_iter, restarts, 0, limits, rule, stall_window],
+                         np.int64))
+
+    def call(self, q0: np.ndarray, target: np.ndarray, rotation: np.ndarray | None,
+             packed: tuple[np.ndarray, np.ndarray], seed: int,
+             box: np.ndarray | None = None) -> tuple[int, np.ndarray, np.ndarray]:
+        """One compiled solve: (status code, out, trace) as :func:`._jit.solve` writes them.
+        ``q0``: a fresh float array (the kernel checks it is finite and, with limits, within
+        them: :class:`InvalidProblem` otherwise); ``box``: [lower; upper; draw box] (default
+        the arm's)."""
+        fpar, ipar = packed
+        tgt = self._target
+        tgt[:3] = target
+        if rotation is not None:
+            tgt[3:] = rotation.reshape(9)
+        ipar[5] = seed
+        n = self.n
+        out, trace = np.empty(n + 7), np.empty((int(ipar[3]) + 1, n + 5))
+        box = self.box if box is None else box
+        code = self._solve(q0, box, tgt, fpar, ipar, out, trace, *self.arrays)
+        if code == BAD_START:
+            raise InvalidProblem(self.bad_start(q0, box[0], box[1], bool(ipar[6])))
+        return code, out, trace
+
+    def result(self, name: str, code: int, out: np.ndarray, trace: np.ndarray, wall: float,
+               params: dict[str, Any]) -> IKResult:
+        """The :class:`IKResult` of :meth:`call`'s output (reduced trace: the last attempt)."""
+        n = self.n
+        attempts, updates, jacs, obs, L, e, _ = out[n:].tolist()
+        attempts = int(attempts)
+        tr = trace[:int(L)]
+        message = STATUS_MESSAGES[code].format(max_iter=trace.shape[0] - 1) if code else ""
+        if attempts > 1:
+            message = f"{attempts} attempts ({attempts - 1} restarts); last: {message or 'converged'}"
+        counts = (Counts(int(updates), int(jacs), int(obs), restarts=attempts - 1)  # type: ignore[call-arg]
+                  if _HAS_RESTARTS_COUNT else Counts(int(updates), int(jacs), int(obs)))
+        return IKResult(
+            method=name, system="known", status=STATUSES[code], q=out[:n], r=tr[-1, n:n + 3],
+            error=e, counts=counts, trace_q=tr[:, :n], trace_r=tr[:, n:n + 3], trace_h=tr[:, n + 4],
+            trace_renewed=tr[:, n + 3] > 0, wall_time_s=wall, message=message, params=params,
+        )
+
+    def run(self, q0: np.ndarray, target: np.ndarray, rotation: np.ndarray | None, *, tol: float,
+            rot_tol: float, max_iter: int, restarts: int, seed: int, limits: bool, rule: int,
+            w: float, w_n: float, alpha: float, stall_window: int = STALL_WINDOW,
+            stall_ratio: float = STALL_RATIO, lower: np.ndarray | None = None,
+            upper: np.ndarray | None = None, norm: int = 0, after_step: bool = False) -> KernelRun:
+        """One compiled solve, its output unpacked (for tests and :class:`KernelMethod`)."""
+        box = None
+        if lower is not None or upper is not None:
+            lo = self.lower if lower is None else lower
+            hi = self.upper if upper is None else upper
+            box = np.ascontiguousarray(np.stack([lo, hi, *draw_box(lo, hi)]), dtype=float)
+        packed = self.pack(tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts,
+                           limits=limits, rule=rule, w=w, w_n=w_n, alpha=alpha,
+                           pose=rotation is not None, stall_window=stall_window,
+                           stall_ratio=stall_ratio, norm=norm, after_step=after_step)
+        code, out, trace = self.call(np.array(q0, dtype=float), np.asarray(target, float),
+                                     None if rotation is None else np.asarray(rotation, float),
+                                     packed, seed, box)
+        n = self.n
+        attempts, updates, jacs, obs, L, e, ew = out[n:].tolist()
+        tr = trace[:int(L)]
+        return KernelRun(STATUSES[code], out[:n], int(attempts), int(updates), int(jacs), int(obs),
+                         tr[:, :n], tr[:, n:n + 3], tr[:, n + 3] > 0, tr[:, n + 4], e, ew)
+
+    def bad_start(self, q0: np.ndarray, lower: np.ndarray, upper: np.ndarray, limits: bool) -> str:
+        """What is wrong with a start the kernel refused (non-finite or outside the limits)."""
+        q0 = np.asarray(q0, float)
+        if not np.all(np.isfinite(q0)):
+            return f"q0 has non-finite entries: {q0.tolist()}"
+        bad = np.flatnonzero((q0 < lower - 1e-12) | (q0 > upper + 1e-12))
+        j = int(bad[0])
+        names = [self.arm.joint_names[i] for i in bad]
+        return (f"start q0 is outside the joint limits at joint(s) {names}: q0[{j}] = {q0[j]:.6g} "
+                f"not in [{lower[j]:.6g}, {upper[j]:.6g}]")
+
+    def fk_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(position [m], rotation, 6 x n world-aligned frame Jacobian) at user q."""
+        G, R, p = np.empty((6, self.chain.dof)), np.empty((3, 3)), np.empty(3)
+        self._jit.fk_and_jacobian(_c(q), G, R, p, *self.arrays)
+        return p, R, G
+
+    def one_step(self, q: np.ndarray, target: np.ndarray, rotation: np.ndarray | None, rule: int,
+                 w: float, w_n: float, alpha: float) -> np.ndarray | None:
+        """The unclipped step the solve takes from q (None: singular)."""
+        dq = np.empty(self.chain.dof)
+        pose = rotation is not None
+        ok = self._jit.one_step(_c(q), _c(target),
+                                _c(rotation) if pose else self._eye, pose, rule, float(w), float(w_n),
+                                float(alpha), dq, *self.arrays)
+        return dq if ok else None
+
+
+_KERNELS: dict[int, tuple[Arm, ArmKernel]] = {}
+
+
+def kernel_for(arm: Arm) -> ArmKernel:
+    """The :class:`ArmKernel` of ``arm``, built once per Arm object (cached)."""
+    hit = _KERNELS.get(id(arm))
+    if hit is None or hit[0] is not arm:
+        hit = (arm, ArmKernel(arm))
+        _KERNELS[id(arm)] = hit
+    return hit[1]
+
+
+def make_counts(run: KernelRun) -> Counts:
+    if _HAS_RESTARTS_COUNT:
+        return Counts(run.joint_updates, run.jacobian_updates, run.observations,
+                      restarts=run.attempts - 1)  # type: ignore[call-arg]
+    return Counts(run.joint_updates, run.jacobian_updates, run.observations)
+
+
+class KernelMethod(Method):
+    """Common frame of the kernel methods: validation as :meth:`Method.solve`, then one
+    compiled call.  A subclass gives its rule as (code, w, w_n, alpha)."""
+
+    tasks = ("position", "pose")
+    restarts: int = 0
+    seed: int = 0
+    stall_window: int = STALL_WINDOW
+    stall_ratio: float = STALL_RATIO
+    pose_stall_window: int = POSE_STALL_WINDOW
+
+    def window(self, pose: bool) -> int:
+        """The no-progress window of the task (0: off)."""
+        return self.pose_stall_window if pose else self.stall_window
+
+    def rule(self) -> tuple[int, float, float, float]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def params(self) -> dict[str, Any]:
+        """The parameters (computed once: a kernel call is a few microseconds)."""
+        cached = self.__dict__.get("_params_cache")
+        if cached is None:
+            cached = self.__dict__["_params_cache"] = super().params()
+        return dict(cached)
+
+    def _check_common(self) -> None:
+        for name in ("restarts", "seed", "stall_window", "pose_stall_window"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 0):
+                raise InvalidParameter(f"parameter {name} must be an integer >= 0, got {v!r}")
+        positive("stall_ratio", self.stall_ratio, at_most=1.0)
+
+    def solve(self, problem: Problem, system: System, task: str | None = None) -> IKResult:
+        if task is None:
+            task = "pose" if problem.target_rotation is not None else "position"
+        if task not in self.tasks:
+            raise UnsupportedTask(f"method {self.name!r} supports task(s) {list(self.tasks)}, not {task!r}")
+        if not isinstance(system, KnownSystem):
+            raise InvalidProblem(f"method {self.name!r} is compiled from the arm's model; it runs on "
+                                 f"the known system only, not on {getattr(system, 'kind', system)!r}")
+        if problem.target.shape != (3,):
+            raise InvalidProblem(f"target must have 3 entries, got shape {problem.target.shape}")
+        if task == "pose" and problem.target_rotation is None:
+            raise InvalidProblem("task 'pose' needs problem.target_rotation (3 x 3)")
+        problem.check_start(system.lower, system.upper)
+        rotation = problem.target_rotation if task == "pose" else None
+        window = getattr(problem, "progress_window", None)
+        ratio = getattr(problem, "progress_ratio", None)
+        kernel = kernel_for(system.arm)
+        code, w, w_n, alpha = self.rule()
+        t0 = time.perf_counter()
+        run = kernel.run(
+            np.array(problem.q0), problem.target, rotation,
+            tol=problem.tol, rot_tol=problem.rot_tol, max_iter=problem.max_iter,
+            restarts=self.restarts, seed=self.seed, limits=problem.enforce_limits, rule=code, w=w,
+            w_n=w_n, alpha=alpha,
+            stall_window=self.window(rotation is not None) if window is None else int(window),
+            stall_ratio=self.stall_ratio if ratio is None else float(ratio),
+            lower=_c(system.lower),
+            upper=_c(system.upper),
+            norm=NORM_CODES[problem.norm], after_step=problem.stop_test == "after_step",
+        )
+        wall = time.perf_counter() - t0
+        return result_of(self.name, run, problem.max_iter, wall, self.params())
+
+
+def result_of(name: str, run: KernelRun, max_iter: int, wall: float,
+              params: dict[str, Any]) -> IKResult:
+    """The :class:`IKResult` of a compiled run (reduced trace: the last attempt)."""
+    message = ""
+    if run.status is not Status.CONVERGED:
+        message = STATUS_MESSAGES[STATUSES.index(run.status)].format(max_iter=max_iter)
+    if run.attempts > 1:
+        message = f"{run.attempts} attempts ({run.attempts - 1} restarts); last: {message or 'converged'}"
+    return IKResult(
+        method=name, system="known", status=run.status, q=run.q, r=run.trace_p[-1],
+        error=run.error, counts=make_counts(run), trace_q=run.trace_q, trace_r=run.trace_p,
+        trace_h=run.trace_h, trace_renewed=run.trace_jac, wall_time_s=wall, message=message,
+        params=params,
+    )
+
+
+@dataclass
+class KernelLm(KernelMethod):
+    """Levenberg-Marquardt (the rule of ``lm``, Sugihara / Chan-Lawrence), compiled whole.
+
+    variant : "sugihara" (lambda = w E + w_n) or "chan-lawrence" (lambda = w E).
+    w : weight of E in lambda [1/rad^2]; w_n : constant damping [m^2/rad^2] (Sugihara);
+    alpha : step size in (0, 1].  restarts, seed : seeded restarts inside the call;
+    stall_window, stall_ratio : the no-progress test (window 0: off); pose_stall_window : its
+    window for the pose task.
+    """
+
+    variant: str = "sugihara"
+    w: float = 1.0
+    w_n: float = W_N_DEFAULT
+    alpha: float = 1.0
+    restarts: int = 0
+    seed: int = 0
+    stall_window: int = STALL_WINDOW
+    stall_ratio: float = STALL_RATIO
+    pose_stall_window: int = POSE_STALL_WINDOW
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise InvalidParameter(f"parameter variant={self.variant!r} is not one of {list(VARIANTS)}")
+        positive("w", self.w)
+        positive("w_n", self.w_n)
+        positive("alpha", self.alpha, at_most=1.0)
+        self._check_common()
+
+    def rule(self) -> tuple[int, float, float, float]:
+        return (SUGIHARA if self.variant == "sugihara" else CHAN), self.w, self.w_n, self.alpha
+
+
+@dataclass
+class KernelNewton(KernelMethod):
+    """Pseudo-inverse Newton with constant h (the rule of ``newton-const``), compiled whole;
+    default h = 1, the full Newton step.  Other parameters as ``kernel-lm``."""
+
+    h: float = 1.0
+    restarts: int = 0
+    seed: int = 0
+    stall_window: int = STALL_WINDOW
+    stall_ratio: float = STALL_RATIO
+    pose_stall_window: int = POSE_STALL_WINDOW
+
+    def __post_init__(self) -> None:
+        positive("h", self.h, at_most=1.0)
+        self._check_common()
+
+    def rule(self) -> tuple[int, float, float, float]:
+        return NEWTON, 0.0, 0.0, self.h
+
+
+def register_methods(unavailable_reason: str) -> None:
+    """Register the kernel methods, or record them as unavailable with the reason."""
+    if unavailable_reason:
+        for name in KERNEL_METHODS:
+            register_unavailable(name, unavailable_reason)
+        return
+    register("kernel-lm", description="Levenberg-Marquardt (Sugihara / Chan-Lawrence), whole solve "
+             "compiled (numba)", tasks=("position", "pose"), systems=("known",))(KernelLm)
+    register("kernel-newton", description="pseudo-inverse Newton, constant h (default 1), whole "
+             "solve compiled (numba)", tasks=("position", "pose"), systems=("known",))(KernelNewton)
