@@ -12,6 +12,7 @@ SUBCOMMANDS = {
                          "Figures 4-7, the calibration, every method compared, real-arm sweeps"),
     "sweep": ("study.sweep", "random-target sweep of methods on one arm"),
     "bench": ("study.bench", "median time per solve against the Robotics Toolbox ik_LM"),
+    "scaling": ("study.scaling", "how sweeps scale on the execution engine (prints figures)"),
 }
 
 DESCRIPTION = ("ikreform's study: inverse-kinematics formulations for redundant arms, measured "

@@ -93,7 +93,7 @@ def run_arm_sweeps(spec: dict[str, Any], out: Path, progress: Progress | None = 
             shutil.rmtree(folder)
         run_sweep(arm, "position", spec["targets"], spec["seed"], spec["methods"], folder,
                   restarts=spec["restarts"], max_iter=spec["max_iter"], tol=spec["tol"],
-                  jobs=1)  # one process: undisturbed times per solve
+                  jobs=1, keep_store=False)  # one process: undisturbed times per solve
         results[arm] = folder
         if progress:
             progress.step()
