@@ -30,7 +30,7 @@ import pinocchio as pin
 
 from models import Arm, Plant
 
-from .errors import InvalidParameter, InvalidProblem, MethodError, UnsupportedTask
+from .errors import InvalidParameter, InvalidProblem, UnsupportedTask
 
 #: the stop threshold must be at least NOISE_FLOOR_K * sigma / sqrt(repeats) (2-norm or
 #: inf-norm; times sqrt(3) for the 1-norm), see :meth:`PlantSystem.noise_floor`
