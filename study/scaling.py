@@ -32,7 +32,7 @@ from pathlib import Path
 
 from . import engine
 from .store import Store
-from .sweep import KEY, PRELOAD, STORE, MethodSpec, SweepConfig, SweepWorkload, _positive_int, read_rows
+from .sweep import KEY, PRELOAD, STORE, MethodSpec, SweepConfig, SweepWorkload, _nonnegative_int, _positive_int, read_rows
 
 #: the README's sweep methods
 README_METHODS = "newton-const:h=1,lm:w=0.1,nlp-casadi,pink,rtb-lm"
@@ -154,7 +154,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"methods of the 4-arm run (default {FAST_METHODS})")
     p.add_argument("--skip", default="",
                    help="comma-separated parts to skip: scaling, startup, arms")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_nonnegative_int, default=0, help="seed of the targets (default 0)")
     p.add_argument("--out", default=None, help="keep the sweep folders here (default: a temp dir)")
 
 

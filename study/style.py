@@ -24,14 +24,18 @@ COLORS: dict[str, str] = {
     "corridor-qp": "#17becf",
     "pink": "#e377c2",
     "rtb-lm": "#7f7f7f",
+    "corridor-line": "#bcbd22",
+    "kernel-lm": "#843c39",
+    "kernel-newton": "#393b79",
 }
 #: a fixed marker per method name (a method keeps it in every figure)
 MARKERS: dict[str, str] = {
     "newton-const": "o", "newton-adaptive": "s", "qp-osqp": "^", "qp-casadi": "v",
     "nlp-casadi": "D", "dls": "P", "lm": "X", "corridor-qp": "*", "pink": "h", "rtb-lm": "p",
+    "corridor-line": "d", "kernel-lm": "<", "kernel-newton": ">",
 }
 _FALLBACK = ["#aec7e8", "#ffbb78", "#ff9896", "#c5b0d5", "#c49c94", "#f7b6d2", "#c7c7c7",
-             "#dbdb8d", "#9edae5", "#bcbd22", "#393b79", "#637939", "#8c6d31", "#843c39"]
+             "#dbdb8d", "#9edae5", "#637939", "#8c6d31"]
 _MARKERS = ["o", "s", "^", "D", "v", "P", "X", "<", ">", "*"]
 _DASHES = ["-", "--", "-.", ":"]
 

@@ -468,6 +468,8 @@ def run_sweep(
         raise SweepError(f"task {task!r} is not one of {list(TASKS)}")
     if int(restarts) < 0 or int(max_iter) < 1 or not (tol > 0 and rot_tol > 0):
         raise SweepError("restarts must be >= 0, max_iter >= 1, tol and rot_tol > 0")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise SweepError(f"seed must be an integer >= 0, got {seed!r}")
     if chunk_size is not None and int(chunk_size) < 1:
         raise SweepError(f"chunk size must be a positive integer, got {chunk_size}")
     try:
@@ -636,10 +638,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--end-frame", help="end frame (required for a URDF path)")
     p.add_argument("--lock", default=None,
                    help="comma-separated joints to lock at their neutral value")
-    p.add_argument("--task", choices=TASKS, default="position")
-    p.add_argument("--system", choices=("known", "unknown", "broyden"), default="known")
-    p.add_argument("--targets", type=_positive_int, default=20)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--task", choices=TASKS, default="position",
+                   help="position, or pose (position and orientation) (default position)")
+    p.add_argument("--system", choices=("known", "unknown", "broyden"), default="known",
+                   help="where the Jacobian comes from (default known)")
+    p.add_argument("--targets", type=_positive_int, default=20,
+                   help="number of random targets (default 20)")
+    p.add_argument("--seed", type=_nonnegative_int, default=0,
+                   help="seed of the targets and starts, an integer >= 0 (default 0)")
     p.add_argument("--methods", default=None,
                    help="comma-separated method specs name[:param=value...] "
                         "(default: every available method that supports the task and arm)")
@@ -647,9 +653,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"random restarts after a failed attempt (default {DEFAULT_RESTARTS})")
     p.add_argument("--max-iter", type=_positive_int, default=DEFAULT_MAX_ITER,
                    help=f"joint-update cap per attempt (default {DEFAULT_MAX_ITER})")
-    p.add_argument("--tol", type=_positive_float, default=1e-4, help="position tolerance [m]")
+    p.add_argument("--tol", type=_positive_float, default=1e-4, help="position tolerance [m] (default 1e-4)")
     p.add_argument("--rot-tol", type=_positive_float, default=1e-3,
-                   help="orientation tolerance [rad] (pose)")
+                   help="orientation tolerance [rad], pose task (default 1e-3)")
     p.add_argument("--out", default=None, help="output folder (default sweep-out/ARM_TASK_sSEED)")
     run = p.add_argument_group("execution (results are the same whatever the execution)")
     run.add_argument("--jobs", type=_positive_int, default=None,
