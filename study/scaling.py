@@ -32,7 +32,10 @@ from pathlib import Path
 
 from . import engine
 from .store import Store
-from .sweep import KEY, PRELOAD, STORE, MethodSpec, SweepConfig, SweepWorkload, _nonnegative_int, _positive_int, read_rows
+from .sweep import (
+    KEY, PRELOAD, STORE, MethodSpec, SweepConfig, SweepWorkload, _nonnegative_int, _positive_int,
+    read_rows,
+)
 
 #: the README's sweep methods
 README_METHODS = "newton-const:h=1,lm:w=0.1,nlp-casadi,pink,rtb-lm"
