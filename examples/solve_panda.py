@@ -3,10 +3,13 @@
     python examples/solve_panda.py
 
 The target is the forward kinematics of a configuration drawn within the joint limits, so it
-is reachable; the first start is the middle of the joint ranges, and a failed attempt is
-restarted from a random configuration (up to 20 times, as the study's sweeps do); limits
-are enforced.  A method is
-selected by its registered name and parameters (``methods.available()`` lists them).
+is reachable.  ``methods.solve`` is the one-call API: it loads the arm by catalog name (once),
+starts from the middle of the joint ranges (``q0=None``), restarts a failed attempt from
+seeded random configurations inside the call (``restarts=20`` of at most ``max_iter=30``
+updates), keeps q within the limits, and says ``converged`` only when the returned q meets
+``tol`` (and ``rot_tol`` for a pose).  A 4 x 4 matrix or a ``pinocchio.SE3`` as target makes
+the task a pose; ``method=None`` picks the fastest registered method (the compiled kernel
+where numba is installed).  The second solve names a method explicitly.
 """
 
 from __future__ import annotations
@@ -21,30 +24,20 @@ import models
 
 def main() -> int:
     arm = models.load_arm("panda")                     # Pinocchio model of the URDF
-    rng = np.random.default_rng(0)
-    q_target = arm.random_configuration(rng)
-    T = arm.placement(q_target)                        # end-frame pose at q_target
-    q0 = (arm.lower + arm.upper) / 2                    # start: middle of the joint ranges
-    system = methods.make_system(arm, "known")         # analytic Jacobian from Pinocchio
-    solver = methods.get("lm", w=0.1)                  # Levenberg-Marquardt, weight 0.1
+    q_target = arm.random_configuration(np.random.default_rng(0))
+    T = arm.placement(q_target)                        # end-frame pose at q_target (pinocchio.SE3)
 
     ok = True
-    for task, R in (("position", None), ("pose", T.rotation)):
-        start = q0
-        for attempt in range(21):
-            problem = methods.Problem(start, T.translation, tol=1e-4, max_iter=100,
-                                      enforce_limits=True, target_rotation=R, rot_tol=1e-3)
-            res = solver.solve(problem, system, task)
-            if res.converged:
-                break
-            start = arm.random_configuration(rng)      # restart from a random configuration
+    for task, target, method in (("position", T.translation, None),   # a 3-vector: position
+                                 ("pose", T, "lm:w=0.1")):            # an SE3: pose
+        res = methods.solve("panda", target, method=method, tol=1e-4, rot_tol=1e-3, seed=0)
         c = res.counts
-        print(f"{task:8s} {res.status} (attempt {attempt + 1}): position error {res.error:.2e} m "
-              f"after {c.joint_updates} joint / {c.jacobian_updates} Jacobian updates, "
-              f"{1e3 * res.wall_time_s:.2f} ms")
+        print(f"{task:8s} {res.method:10s} {res.status}: position error {res.error:.2e} m after "
+              f"{c.joint_updates} joint / {c.jacobian_updates} Jacobian updates, "
+              f"{c.restarts} restart(s), {1e3 * res.wall_time_s:.2f} ms")
         if task == "pose":
             R_end = arm.placement(res.q).rotation
-            angle = np.degrees(np.arccos(np.clip((np.trace(R @ R_end.T) - 1) / 2, -1, 1)))
+            angle = np.degrees(np.arccos(np.clip((np.trace(T.rotation @ R_end.T) - 1) / 2, -1, 1)))
             print(f"         orientation error {angle:.3f} deg")
         ok &= res.converged and bool(np.all((res.q >= arm.lower) & (res.q <= arm.upper)))
     return 0 if ok else 1
