@@ -59,6 +59,8 @@ _METHODS: dict[str, Any] = {}
 _BOXES: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 _PACKED: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 _LIMITS: dict[int, tuple[Arm, tuple[list[float], list[float]]]] = {}
+#: (arm name or id, method, tol, rot_tol, restarts, max_iter, limits, no rotation) -> FastKernel
+_FAST: dict[tuple, Any] = {}
 
 
 def _arm(arm: str | Arm) -> Arm:
@@ -248,6 +250,14 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
     seed : the restart stream (>= 0); limits : keep q within the joint limits.
     Raises :class:`InvalidProblem` for bad inputs, naming the problem.
     """
+    fast = _FAST.get((arm if type(arm) is str else id(arm), method, tol, rot_tol, restarts, max_iter,
+                      limits, rotation is None))
+    if (fast is not None and type(target) is np.ndarray and type(seed) is int and seed >= 0
+            and type(restarts) is int and type(max_iter) is int and type(limits) is bool
+            and (type(arm) is str or fast.arm is arm)):
+        res = fast(target, rotation, q0, seed)
+        if res is not None:
+            return res
     a = _arm(arm)
     p, R_t = parse_target(target, rotation)
     tol, rot_tol = _tol("tol", tol), _tol("rot_tol", rot_tol)
@@ -274,6 +284,9 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
             raise InvalidProblem(_bad_start(a, q_start, lo, hi))
     if kernel_method:
         res = _solve_kernel(m, a, p, R_t, q_start, tol, rot_tol, restarts, max_iter, seed, limits)
+        if type(tol) is float and type(rot_tol) is float and (method is None or type(method) is str):
+            _remember(arm, a, m, method, tol, rot_tol, restarts, max_iter, limits, R_t is not None,
+                      rotation is None)
     else:
         res = _solve_python(m, a, p, R_t, q_start, *_box(a), tol, rot_tol, restarts, max_iter, seed,
                             limits, task)
@@ -286,6 +299,21 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
         res.message = (f"the method reported convergence but the check refutes it: position error "
                        f"{pos:.3g} m, rotation error {rot:.3g} rad, limit violation {viol:.3g}")
     return res
+
+
+def _remember(arm: str | Arm, a: Arm, m: Any, method: str | None, tol: float, rot_tol: float,
+              restarts: int, max_iter: int, limits: bool, pose: bool, no_rotation: bool) -> None:
+    """Keep a :class:`kernel.methods.FastKernel` for these (validated) settings: the next call
+    with the same arm, method and settings and array inputs takes the fast path."""
+    if pose == no_rotation:   # the fast path reads the rotation from `rotation=` only
+        return
+    if len(_FAST) > 256:
+        _FAST.clear()
+    key = (arm if type(arm) is str else id(arm), method, tol, rot_tol, restarts, max_iter, limits,
+           no_rotation)
+    if key not in _FAST:
+        _FAST[key] = kernel.methods.FastKernel(m, a, tol=tol, rot_tol=rot_tol, max_iter=max_iter,
+                                               restarts=restarts, limits=bool(limits), pose=pose)
 
 
 def _bad_start(a: Arm, q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> str:

@@ -12,8 +12,13 @@ import numpy as np
 from numba import njit
 
 # statuses, in the order of methods.kernel.methods.STATUSES; BAD_START: q0 non-finite or
-# outside the limits (the caller raises, naming the joint)
+# outside the limits (the caller raises, naming the joint); REFUTED: the loop stopped as
+# converged but the final check of the returned q disagrees (:func:`run`); BAD_TARGET: a
+# non-finite target or a rotation that is not one (:func:`run`; the caller raises)
 CONVERGED, MAX_ITER, SINGULAR, DIVERGED, STALLED, NO_PROGRESS, BAD_START = 0, 1, 2, 3, 4, 5, 6
+REFUTED, BAD_TARGET = 7, 8
+#: slack of the final check's limit test [rad or m] (as methods.solve.LIMIT_SLACK)
+LIMIT_SLACK = 1e-9
 # step rules
 SUGIHARA, CHAN, NEWTON = 0, 1, 2
 SINGULAR_RCOND = 1e-12
@@ -25,7 +30,7 @@ _M2 = np.uint64(0x94D049BB133111EB)
 _S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def uniform(seed, m):
     """The m-th uniform number in [0, 1) of stream ``seed``: splitmix64 of seed + (m+1) gamma,
     top 53 bits (counter-based, so the Python twin in :mod:`methods.kernel.starts` draws the
@@ -37,7 +42,7 @@ def uniform(seed, m):
     return float(z >> _S11) * (1.0 / 9007199254740992.0)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def draw_start(seed, k, lo, hi, q):
     """Start k of stream ``seed``: q_i = lo_i + (hi_i - lo_i) u_{k n + i}."""
     n = q.shape[0]
@@ -45,7 +50,7 @@ def draw_start(seed, k, lo, hi, q):
         q[i] = lo[i] + (hi[i] - lo[i]) * uniform(seed, k * n + i)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def forward(q, org, zax, R_out, p_out, jf, ji, endT):
     """End-frame placement (R_out, p_out) at user coordinates q, and for every chain joint its
     world origin ``org[j]`` and world axis ``zax[j]`` (for the Jacobian).  ``jf``, ``ji``,
@@ -58,18 +63,21 @@ def forward(q, org, zax, R_out, p_out, jf, ji, endT):
         t0, t1, t2 = jf[j, 9], jf[j, 10], jf[j, 11]
         p0, p1, p2 = (p0 + r00 * t0 + r01 * t1 + r02 * t2, p1 + r10 * t0 + r11 * t1 + r12 * t2,
                       p2 + r20 * t0 + r21 * t1 + r22 * t2)
-        b00, b01, b02 = jf[j, 0], jf[j, 1], jf[j, 2]
-        b10, b11, b12 = jf[j, 3], jf[j, 4], jf[j, 5]
-        b20, b21, b22 = jf[j, 6], jf[j, 7], jf[j, 8]
-        a00 = r00 * b00 + r01 * b10 + r02 * b20
-        a01 = r00 * b01 + r01 * b11 + r02 * b21
-        a02 = r00 * b02 + r01 * b12 + r02 * b22
-        a10 = r10 * b00 + r11 * b10 + r12 * b20
-        a11 = r10 * b01 + r11 * b11 + r12 * b21
-        a12 = r10 * b02 + r11 * b12 + r12 * b22
-        a20 = r20 * b00 + r21 * b10 + r22 * b20
-        a21 = r20 * b01 + r21 * b11 + r22 * b21
-        a22 = r20 * b02 + r21 * b12 + r22 * b22
+        if ji[j, 2] != 0:   # the placement's rotation is the identity: T = R
+            a00, a01, a02, a10, a11, a12, a20, a21, a22 = r00, r01, r02, r10, r11, r12, r20, r21, r22
+        else:
+            b00, b01, b02 = jf[j, 0], jf[j, 1], jf[j, 2]
+            b10, b11, b12 = jf[j, 3], jf[j, 4], jf[j, 5]
+            b20, b21, b22 = jf[j, 6], jf[j, 7], jf[j, 8]
+            a00 = r00 * b00 + r01 * b10 + r02 * b20
+            a01 = r00 * b01 + r01 * b11 + r02 * b21
+            a02 = r00 * b02 + r01 * b12 + r02 * b22
+            a10 = r10 * b00 + r11 * b10 + r12 * b20
+            a11 = r10 * b01 + r11 * b11 + r12 * b21
+            a12 = r10 * b02 + r11 * b12 + r12 * b22
+            a20 = r20 * b00 + r21 * b10 + r22 * b20
+            a21 = r20 * b01 + r21 * b11 + r22 * b21
+            a22 = r20 * b02 + r21 * b12 + r22 * b22
         x, y, z = jf[j, 12], jf[j, 13], jf[j, 14]
         z0 = a00 * x + a01 * y + a02 * z
         z1 = a10 * x + a11 * y + a12 * z
@@ -80,18 +88,36 @@ def forward(q, org, zax, R_out, p_out, jf, ji, endT):
             org[j, 0], org[j, 1], org[j, 2] = p0, p1, p2
             c, s = np.cos(th), np.sin(th)
             v = 1.0 - c
-            m00, m01, m02 = c + x * x * v, x * y * v - z * s, x * z * v + y * s
-            m10, m11, m12 = y * x * v + z * s, c + y * y * v, y * z * v - x * s
-            m20, m21, m22 = z * x * v - y * s, z * y * v + x * s, c + z * z * v
-            r00 = a00 * m00 + a01 * m10 + a02 * m20
-            r01 = a00 * m01 + a01 * m11 + a02 * m21
-            r02 = a00 * m02 + a01 * m12 + a02 * m22
-            r10 = a10 * m00 + a11 * m10 + a12 * m20
-            r11 = a10 * m01 + a11 * m11 + a12 * m21
-            r12 = a10 * m02 + a11 * m12 + a12 * m22
-            r20 = a20 * m00 + a21 * m10 + a22 * m20
-            r21 = a20 * m01 + a21 * m11 + a22 * m21
-            r22 = a20 * m02 + a21 * m12 + a22 * m22
+            # an axis along a coordinate axis (most URDF joints) skips the products with the
+            # zero entries of exp(th [a]x): the same numbers as the general formula below
+            if x == 0.0 and y == 0.0:
+                m00, m01, m10, m11, m22 = c, -z * s, z * s, c, c + z * z * v
+                r00, r01, r02 = a00 * m00 + a01 * m10, a00 * m01 + a01 * m11, a02 * m22
+                r10, r11, r12 = a10 * m00 + a11 * m10, a10 * m01 + a11 * m11, a12 * m22
+                r20, r21, r22 = a20 * m00 + a21 * m10, a20 * m01 + a21 * m11, a22 * m22
+            elif x == 0.0 and z == 0.0:
+                m00, m02, m11, m20, m22 = c, y * s, c + y * y * v, -y * s, c
+                r00, r01, r02 = a00 * m00 + a02 * m20, a01 * m11, a00 * m02 + a02 * m22
+                r10, r11, r12 = a10 * m00 + a12 * m20, a11 * m11, a10 * m02 + a12 * m22
+                r20, r21, r22 = a20 * m00 + a22 * m20, a21 * m11, a20 * m02 + a22 * m22
+            elif y == 0.0 and z == 0.0:
+                m00, m11, m12, m21, m22 = c + x * x * v, c, -x * s, x * s, c
+                r00, r01, r02 = a00 * m00, a01 * m11 + a02 * m21, a01 * m12 + a02 * m22
+                r10, r11, r12 = a10 * m00, a11 * m11 + a12 * m21, a11 * m12 + a12 * m22
+                r20, r21, r22 = a20 * m00, a21 * m11 + a22 * m21, a21 * m12 + a22 * m22
+            else:
+                m00, m01, m02 = c + x * x * v, x * y * v - z * s, x * z * v + y * s
+                m10, m11, m12 = y * x * v + z * s, c + y * y * v, y * z * v - x * s
+                m20, m21, m22 = z * x * v - y * s, z * y * v + x * s, c + z * z * v
+                r00 = a00 * m00 + a01 * m10 + a02 * m20
+                r01 = a00 * m01 + a01 * m11 + a02 * m21
+                r02 = a00 * m02 + a01 * m12 + a02 * m22
+                r10 = a10 * m00 + a11 * m10 + a12 * m20
+                r11 = a10 * m01 + a11 * m11 + a12 * m21
+                r12 = a10 * m02 + a11 * m12 + a12 * m22
+                r20 = a20 * m00 + a21 * m10 + a22 * m20
+                r21 = a20 * m01 + a21 * m11 + a22 * m21
+                r22 = a20 * m02 + a21 * m12 + a22 * m22
         else:   # prismatic: p += th z, R = T
             p0, p1, p2 = p0 + z0 * th, p1 + z1 * th, p2 + z2 * th
             org[j, 0], org[j, 1], org[j, 2] = p0, p1, p2
@@ -107,7 +133,7 @@ def forward(q, org, zax, R_out, p_out, jf, ji, endT):
         R_out[2, c] = r20 * b0 + r21 * b1 + r22 * b2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def jacobian(org, zax, p_end, rows, jf, ji, G):
     """Geometric Jacobian of the end frame, world-aligned (Pinocchio's LOCAL_WORLD_ALIGNED):
     column i sums mult_j [z_j x (p_end - o_j); z_j] (revolute) or mult_j [z_j; 0] (prismatic)
@@ -131,7 +157,7 @@ def jacobian(org, zax, p_end, rows, jf, ji, G):
             G[2, c] += m * z2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def log3(R, out):
     """The rotation vector w with exp([w]x) = R (SO(3) log), |w| in [0, pi].
 
@@ -167,7 +193,7 @@ def log3(R, out):
         out[0], out[1], out[2] = th * a0, th * a1, th * a2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _norm(f, m, norm):
     """||f[:m]||: norm 0 = 2-norm, 1 = inf-norm, 2 = 1-norm."""
     s = 0.0
@@ -184,7 +210,7 @@ def _norm(f, m, norm):
     return s
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def error(target_p, target_R, pose, norm, p, R, f, T):
     """f = [p_d - p; log(R_d R^T)] (the rotation rows only when ``pose``); returns
     (||p_d - p|| in the problem's norm, ||log(R_d R^T)||_2)."""
@@ -201,7 +227,7 @@ def error(target_p, target_R, pose, norm, p, R, f, T):
     return e, np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
     """dq = alpha G^T (G G^T + lambda I)^-1 f with lambda = w E + w_n (Sugihara), w E (Chan),
     0 (Newton's pseudo-inverse step, alpha = h), E = f'f / 2; the m x m system by Cholesky.
@@ -259,8 +285,8 @@ def step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
     return True
 
 
-@njit(cache=True)
-def solve(q0, box, target, fpar, ipar, out, trace, jf, ji, endT):
+@njit(cache=True, inline="always")
+def _solve(q0, box, target, fpar, ipar, out, trace, jf, ji, endT):
     """The whole solve: attempt 0 from q0, attempt k >= 1 from start k of stream ``seed``
     (:func:`draw_start` within the draw box), until one converges or ``restarts`` more
     attempts have failed.  Each attempt is the every-step-Jacobian loop of
@@ -387,6 +413,106 @@ def solve(q0, box, target, fpar, ipar, out, trace, jf, ji, endT):
     out[n], out[n + 1], out[n + 2], out[n + 3], out[n + 4] = attempts, updates, jacs, obs, length
     out[n + 5], out[n + 6] = e, ew
     return status
+
+
+@njit(cache=True)
+def solve(q0, box, target, fpar, ipar, out, trace, jf, ji, endT):
+    """The whole solve (see :func:`_solve`, inlined here and in :func:`run`)."""
+    return _solve(q0, box, target, fpar, ipar, out, trace, jf, ji, endT)
+
+
+#: the one signature :func:`run` is compiled for: other array types (another dtype, a
+#: non-contiguous or read-only array) raise TypeError instead of compiling again
+RUN_SIGNATURE = "int64(float64[::1], float64[::1], int64, float64[::1], int64[::1], float64[::1])"
+
+
+@njit(RUN_SIGNATURE, cache=True)
+def run(q0, target, seed, S, I, buf):
+    """One call of the public fast path (:func:`methods.solve`): :func:`_solve`, then the
+    final check of the q it returns.  Five array arguments instead of ten (numba's dispatch
+    costs ~0.06 us per argument), the settings and the chain packed once per (arm, settings)
+    by :meth:`methods.kernel.methods.ArmKernel.static`:
+
+    S (float) = [lower, upper, draw_lo, draw_hi (4 n) | fpar (6) | jf (17 k) | endT (12)],
+    I (int64) = [n, k | ipar (9) | ji (3 k)];
+    q0: n coordinates, or an empty array for start 0 of stream ``seed`` (:func:`draw_start`);
+    target: p_d (3 entries, position task) or [p_d, R_d row-major] (12, pose task);
+    buf (fresh per call, written): [out (n + 7) | trace ((max_iter + 1) x (n + 5))] as
+    :func:`_solve` writes them; out[n + 5], out[n + 6] are then the final check's errors.
+
+    Final check (the loop's own status is not trusted): forward kinematics at the returned q
+    recomputed, ||p_d - p||_2 < tol, ||log(R_d R^T)|| < rot_tol (pose), and, with limits,
+    lower - 1e-9 <= q <= upper + 1e-9.  Returns CONVERGED when it passes; REFUTED when the
+    loop claimed convergence and it does not; else the loop's status.  BAD_TARGET (nothing
+    run) for a non-finite target, or a rotation with max |R^T R - I| > 1e-6 or det R <= 0.
+    """
+    n, k = I[0], I[1]
+    box = S[:4 * n].reshape((4, n))
+    o = 4 * n
+    fpar = S[o:o + 6]
+    jf = S[o + 6:o + 6 + 17 * k].reshape((k, 17))
+    endT = S[o + 6 + 17 * k:o + 18 + 17 * k]
+    ipar = I[2:11].copy()
+    ipar[5] = seed
+    ji = I[11:11 + 3 * k].reshape((k, 3))
+    pose = ipar[0] != 0
+    tgt = np.empty(12)
+    if pose:
+        if target.shape[0] != 12:
+            return BAD_TARGET
+        tgt[:] = target
+        for i in range(3):
+            for j in range(3):
+                d = 0.0
+                for c in range(3):
+                    d += tgt[3 + 3 * c + i] * tgt[3 + 3 * c + j]
+                if not abs(d - (1.0 if i == j else 0.0)) <= 1e-6:
+                    return BAD_TARGET
+        r = tgt[3:]
+        det = (r[0] * (r[4] * r[8] - r[5] * r[7]) - r[1] * (r[3] * r[8] - r[5] * r[6])
+               + r[2] * (r[3] * r[7] - r[4] * r[6]))
+        if not det > 0.0:
+            return BAD_TARGET
+    else:
+        if target.shape[0] != 3:
+            return BAD_TARGET
+        tgt[:3] = target
+        tgt[3:] = 0.0
+        tgt[3] = tgt[7] = tgt[11] = 1.0
+    if not (np.isfinite(tgt[0]) and np.isfinite(tgt[1]) and np.isfinite(tgt[2])):
+        return BAD_TARGET
+    max_iter = ipar[3]
+    out = buf[:n + 7]
+    trace = buf[n + 7:n + 7 + (max_iter + 1) * (n + 5)].reshape((max_iter + 1, n + 5))
+    if q0.shape[0] != n and q0.shape[0] != 0:
+        return BAD_START
+    if q0.shape[0] == 0:
+        start = np.empty(n)
+        draw_start(seed, 0, box[2], box[3], start)
+    else:
+        start = q0
+    code = _solve(start, box, tgt, fpar, ipar, out, trace, jf, ji, endT)
+    if code == BAD_START:
+        return code
+    # the final check, on the q written to out
+    q = out[:n]
+    org = np.empty((k, 3))
+    zax = np.empty((k, 3))
+    R = np.empty((3, 3))
+    p = np.empty(3)
+    T = np.empty((3, 3))
+    f = np.zeros(6)
+    forward(q, org, zax, R, p, jf, ji, endT)
+    e, ew = error(tgt[:3], tgt[3:].reshape((3, 3)), pose, 0, p, R, f, T)
+    ok = e < fpar[0] and (not pose or ew < fpar[1])
+    if ok and ipar[6] != 0:
+        for i in range(n):
+            if not (box[0, i] - LIMIT_SLACK <= q[i] <= box[1, i] + LIMIT_SLACK):
+                ok = False
+    out[n + 5], out[n + 6] = e, ew
+    if ok:
+        return CONVERGED
+    return REFUTED if code == CONVERGED else code
 
 
 @njit(cache=True)

@@ -51,12 +51,14 @@ class Chain:
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The chain packed as the compiled functions take it: ``jf`` (k x 17: placement rotation
-        row-major, placement translation, axis, mult, offset), ``ji`` (k x 2: type, user index)
+        row-major, placement translation, axis, mult, offset), ``ji`` (k x 3: type, user index,
+        1 where the placement's rotation is exactly the identity)
         and ``endT`` (12: end rotation row-major, end translation)."""
         k = self.jtype.shape[0]
         jf = np.hstack([self.place_R.reshape(k, 9), self.place_p, self.axis, self.mult[:, None],
                         self.offset[:, None]])
-        ji = np.stack([self.jtype, self.qidx], axis=1).astype(np.int64)
+        plain = np.all(self.place_R.reshape(k, 9) == np.eye(3).reshape(9), axis=1)
+        ji = np.stack([self.jtype, self.qidx, plain], axis=1).astype(np.int64)
         endT = np.concatenate([self.end_R.reshape(9), self.end_p])
         return np.ascontiguousarray(jf), np.ascontiguousarray(ji), np.ascontiguousarray(endT)
 

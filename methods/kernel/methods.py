@@ -60,7 +60,7 @@ STATUS_MESSAGES = ("", "no convergence in {max_iter} joint updates", "G G^T + la
                    "q unchanged (cut to zero by the joint limits)", "no progress: the error fell "
                    "less than 1/ratio over the last window of joint updates")
 SUGIHARA, CHAN, NEWTON = 0, 1, 2
-BAD_START = 6
+BAD_START, REFUTED, BAD_TARGET = 6, 7, 8
 NORM_CODES = {"2": 0, "inf": 1, "1": 2}
 STALL_WINDOW, STALL_RATIO = 5, 10 ** -0.5
 #: the pose task's window: 5 cut panda pose success on the tuning split (294/300 vs 298/300
@@ -123,6 +123,15 @@ class ArmKernel:
         return (np.array([tol, rot_tol if pose else math.inf, w, w_n, alpha, stall_ratio], float),
                 np.array([pose, norm, after_step, max_iter, restarts, 0, limits, rule, stall_window],
                          np.int64))
+
+    def static(self, packed: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """The arrays :func:`._jit.run` takes (``S`` float, ``I`` int64): the arm's limits and
+        draw box, the packed settings and the chain, concatenated once per settings."""
+        fpar, ipar = packed
+        jf, ji, endT = self.arrays
+        S = np.concatenate([self.box.reshape(-1), fpar, jf.reshape(-1), endT])
+        I = np.concatenate([np.array([self.n, ji.shape[0]], np.int64), ipar, ji.reshape(-1)])
+        return np.ascontiguousarray(S, float), np.ascontiguousarray(I, np.int64)
 
     def call(self, q0: np.ndarray, target: np.ndarray, rotation: np.ndarray | None,
              packed: tuple[np.ndarray, np.ndarray], seed: int,
@@ -213,6 +222,152 @@ class ArmKernel:
                                 _c(rotation) if pose else self._eye, pose, rule, float(w), float(w_n),
                                 float(alpha), dq, *self.arrays)
         return dq if ok else None
+
+
+_MISSING = object()
+_LAZY = ("method", "system", "status", "q", "r", "error", "counts", "trace_q", "trace_r", "trace_h",
+         "trace_renewed", "wall_time_s", "message", "params", "trace_secant")
+
+
+class KernelResult(IKResult):
+    """The :class:`IKResult` of :class:`FastKernel`: the same fields, each cut from the
+    kernel's output buffer when first read (``q``, ``r`` and the traces are views of it) --
+    a solve costs a few microseconds, and building fifteen fields, five trace arrays and a
+    message the caller may never read would double that.  Assigning a field works as on an
+    IKResult; so does ``dataclasses.replace`` (its copy has every field set)."""
+
+    def __init__(self, *args: Any, _fast: tuple | None = None, **kwargs: Any):
+        if _fast is None:   # dataclasses.replace, copy: an ordinary IKResult
+            IKResult.__init__(self, *args, **kwargs)
+            return
+        # (the FastKernel, its output buffer, the status code, wall time [s])
+        self.__dict__["_f"] = _fast
+
+    def _trace(self) -> np.ndarray:
+        fast, buf = self.__dict__["_f"][:2]
+        n = fast.n
+        L = int(buf[n + 4])
+        return buf[n + 7:n + 7 + L * (n + 5)].reshape(L, n + 5)
+
+    def _compute(self, name: str) -> Any:
+        fast, buf, code, wall = self.__dict__["_f"]
+        n = fast.n
+        if name == "q":
+            return buf[:n]
+        if name == "status":
+            return STATUSES[code] if code < BAD_START else Status.MAX_ITER
+        if name == "error":
+            return float(buf[n + 5])
+        if name == "method":
+            return fast.name
+        if name == "system":
+            return "known"
+        if name == "wall_time_s":
+            return wall
+        if name == "params":
+            return dict(fast.params)
+        if name == "counts":
+            a, u, j, o = (int(x) for x in buf[n:n + 4].tolist())
+            return (Counts(u, j, o, restarts=a - 1)  # type: ignore[call-arg]
+                    if _HAS_RESTARTS_COUNT else Counts(u, j, o))
+        if name == "message":
+            attempts = int(buf[n])
+            if code == REFUTED:
+                lo, hi = fast.limits
+                q = buf[:n]
+                viol = max(float(np.maximum(lo - q, q - hi).max()), 0.0)
+                message = (f"the loop reported convergence but the final check refutes it: position "
+                           f"error {buf[n + 5]:.3g} m, rotation error {buf[n + 6]:.3g} rad, limit "
+                           f"violation {viol:.3g}")
+            else:
+                message = STATUS_MESSAGES[code].format(max_iter=fast.max_iter) if code else ""
+            if attempts > 1:
+                message = f"{attempts} attempts ({attempts - 1} restarts); last: {message or 'converged'}"
+            return message
+        tr = self._trace()
+        if name == "r":
+            return tr[-1, n:n + 3]
+        if name == "trace_q":
+            return tr[:, :n]
+        if name == "trace_r":
+            return tr[:, n:n + 3]
+        if name == "trace_h":
+            return tr[:, n + 4]
+        if name == "trace_renewed":
+            return tr[:, n + 3] > 0
+        return np.zeros(tr.shape[0], bool)   # trace_secant: the kernels make no secant updates
+
+
+def _lazy(name: str) -> property:
+    key = "_lazy_" + name
+
+    def get(self: KernelResult) -> Any:
+        v = self.__dict__.get(key, _MISSING)
+        if v is _MISSING:
+            v = self.__dict__[key] = self._compute(name)
+        return v
+
+    def set_(self: KernelResult, value: Any) -> None:
+        self.__dict__[key] = value
+
+    return property(get, set_)
+
+
+for _name in _LAZY:
+    setattr(KernelResult, _name, _lazy(_name))
+
+
+class FastKernel:
+    """The public fast path of :func:`methods.solve` for one (arm, kernel method, settings):
+    everything that does not change from call to call (the method's rule, the packed
+    settings, the chain, the limits) is validated and packed once, at construction; a call
+    checks only what it is given (target, rotation, q0, seed) and makes one compiled call,
+    :func:`._jit.run`, whose final check decides ``converged`` (see there).
+
+    :meth:`__call__` returns None when an input needs the full path of :func:`methods.solve`
+    (a form other than a float array, a start or target the kernel refuses): that path then
+    validates it and raises the error that names the problem.
+    """
+
+    def __init__(self, method: "KernelMethod", arm: Arm, *, tol: float, rot_tol: float,
+                 max_iter: int, restarts: int, limits: bool, pose: bool):
+        from . import _jit
+
+        self.arm, self.pose, self.name = arm, pose, method.name
+        self.kernel = kernel_for(arm)
+        code, w, w_n, alpha = method.rule()
+        packed = self.kernel.pack(tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts,
+                                  limits=limits, rule=code, w=w, w_n=w_n, alpha=alpha, pose=pose,
+                                  stall_window=method.window(pose), stall_ratio=method.stall_ratio)
+        self.S, self.I = self.kernel.static(packed)
+        self.n = self.kernel.n
+        self.size = self.n + 7 + (max_iter + 1) * (self.n + 5)
+        self.max_iter = max_iter
+        self.limits = (self.kernel.lower, self.kernel.upper)
+        self.params = method.params()
+        self._run = _jit.run
+        self._empty = np.empty(0)
+
+    def __call__(self, target: np.ndarray, rotation: Any, q0: Any, seed: int) -> KernelResult | None:
+        """One solve; ``target`` an ndarray, ``seed`` an int >= 0 (the caller checks these)."""
+        if self.pose:
+            if type(rotation) is not np.ndarray or rotation.shape != (3, 3):
+                return None
+            target = np.concatenate((target, rotation.reshape(9)))
+        if q0 is None:
+            q0 = self._empty
+        elif type(q0) is not np.ndarray:
+            return None
+        buf = np.empty(self.size)
+        try:   # shapes, finiteness and limits are checked inside; the array types by numba
+            t0 = time.perf_counter()
+            code = self._run(q0, target, seed, self.S, self.I, buf)
+            wall = time.perf_counter() - t0
+        except (TypeError, ValueError, OverflowError):
+            return None
+        if code >= BAD_START and code != REFUTED:
+            return None
+        return KernelResult(_fast=(self, buf, code, wall))
 
 
 _KERNELS: dict[int, tuple[Arm, ArmKernel]] = {}
