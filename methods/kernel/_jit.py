@@ -56,9 +56,13 @@ def forward(q, org, zax, R_out, p_out, jf, ji, endT):
     world origin ``org[j]`` and world axis ``zax[j]`` (for the Jacobian).  ``jf``, ``ji``,
     ``endT``: the packed chain (:meth:`methods.kernel.chain.Chain.arrays`).  Written in scalars
     (the running placement in 12 locals): numba keeps them in registers."""
+    for j in range(ji.shape[0]):   # the joint angles' cos and sin first, parked in zax (the
+        th = jf[j, 15] * q[ji[j, 1]] + jf[j, 16]   # library calls then do not interrupt the chain)
+        zax[j, 0], zax[j, 1], zax[j, 2] = np.cos(th), np.sin(th), th
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
     p0, p1, p2 = 0.0, 0.0, 0.0
     for j in range(ji.shape[0]):
+        c, s, th = zax[j, 0], zax[j, 1], zax[j, 2]
         # p += R t_j;  T = R P_j   (the joint's placement in its parent)
         t0, t1, t2 = jf[j, 9], jf[j, 10], jf[j, 11]
         p0, p1, p2 = (p0 + r00 * t0 + r01 * t1 + r02 * t2, p1 + r10 * t0 + r11 * t1 + r12 * t2,
@@ -83,10 +87,8 @@ def forward(q, org, zax, R_out, p_out, jf, ji, endT):
         z1 = a10 * x + a11 * y + a12 * z
         z2 = a20 * x + a21 * y + a22 * z
         zax[j, 0], zax[j, 1], zax[j, 2] = z0, z1, z2
-        th = jf[j, 15] * q[ji[j, 1]] + jf[j, 16]
         if ji[j, 0] == 0:   # revolute: R = T exp(th [a]x)
             org[j, 0], org[j, 1], org[j, 2] = p0, p1, p2
-            c, s = np.cos(th), np.sin(th)
             v = 1.0 - c
             # an axis along a coordinate axis (most URDF joints) skips the products with the
             # zero entries of exp(th [a]x): the same numbers as the general formula below
@@ -286,7 +288,31 @@ def step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
 
 
 @njit(cache=True, inline="always")
-def _solve(q0, box, target, fpar, ipar, out, trace, jf, ji, endT):
+def workspace_size(n, k, max_iter):
+    """Length of the float scratch :func:`_solve`'s work arrays are cut from (see
+    :func:`_carve`)."""
+    return 3 * (9 + 2 * k + 1) + 6 * n + 36 + 12 + 3 * n + max_iter + 1
+
+
+@njit(cache=True, inline="always")
+def _carve(ws, n, k, max_iter):
+    """The work arrays as views of the scratch ws: W3 (the 3-column ones: R_d, joint origins,
+    joint axes, R, T and p, by row slices, which cost nothing), G (6 x n), A (6 x 6) and v1
+    (f, x, dq, q, q_new, the error history).  Three reshapes in all: numba's reshape costs
+    about 20 ns, as much as an allocation."""
+    m3 = 9 + 2 * k + 1
+    W3 = ws[:3 * m3].reshape((m3, 3))
+    o = 3 * m3
+    G = ws[o:o + 6 * n].reshape((6, n))
+    o += 6 * n
+    A = ws[o:o + 36].reshape((6, 6))
+    o += 36
+    return W3, G, A, ws[o:]
+
+
+@njit(cache=True, inline="always")
+def _solve(q0, lower, upper, draw_lo, draw_hi, target, fpar, ipar, seed, ws, out, trace, jf, ji,
+           endT):
     """The whole solve: attempt 0 from q0, attempt k >= 1 from start k of stream ``seed``
     (:func:`draw_start` within the draw box), until one converges or ``restarts`` more
     attempts have failed.  Each attempt is the every-step-Jacobian loop of
@@ -297,8 +323,8 @@ def _solve(q0, box, target, fpar, ipar, out, trace, jf, ji, endT):
     joint updates is not below ``stall_rho`` times the smallest before them (``stall_k`` = 0:
     never).
 
-    Packed arguments (few arguments: numba's dispatch costs ~0.15 us per argument):
-    box = [lower; upper; draw_lo; draw_hi] (4 x n); target = [p_d (3), R_d row-major (9)];
+    lower, upper: the limits; draw_lo, draw_hi: the box starts are drawn in; target = [p_d (3),
+    R_d row-major (9)]; ws: scratch of :func:`workspace_size` floats (nothing is allocated);
     fpar = [tol, rot_tol, w, w_n, alpha, stall_rho]; ipar = [pose, norm, after_step, max_iter,
     restarts, seed, limits, rule, stall_k].  Writes out = [q (n), attempts, joint updates,
     Jacobian updates, observations, trace length, final ||f_p||, final ||f_w||] and the last
@@ -309,34 +335,35 @@ def _solve(q0, box, target, fpar, ipar, out, trace, jf, ji, endT):
     k6 = ji.shape[0]
     pose = ipar[0] != 0
     norm, after_step, max_iter, restarts = ipar[1], ipar[2] != 0, ipar[3], ipar[4]
-    seed, limits, rule, stall_k = ipar[5], ipar[6] != 0, ipar[7], ipar[8]
+    limits, rule, stall_k = ipar[6] != 0, ipar[7], ipar[8]
     tol, rot_tol, w, w_n, alpha, stall_rho = fpar[0], fpar[1], fpar[2], fpar[3], fpar[4], fpar[5]
-    lower, upper = box[0], box[1]
     for i in range(n):
         if not np.isfinite(q0[i]) or (limits and (q0[i] < lower[i] - 1e-12 or q0[i] > upper[i] + 1e-12)):
             out[n] = 0.0
             return BAD_START
+    W3, G6, A, v1 = _carve(ws, n, k6, max_iter)
+    target_R = W3[0:3]
+    R = W3[3:6]
+    T = W3[6:9]
+    org = W3[9:9 + k6]
+    zax = W3[9 + k6:9 + 2 * k6]
+    p = W3[9 + 2 * k6]
+    rows = 6 if pose else 3
+    G = G6[:rows]
+    f = v1[0:6]
+    x = v1[6:12]
+    dq = v1[12:12 + n]
+    q = v1[12 + n:12 + 2 * n]
+    qn = v1[12 + 2 * n:12 + 3 * n]
+    errs = v1[12 + 3 * n:13 + 3 * n + max_iter]
+    for i in range(6):
+        f[i] = 0.0
     target_p = target[:3]
-    target_R = np.empty((3, 3))
     for i in range(3):
         for c in range(3):
             target_R[i, c] = target[3 + 3 * i + c]
     if not pose:
         rot_tol = np.inf
-    rows = 6 if pose else 3
-    org = np.empty((k6, 3))
-    zax = np.empty((k6, 3))
-    R = np.empty((3, 3))
-    p = np.empty(3)
-    T = np.empty((3, 3))
-    f = np.zeros(6)
-    G = np.empty((rows, n))
-    A = np.empty((6, 6))
-    x = np.empty(6)
-    dq = np.empty(n)
-    q = np.empty(n)
-    qn = np.empty(n)
-    errs = np.empty(max_iter + 1)
     status = MAX_ITER
     updates = jacs = obs = 0
     attempts = 0
@@ -344,17 +371,19 @@ def _solve(q0, box, target, fpar, ipar, out, trace, jf, ji, endT):
     for attempt in range(restarts + 1):
         attempts += 1
         if attempt == 0:
-            q[:] = q0
+            for i in range(n):
+                q[i] = q0[i]
         else:
-            draw_start(seed, attempt, box[2], box[3], q)
+            draw_start(seed, attempt, draw_lo, draw_hi, q)
         forward(q, org, zax, R, p, jf, ji, endT)
         obs += 1
         e, ew = error(target_p, target_R, pose, norm, p, R, f, T)
         e0 = e
-        errs[0] = np.hypot(e, ew)
+        errs[0] = np.sqrt(e * e + ew * ew)
         length = 1
-        trace[0, :n] = q
-        trace[0, n:n + 3] = p
+        for i in range(n):
+            trace[0, i] = q[i]
+        trace[0, n], trace[0, n + 1], trace[0, n + 2] = p[0], p[1], p[2]
         trace[0, n + 3] = 0.0
         trace[0, n + 4] = np.nan
         min_before = np.inf
@@ -391,17 +420,19 @@ def _solve(q0, box, target, fpar, ipar, out, trace, jf, ji, endT):
             if not moved:
                 status = STALLED
                 break
-            q[:] = qn
+            for i in range(n):
+                q[i] = qn[i]
             updates += 1
             forward(q, org, zax, R, p, jf, ji, endT)
             obs += 1
-            trace[length, :n] = q
-            trace[length, n:n + 3] = p
+            for i in range(n):
+                trace[length, i] = q[i]
+            trace[length, n], trace[length, n + 1], trace[length, n + 2] = p[0], p[1], p[2]
             trace[length, n + 3] = 0.0
             trace[length, n + 4] = alpha
             length += 1
             e, ew = error(target_p, target_R, pose, norm, p, R, f, T)
-            errs[it + 1] = np.hypot(e, ew)
+            errs[it + 1] = np.sqrt(e * e + ew * ew)
             if done:   # after_step: the stop test on the error before this step
                 status = CONVERGED
                 break
@@ -409,7 +440,8 @@ def _solve(q0, box, target, fpar, ipar, out, trace, jf, ji, endT):
             status = CONVERGED
         if status == CONVERGED:
             break
-    out[:n] = q
+    for i in range(n):
+        out[i] = q[i]
     out[n], out[n + 1], out[n + 2], out[n + 3], out[n + 4] = attempts, updates, jacs, obs, length
     out[n + 5], out[n + 6] = e, ew
     return status
@@ -417,8 +449,16 @@ def _solve(q0, box, target, fpar, ipar, out, trace, jf, ji, endT):
 
 @njit(cache=True)
 def solve(q0, box, target, fpar, ipar, out, trace, jf, ji, endT):
-    """The whole solve (see :func:`_solve`, inlined here and in :func:`run`)."""
-    return _solve(q0, box, target, fpar, ipar, out, trace, jf, ji, endT)
+    """The whole solve (see :func:`_solve`, inlined here and in :func:`run`); the seed is
+    ipar[5]."""
+    ws = np.empty(workspace_size(q0.shape[0], ji.shape[0], ipar[3]))
+    return _solve(q0, box[0], box[1], box[2], box[3], target, fpar, ipar, ipar[5], ws, out, trace,
+                  jf, ji, endT)
+
+
+def buffer_size(n, k, max_iter):
+    """Length of :func:`run`'s ``buf`` for n coordinates, k chain joints, max_iter."""
+    return n + 7 + (max_iter + 1) * (n + 5) + workspace_size(n, k, max_iter) + 12 + n
 
 
 #: the one signature :func:`run` is compiled for: other array types (another dtype, a
@@ -437,8 +477,10 @@ def run(q0, target, seed, S, I, buf):
     I (int64) = [n, k | ipar (9) | ji (3 k)];
     q0: n coordinates, or an empty array for start 0 of stream ``seed`` (:func:`draw_start`);
     target: p_d (3 entries, position task) or [p_d, R_d row-major] (12, pose task);
-    buf (fresh per call, written): [out (n + 7) | trace ((max_iter + 1) x (n + 5))] as
-    :func:`_solve` writes them; out[n + 5], out[n + 6] are then the final check's errors.
+    buf (fresh per call, written; length :func:`buffer_size`): [out (n + 7) | trace
+    ((max_iter + 1) x (n + 5)) | scratch] -- out and trace as :func:`_solve` writes them
+    (out[n + 5], out[n + 6] are then the final check's errors), the scratch for its work
+    arrays, the packed target and the drawn start (nothing is allocated inside).
 
     Final check (the loop's own status is not trusted): forward kinematics at the returned q
     recomputed, ||p_d - p||_2 < tol, ||log(R_d R^T)|| < rot_tol (pose), and, with limits,
@@ -447,20 +489,25 @@ def run(q0, target, seed, S, I, buf):
     run) for a non-finite target, or a rotation with max |R^T R - I| > 1e-6 or det R <= 0.
     """
     n, k = I[0], I[1]
-    box = S[:4 * n].reshape((4, n))
+    lower, upper, draw_lo, draw_hi = S[:n], S[n:2 * n], S[2 * n:3 * n], S[3 * n:4 * n]
     o = 4 * n
     fpar = S[o:o + 6]
     jf = S[o + 6:o + 6 + 17 * k].reshape((k, 17))
     endT = S[o + 6 + 17 * k:o + 18 + 17 * k]
-    ipar = I[2:11].copy()
-    ipar[5] = seed
+    ipar = I[2:11]
     ji = I[11:11 + 3 * k].reshape((k, 3))
     pose = ipar[0] != 0
-    tgt = np.empty(12)
+    max_iter = ipar[3]
+    size = workspace_size(n, k, max_iter)
+    ws = buf[n + 7 + (max_iter + 1) * (n + 5):]
+    if ws.shape[0] < size + 12 + n:
+        return BAD_TARGET
+    tgt = ws[size:size + 12]
     if pose:
         if target.shape[0] != 12:
             return BAD_TARGET
-        tgt[:] = target
+        for i in range(12):
+            tgt[i] = target[i]
         for i in range(3):
             for j in range(3):
                 d = 0.0
@@ -476,38 +523,35 @@ def run(q0, target, seed, S, I, buf):
     else:
         if target.shape[0] != 3:
             return BAD_TARGET
-        tgt[:3] = target
-        tgt[3:] = 0.0
+        for i in range(3):
+            tgt[i] = target[i]
+        for i in range(3, 12):
+            tgt[i] = 0.0
         tgt[3] = tgt[7] = tgt[11] = 1.0
     if not (np.isfinite(tgt[0]) and np.isfinite(tgt[1]) and np.isfinite(tgt[2])):
         return BAD_TARGET
-    max_iter = ipar[3]
     out = buf[:n + 7]
     trace = buf[n + 7:n + 7 + (max_iter + 1) * (n + 5)].reshape((max_iter + 1, n + 5))
     if q0.shape[0] != n and q0.shape[0] != 0:
         return BAD_START
     if q0.shape[0] == 0:
-        start = np.empty(n)
-        draw_start(seed, 0, box[2], box[3], start)
+        start = ws[size + 12:size + 12 + n]
+        draw_start(seed, 0, draw_lo, draw_hi, start)
     else:
         start = q0
-    code = _solve(start, box, tgt, fpar, ipar, out, trace, jf, ji, endT)
+    code = _solve(start, lower, upper, draw_lo, draw_hi, tgt, fpar, ipar, seed, ws, out, trace, jf,
+                  ji, endT)
     if code == BAD_START:
         return code
     # the final check, on the q written to out
     q = out[:n]
-    org = np.empty((k, 3))
-    zax = np.empty((k, 3))
-    R = np.empty((3, 3))
-    p = np.empty(3)
-    T = np.empty((3, 3))
-    f = np.zeros(6)
-    forward(q, org, zax, R, p, jf, ji, endT)
-    e, ew = error(tgt[:3], tgt[3:].reshape((3, 3)), pose, 0, p, R, f, T)
+    W3, G6, A, v1 = _carve(ws, n, k, max_iter)   # _solve's work arrays, free again
+    forward(q, W3[9:9 + k], W3[9 + k:9 + 2 * k], W3[3:6], W3[9 + 2 * k], jf, ji, endT)
+    e, ew = error(tgt[:3], W3[0:3], pose, 0, W3[9 + 2 * k], W3[3:6], v1[0:6], W3[6:9])
     ok = e < fpar[0] and (not pose or ew < fpar[1])
     if ok and ipar[6] != 0:
         for i in range(n):
-            if not (box[0, i] - LIMIT_SLACK <= q[i] <= box[1, i] + LIMIT_SLACK):
+            if not (lower[i] - LIMIT_SLACK <= q[i] <= upper[i] + LIMIT_SLACK):
                 ok = False
     out[n + 5], out[n + 6] = e, ew
     if ok:

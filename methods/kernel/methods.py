@@ -225,6 +225,7 @@ class ArmKernel:
 
 
 _MISSING = object()
+_new = object.__new__
 _LAZY = ("method", "system", "status", "q", "r", "error", "counts", "trace_q", "trace_r", "trace_h",
          "trace_renewed", "wall_time_s", "message", "params", "trace_secant")
 
@@ -341,7 +342,7 @@ class FastKernel:
                                   stall_window=method.window(pose), stall_ratio=method.stall_ratio)
         self.S, self.I = self.kernel.static(packed)
         self.n = self.kernel.n
-        self.size = self.n + 7 + (max_iter + 1) * (self.n + 5)
+        self.size = _jit.buffer_size(self.n, self.kernel.chain.jtype.shape[0], max_iter)
         self.max_iter = max_iter
         self.limits = (self.kernel.lower, self.kernel.upper)
         self.params = method.params()
@@ -367,7 +368,9 @@ class FastKernel:
             return None
         if code >= BAD_START and code != REFUTED:
             return None
-        return KernelResult(_fast=(self, buf, code, wall))
+        res = _new(KernelResult)   # the lazy fields read _f (KernelResult.__init__ is for copies)
+        res._f = (self, buf, code, wall)
+        return res
 
 
 _KERNELS: dict[int, tuple[Arm, ArmKernel]] = {}
