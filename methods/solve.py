@@ -4,10 +4,12 @@
 >>> res = methods.solve("panda", [0.4, 0.2, 0.5])                 # doctest: +SKIP
 >>> res.converged, res.q, res.counts.restarts                     # doctest: +SKIP
 
-The default method is ``kernel-lm`` with w = 0.1 (Levenberg-Marquardt compiled whole, see
-:mod:`methods.kernel`): the fastest of the registered methods that succeeds on every catalog
-arm in ``python -m study bench``.  Without numba it falls back, with a warning, to the Python
-method of the same rule (``lm`` with w = 0.1); a kernel method asked for by name does the same.
+The default method is ``kernel-lm`` with w = 0.1 and clamping (Levenberg-Marquardt compiled
+whole, see :mod:`methods.kernel`; clamping: a joint the step pushes beyond the bound it sits on
+is held and the step solved again, see :mod:`methods.kernel.methods`): the fastest of the
+registered methods that succeeds on every catalog arm in ``python -m study bench``.  Without
+numba it falls back, with a warning, to the Python method of the same rule (``lm`` with w = 0.1,
+plain clipping); a kernel method asked for by name does the same.
 
 Restarts (every method, so the bench has one timing boundary): attempt 0 starts from ``q0``
 (default: start 0 of the seeded stream of :mod:`methods.kernel.starts`), attempt k >= 1 from
@@ -15,11 +17,25 @@ start k of that stream, until the returned q passes the check or ``restarts`` mo
 have failed.  The kernel runs the attempts inside its compiled call; other methods run one
 :meth:`Method.solve` per attempt, from the same starts.
 
-``converged`` is decided here, not by the method: Pinocchio's forward kinematics at the
-returned q is within ``tol`` [m] of the target (2-norm) and, for the pose task, the rotation
-error ||log(R_d R(q)^T)|| is below ``rot_tol`` [rad], and q is within the joint limits (1e-9
-slack) when ``limits``.  A method that reports convergence the check refutes gets status
-``max_iter`` and a message saying so.
+``converged`` is decided by a check of the returned q, never taken from the method: the
+forward kinematics at the returned q is within ``tol`` [m] of the target (2-norm) and, for the
+pose task, the rotation error ||log(R_d R(q)^T)|| is below ``rot_tol`` [rad], and q is within
+the joint limits (1e-9 slack) when ``limits``.  A method that reports convergence the check
+refutes gets status ``max_iter`` and a message saying so.  Which forward kinematics:
+
+- the fast path (a kernel method, the same arm and settings as an earlier call, and the
+  target, ``rotation`` and ``q0`` given as float arrays or ``q0=None``): the kernel's own,
+  recomputed at the returned q inside the same compiled call after the loop ends
+  (:func:`methods.kernel._jit.run`).  It equals Pinocchio's to 1e-12 (tested at 1000
+  configurations per arm), and skipping a Pinocchio call, a second dispatch and the
+  ``IKResult``'s five trace arrays (built lazily, :class:`methods.kernel.methods.KernelResult`)
+  is what makes the call a few microseconds.  Everything that does not change between calls
+  (arm, method, tolerances, budget) was validated on the first call and packed once
+  (:class:`methods.kernel.methods.FastKernel`); the shapes, finiteness, limits of q0 and the
+  rotation's orthonormality are checked inside the compiled call, and any input it refuses
+  is handed to the full path, which raises the error that names the problem;
+- every other call (the first one, other target forms, the Python methods): Pinocchio's
+  (:func:`check`).
 
 Counts add up over the attempts (``counts.restarts`` = attempts - 1); the trace is the last
 attempt's.
@@ -48,7 +64,7 @@ from .registry import entry, get
 from .result import IKResult, Status
 from .system import Counts, KnownSystem
 
-DEFAULT_METHOD = "kernel-lm:w=0.1"
+DEFAULT_METHOD = "kernel-lm:w=0.1:clamp=true"
 LIMIT_SLACK = 1e-9
 _PROGRESS = {"progress_window", "progress_ratio"} <= {f.name for f in dataclasses.fields(Problem)}
 _HAS_RESTARTS_COUNT = "restarts" in {f.name for f in dataclasses.fields(Counts)}
@@ -165,7 +181,8 @@ def _method(method: str | None) -> Any:
         warnings.warn(f"methods.solve: {name} is unavailable ({kernel.UNAVAILABLE}); using the "
                       f"Python method {twin!r} of the same rule instead", RuntimeWarning, stacklevel=3)
         params = {k: v for k, v in params.items() if k not in ("restarts", "seed", "stall_window",
-                                                                 "stall_ratio", "pose_stall_window")}
+                                                                 "stall_ratio", "pose_stall_window",
+                                                                 "clamp")}
         name = twin
     entry(name)  # unknown / unavailable names raise, naming the registered methods
     _METHODS[key] = get(name, **params)
@@ -244,7 +261,7 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
         the target orientation).  rotation : 3 x 3 target orientation; any rotation makes the
         task ``pose``.
     q0 : first start (default: start 0 of the seeded stream); within the limits when ``limits``.
-    method : registered name or ``name:param=value...`` (default ``kernel-lm:w=0.1``).
+    method : registered name or ``name:param=value...`` (default ``kernel-lm:w=0.1:clamp=true``).
     tol [m], rot_tol [rad] : the check's thresholds (and the method's stop rule).
     restarts : further attempts after a failed one; max_iter : joint updates per attempt.
     seed : the restart stream (>= 0); limits : keep q within the joint limits.
@@ -338,7 +355,7 @@ def _solve_kernel(m: Any, a: Arm, p: np.ndarray, R_t: np.ndarray | None, q_start
         packed = _PACKED[key] = k.pack(
             tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts, limits=limits, rule=code,
             w=w, w_n=w_n, alpha=alpha, pose=R_t is not None, stall_window=m.window(R_t is not None),
-            stall_ratio=m.stall_ratio)
+            stall_ratio=m.stall_ratio, clamp=bool(m.clamp))
     t0 = time.perf_counter()
     code, out, trace = k.call(q_start, p, R_t, packed, seed)
     wall = time.perf_counter() - t0

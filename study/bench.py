@@ -23,6 +23,17 @@ its unseeded random draws).  Rows are interleaved target by target, their order 
 per target, so slow spells of the machine fall on every row alike; each solver is called once
 before timing (compilation, caches).
 
+What is inside each clock.  ``ik_LM``: the Python call ``ets.ik_LM(Tep, q0=...)`` through the
+toolbox's binding, its C++ search and restarts, and the solution object it builds (q0 in the
+toolbox's joint order, Tep and the mask are made before the clock).  Each ``methods.solve``
+row: the whole public call as a user makes it, ``methods.solve(arm, target, rotation=...,
+q0=..., method=..., tol=..., rot_tol=..., restarts=..., max_iter=..., seed=...)`` with the
+arm as the loaded ``Arm`` and arrays for target, rotation and q0: its input handling, the
+solve with its restarts, ``converged`` decided by its check, and the ``IKResult``.  For the
+kernel methods that is :func:`methods.solve`'s fast path (see there: one compiled call whose
+final check recomputes the kernel's forward kinematics at the returned q; a lazily filled
+result).  The ``/bare`` row: the fast path's output buffer and compiled call alone.
+
 Success is judged by the study for every row: :func:`study.sweep.judge` on a fresh load of the
 arm (position error < tol, rotation error < rot_tol for pose, q within the limits).
 
@@ -51,8 +62,8 @@ import models
 from .sweep import SweepConfig, judge, start_configuration, target_configuration
 
 REFERENCE = "ik_LM"
-DEFAULT_METHODS = ("kernel-lm:w=0.1,kernel-newton,kernel-lm:w=0.1/bare,lm:w=0.1,newton-const:h=1,"
-                   "rtb-lm")
+DEFAULT_METHODS = ("kernel-lm:w=0.1:clamp=true,kernel-lm:w=0.1,kernel-newton,"
+                   "kernel-lm:w=0.1:clamp=true/bare,lm:w=0.1,newton-const:h=1,rtb-lm")
 DEFAULT_ARMS = "panda,xarm7,ur5,kinova"
 DEFAULT_RESTARTS, DEFAULT_MAX_ITER = 20, 30
 
@@ -66,6 +77,7 @@ class Case:
     q0: np.ndarray
     Tep: np.ndarray             # the 4 x 4 target for ik_LM
     seed: int
+    q0_rtb: np.ndarray | None = None   # q0 in the toolbox's joint order (made outside the clock)
 
 
 def machine() -> str:
@@ -99,7 +111,7 @@ def _ik_lm(arm: models.Arm, restarts: int, max_iter: int, tol: float, rot_tol: f
     tol_E = 0.5 * tol ** 2
 
     def call(case: Case) -> Any:
-        return ets.ik_LM(case.Tep, q0=case.q0[perm], ilimit=max_iter, slimit=restarts + 1, tol=tol_E,
+        return ets.ik_LM(case.Tep, q0=case.q0_rtb, ilimit=max_iter, slimit=restarts + 1, tol=tol_E,
                          mask=mask, joint_limits=True, k=1.0, method="chan")
 
     def to_user(sol: Any) -> np.ndarray:
@@ -110,6 +122,7 @@ def _ik_lm(arm: models.Arm, restarts: int, max_iter: int, tol: float, rot_tol: f
         return q
 
     call.to_user = to_user  # type: ignore[attr-defined]
+    call.perm = perm  # type: ignore[attr-defined]
     return call, ""
 
 
@@ -126,25 +139,28 @@ def _ours(arm: models.Arm, spec: str, restarts: int, max_iter: int, tol: float,
 
 def _bare(arm: models.Arm, spec: str, restarts: int, max_iter: int, tol: float, rot_tol: float,
           pose: bool) -> Callable[[Case], Any]:
-    """The compiled kernel call alone (``spec/bare``): no input checks, no result object, no
-    independent check -- what the one-call API adds is the difference to the ``spec`` row."""
-    from methods.kernel.methods import KernelMethod, kernel_for
+    """The compiled call of :func:`methods.solve`'s fast path alone (``spec/bare``): its output
+    buffer and :func:`methods.kernel._jit.run`, nothing else (no input checks, no result
+    object) -- what the one-call API adds is the difference to the ``spec`` row."""
+    from methods.kernel.methods import FastKernel, KernelMethod
     from methods.solve import _method
 
     m = _method(spec)
     if not isinstance(m, KernelMethod):
         raise methods.InvalidProblem(f"bench row {spec}/bare: {spec} is not a kernel method here")
-    k = kernel_for(arm)
-    code, w, w_n, alpha = m.rule()
-    packed = k.pack(tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts, limits=True,
-                    rule=code, w=w, w_n=w_n, alpha=alpha, pose=pose, stall_window=m.window(pose),
-                    stall_ratio=m.stall_ratio)
+    fast = FastKernel(m, arm, tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts,
+                      limits=True, pose=pose)
+    run, S, I, size = fast._run, fast.S, fast.I, fast.size
     n = arm.dof
 
     def call(case: Case) -> Any:
-        return k.call(case.q0.copy(), case.target, case.rotation, packed, case.seed)
+        buf = np.empty(size)
+        target = case.target if case.rotation is None else np.concatenate((case.target,
+                                                                           case.rotation.reshape(9)))
+        run(case.q0, target, case.seed, S, I, buf)
+        return buf
 
-    call.to_user = lambda res: res[1][:n]  # type: ignore[attr-defined]
+    call.to_user = lambda buf: buf[:n]  # type: ignore[attr-defined]
     return call
 
 
@@ -170,6 +186,8 @@ def bench_arm(arm_name: str, task: str, specs: list[str], targets: int = 100, re
     notes = {}
     try:
         rows[REFERENCE], _ = _ik_lm(arm, restarts, max_iter, tol, rot_tol, pose)
+        for case in cases:
+            case.q0_rtb = np.ascontiguousarray(case.q0[rows[REFERENCE].perm])  # type: ignore[attr-defined]
     except (methods.MethodError, ImportError) as exc:
         notes[REFERENCE] = str(exc)
     for spec in specs:

@@ -326,7 +326,7 @@ def _solve(q0, lower, upper, draw_lo, draw_hi, target, fpar, ipar, seed, ws, out
     lower, upper: the limits; draw_lo, draw_hi: the box starts are drawn in; target = [p_d (3),
     R_d row-major (9)]; ws: scratch of :func:`workspace_size` floats (nothing is allocated);
     fpar = [tol, rot_tol, w, w_n, alpha, stall_rho]; ipar = [pose, norm, after_step, max_iter,
-    restarts, seed, limits, rule, stall_k].  Writes out = [q (n), attempts, joint updates,
+    restarts, seed, limits, rule, stall_k, clamp].  Writes out = [q (n), attempts, joint updates,
     Jacobian updates, observations, trace length, final ||f_p||, final ||f_w||] and the last
     attempt's iterates to trace = [q (n), p (3), Jacobian computed (1), h (1)] per row;
     returns the last attempt's status (BAD_START, nothing run, for a bad q0).
@@ -336,6 +336,7 @@ def _solve(q0, lower, upper, draw_lo, draw_hi, target, fpar, ipar, seed, ws, out
     pose = ipar[0] != 0
     norm, after_step, max_iter, restarts = ipar[1], ipar[2] != 0, ipar[3], ipar[4]
     limits, rule, stall_k = ipar[6] != 0, ipar[7], ipar[8]
+    clamp = limits and ipar.shape[0] > 9 and ipar[9] != 0
     tol, rot_tol, w, w_n, alpha, stall_rho = fpar[0], fpar[1], fpar[2], fpar[3], fpar[4], fpar[5]
     for i in range(n):
         if not np.isfinite(q0[i]) or (limits and (q0[i] < lower[i] - 1e-12 or q0[i] > upper[i] + 1e-12)):
@@ -410,6 +411,17 @@ def _solve(q0, lower, upper, draw_lo, draw_hi, target, fpar, ipar, seed, ws, out
             if not step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
                 status = SINGULAR
                 break
+            if clamp:   # joints at a bound the step pushes beyond it: held, the step solved again
+                again = False
+                for i in range(n):
+                    v = q[i] + dq[i]
+                    if (v < lower[i] and q[i] <= lower[i]) or (v > upper[i] and q[i] >= upper[i]):
+                        for r in range(rows):
+                            G[r, i] = 0.0
+                        again = True
+                if again and not step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
+                    status = SINGULAR
+                    break
             moved = False
             for i in range(n):
                 v = q[i] + dq[i]
@@ -474,7 +486,7 @@ def run(q0, target, seed, S, I, buf):
     by :meth:`methods.kernel.methods.ArmKernel.static`:
 
     S (float) = [lower, upper, draw_lo, draw_hi (4 n) | fpar (6) | jf (17 k) | endT (12)],
-    I (int64) = [n, k | ipar (9) | ji (3 k)];
+    I (int64) = [n, k | ipar (10) | ji (3 k)];
     q0: n coordinates, or an empty array for start 0 of stream ``seed`` (:func:`draw_start`);
     target: p_d (3 entries, position task) or [p_d, R_d row-major] (12, pose task);
     buf (fresh per call, written; length :func:`buffer_size`): [out (n + 7) | trace
@@ -494,8 +506,8 @@ def run(q0, target, seed, S, I, buf):
     fpar = S[o:o + 6]
     jf = S[o + 6:o + 6 + 17 * k].reshape((k, 17))
     endT = S[o + 6 + 17 * k:o + 18 + 17 * k]
-    ipar = I[2:11]
-    ji = I[11:11 + 3 * k].reshape((k, 3))
+    ipar = I[2:12]
+    ji = I[12:12 + 3 * k].reshape((k, 3))
     pose = ipar[0] != 0
     max_iter = ipar[3]
     size = workspace_size(n, k, max_iter)

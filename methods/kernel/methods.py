@@ -28,6 +28,16 @@ default) that is the whole run, so counts equal the trace.
 
 The problem's ``time_limit`` is not checked inside the compiled loop: its work is bounded by
 (restarts + 1) x max_iter joint updates.
+
+Clamping (``clamp=true``, off by default so the rule stays that of the Python method; the
+default of :func:`methods.solve`): with the limits on, a joint that sits on a bound and that
+the step would push beyond it is held for this step: its Jacobian column is zeroed and the
+step solved again, so the other joints take the whole step instead of a clipped one (an
+active-set step; plain clipping otherwise).  On a tuning split (targets of seed 12345, not the
+bench's 0; 300 targets, 20 restarts of 30 updates) it raised panda pose success from 298 to
+299/300 at 17 instead of 27 median updates, panda position from 299 to 300/300, and cut the
+mean updates on xarm7, ur5 and kinova (9.3/9.2/11.3 to 7.1/8.7/8.3) at equal success
+(300/300).
 """
 
 from __future__ import annotations
@@ -117,12 +127,12 @@ class ArmKernel:
     def pack(self, *, tol: float, rot_tol: float, max_iter: int, restarts: int, limits: bool,
              rule: int, w: float, w_n: float, alpha: float, pose: bool,
              stall_window: int = STALL_WINDOW, stall_ratio: float = STALL_RATIO, norm: int = 0,
-             after_step: bool = False) -> tuple[np.ndarray, np.ndarray]:
+             after_step: bool = False, clamp: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """The settings packed as the compiled solve takes them (``fpar``, ``ipar``); a caller
         that solves many targets with the same settings packs once."""
         return (np.array([tol, rot_tol if pose else math.inf, w, w_n, alpha, stall_ratio], float),
-                np.array([pose, norm, after_step, max_iter, restarts, 0, limits, rule, stall_window],
-                         np.int64))
+                np.array([pose, norm, after_step, max_iter, restarts, 0, limits, rule, stall_window,
+                          clamp], np.int64))
 
     def static(self, packed: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """The arrays :func:`._jit.run` takes (``S`` float, ``I`` int64): the arm's limits and
@@ -176,7 +186,8 @@ class ArmKernel:
             rot_tol: float, max_iter: int, restarts: int, seed: int, limits: bool, rule: int,
             w: float, w_n: float, alpha: float, stall_window: int = STALL_WINDOW,
             stall_ratio: float = STALL_RATIO, lower: np.ndarray | None = None,
-            upper: np.ndarray | None = None, norm: int = 0, after_step: bool = False) -> KernelRun:
+            upper: np.ndarray | None = None, norm: int = 0, after_step: bool = False,
+            clamp: bool = False) -> KernelRun:
         """One compiled solve, its output unpacked (for tests and :class:`KernelMethod`)."""
         box = None
         if lower is not None or upper is not None:
@@ -186,7 +197,7 @@ class ArmKernel:
         packed = self.pack(tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts,
                            limits=limits, rule=rule, w=w, w_n=w_n, alpha=alpha,
                            pose=rotation is not None, stall_window=stall_window,
-                           stall_ratio=stall_ratio, norm=norm, after_step=after_step)
+                           stall_ratio=stall_ratio, norm=norm, after_step=after_step, clamp=clamp)
         code, out, trace = self.call(np.array(q0, dtype=float), np.asarray(target, float),
                                      None if rotation is None else np.asarray(rotation, float),
                                      packed, seed, box)
@@ -339,7 +350,8 @@ class FastKernel:
         code, w, w_n, alpha = method.rule()
         packed = self.kernel.pack(tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts,
                                   limits=limits, rule=code, w=w, w_n=w_n, alpha=alpha, pose=pose,
-                                  stall_window=method.window(pose), stall_ratio=method.stall_ratio)
+                                  stall_window=method.window(pose), stall_ratio=method.stall_ratio,
+                                  clamp=bool(method.clamp))
         self.S, self.I = self.kernel.static(packed)
         self.n = self.kernel.n
         self.size = _jit.buffer_size(self.n, self.kernel.chain.jtype.shape[0], max_iter)
@@ -402,6 +414,7 @@ class KernelMethod(Method):
     stall_window: int = STALL_WINDOW
     stall_ratio: float = STALL_RATIO
     pose_stall_window: int = POSE_STALL_WINDOW
+    clamp: bool = False
 
     def window(self, pose: bool) -> int:
         """The no-progress window of the task (0: off)."""
@@ -423,6 +436,8 @@ class KernelMethod(Method):
             if not (isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 0):
                 raise InvalidParameter(f"parameter {name} must be an integer >= 0, got {v!r}")
         positive("stall_ratio", self.stall_ratio, at_most=1.0)
+        if not isinstance(self.clamp, (bool, np.bool_)):
+            raise InvalidParameter(f"parameter clamp must be true or false, got {self.clamp!r}")
 
     def solve(self, problem: Problem, system: System, task: str | None = None) -> IKResult:
         if task is None:
@@ -453,6 +468,7 @@ class KernelMethod(Method):
             lower=_c(system.lower),
             upper=_c(system.upper),
             norm=NORM_CODES[problem.norm], after_step=problem.stop_test == "after_step",
+            clamp=bool(self.clamp),
         )
         wall = time.perf_counter() - t0
         return result_of(self.name, run, problem.max_iter, wall, self.params())
@@ -482,7 +498,9 @@ class KernelLm(KernelMethod):
     w : weight of E in lambda [1/rad^2]; w_n : constant damping [m^2/rad^2] (Sugihara);
     alpha : step size in (0, 1].  restarts, seed : seeded restarts inside the call;
     stall_window, stall_ratio : the no-progress test (window 0: off); pose_stall_window : its
-    window for the pose task.
+    window for the pose task.  clamp : hold the joints the step pushes beyond a bound they sit
+    on, and solve the step again without them (see the module docstring; off by default: the
+    rule of ``lm``).
     """
 
     variant: str = "sugihara"
@@ -494,6 +512,7 @@ class KernelLm(KernelMethod):
     stall_window: int = STALL_WINDOW
     stall_ratio: float = STALL_RATIO
     pose_stall_window: int = POSE_STALL_WINDOW
+    clamp: bool = False
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -518,6 +537,7 @@ class KernelNewton(KernelMethod):
     stall_window: int = STALL_WINDOW
     stall_ratio: float = STALL_RATIO
     pose_stall_window: int = POSE_STALL_WINDOW
+    clamp: bool = False
 
     def __post_init__(self) -> None:
         positive("h", self.h, at_most=1.0)
