@@ -24,8 +24,8 @@ the joint limits (1e-9 slack) when ``limits``.  A method that reports convergenc
 refutes gets status ``max_iter`` and a message saying so.  Which forward kinematics:
 
 - the fast path (a kernel method, the same arm and settings as an earlier call, and the
-  target, ``rotation`` and ``q0`` given as float arrays or ``q0=None``): the kernel's own,
-  recomputed at the returned q inside the same compiled call after the loop ends
+  target, ``rotation`` and ``q0`` given as float arrays or ``q0=None``): the kernel's own, at
+  the returned q, checked inside the same compiled call after the loop ends
   (:func:`methods.kernel._jit.run`).  It equals Pinocchio's to 1e-12 (tested at 1000
   configurations per arm), and skipping a Pinocchio call, a second dispatch and the
   ``IKResult``'s five trace arrays (built lazily, :class:`methods.kernel.methods.KernelResult`)
@@ -75,7 +75,8 @@ _METHODS: dict[str, Any] = {}
 _BOXES: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 _PACKED: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 _LIMITS: dict[int, tuple[Arm, tuple[list[float], list[float]]]] = {}
-#: (arm name or id, method, tol, rot_tol, restarts, max_iter, limits, no rotation) -> FastKernel
+#: (arm name or id, method, tol, rot_tol, restarts, max_iter, limits, no rotation) -> (Arm,
+#: FastKernel.call)
 _FAST: dict[tuple, Any] = {}
 
 
@@ -267,12 +268,12 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
     seed : the restart stream (>= 0); limits : keep q within the joint limits.
     Raises :class:`InvalidProblem` for bad inputs, naming the problem.
     """
-    fast = _FAST.get((arm if type(arm) is str else id(arm), method, tol, rot_tol, restarts, max_iter,
-                      limits, rotation is None))
-    if (fast is not None and type(target) is np.ndarray and type(seed) is int and seed >= 0
+    hit = _FAST.get((arm if type(arm) is str else id(arm), method, tol, rot_tol, restarts, max_iter,
+                     limits, rotation is None))
+    if (hit is not None and type(target) is np.ndarray and type(seed) is int and seed >= 0
             and type(restarts) is int and type(max_iter) is int and type(limits) is bool
-            and (type(arm) is str or fast.arm is arm)):
-        res = fast(target, rotation, q0, seed)
+            and (type(arm) is str or hit[0] is arm)):
+        res = hit[1](target, rotation, q0, seed)
         if res is not None:
             return res
     a = _arm(arm)
@@ -329,8 +330,9 @@ def _remember(arm: str | Arm, a: Arm, m: Any, method: str | None, tol: float, ro
     key = (arm if type(arm) is str else id(arm), method, tol, rot_tol, restarts, max_iter, limits,
            no_rotation)
     if key not in _FAST:
-        _FAST[key] = kernel.methods.FastKernel(m, a, tol=tol, rot_tol=rot_tol, max_iter=max_iter,
-                                               restarts=restarts, limits=bool(limits), pose=pose)
+        fast = kernel.methods.FastKernel(m, a, tol=tol, rot_tol=rot_tol, max_iter=max_iter,
+                                         restarts=restarts, limits=bool(limits), pose=pose)
+        _FAST[key] = (a, fast.call)
 
 
 def _bad_start(a: Arm, q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> str:

@@ -19,9 +19,11 @@ made before it, the success check after it).  Every row gets the same targets (f
 kinematics of configurations drawn within the limits, :func:`study.sweep.target_configuration`)
 and the same first start (:func:`study.sweep.start_configuration`); restarts are each solver's
 own (ours: the seeded stream of :mod:`methods.kernel.starts`, seed = target index; ik_LM's:
-its unseeded random draws).  Rows are interleaved target by target, their order rotated by one
-per target, so slow spells of the machine fall on every row alike; each solver is called once
-before timing (compilation, caches).
+its unseeded random draws).  Rows are interleaved target by target, in a fresh seeded random
+order per target, so slow spells of the machine fall on every row alike and every row follows
+every other equally often (a fixed rotation would always put the same row after ik_LM, whose
+call evicts the caches: that row measured ~5 us slower); each solver is called once before
+timing (compilation, caches).
 
 What is inside each clock.  ``ik_LM``: the Python call ``ets.ik_LM(Tep, q0=...)`` through the
 toolbox's binding, its C++ search and restarts, and the solution object it builds (q0 in the
@@ -202,8 +204,8 @@ def bench_arm(arm_name: str, task: str, specs: list[str], targets: int = 100, re
     ok = {label: np.zeros((repeats, targets), bool) for label in labels}
     for rep in range(repeats):
         for i, case in enumerate(cases):
-            shift = (i + rep) % len(labels)
-            for label in labels[shift:] + labels[:shift]:
+            for j in np.random.default_rng([seed, rep, i]).permutation(len(labels)):
+                label = labels[j]
                 call = rows[label]
                 t0 = time.perf_counter()
                 out = call(case)

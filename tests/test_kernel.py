@@ -241,3 +241,24 @@ def test_kernel_methods_refuse_other_systems_and_bad_parameters(arms):
         methods.get("kernel-lm", variant="wampler")
     with pytest.raises(methods.InvalidParameter, match="h"):
         methods.get("kernel-newton", h=2.0)
+
+
+@pytest.mark.parametrize("name", ["panda", "kinova"])
+def test_clamping_keeps_the_limits_and_solves_at_least_as_often(arms, name):
+    """clamp=true holds joints at a bound the step pushes out of: never outside the limits, and
+    on these targets at least as many solved as plain clipping."""
+    arm = arms[name]
+    rng = np.random.default_rng(17)
+    wins = {False: 0, True: 0}
+    for i in range(40):
+        T = arm.placement(arm.random_configuration(rng))
+        problem = methods.Problem(arm.random_configuration(rng), T.translation, tol=1e-6, max_iter=30,
+                                  enforce_limits=True, target_rotation=T.rotation)
+        for clamp in (False, True):
+            res = methods.get("kernel-lm", w=0.1, clamp=clamp, restarts=3, seed=i).solve(
+                problem, methods.make_system(arm), "pose")
+            assert np.all(res.trace_q >= arm.lower) and np.all(res.trace_q <= arm.upper)
+            wins[clamp] += res.converged
+    assert wins[True] >= wins[False] and wins[True] >= 30
+    with pytest.raises(methods.InvalidParameter, match="clamp"):
+        methods.get("kernel-lm", clamp="yes")

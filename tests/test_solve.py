@@ -184,3 +184,93 @@ print(json.dumps(out))
     assert out["method"] == "lm" and out["method2"] == "newton-const" and out["converged"]
     assert any("unavailable" in w and "'lm'" in w for w in out["warnings"])
     assert "unavailable" in out["get"]
+
+
+def _solve_mod():
+    return sys.modules["methods.solve"]
+
+
+@pytest.mark.skipif(not methods.kernel.AVAILABLE, reason=methods.kernel.UNAVAILABLE)
+@pytest.mark.parametrize("pose", [False, True])
+def test_fast_path_equals_the_full_path(panda, pose):
+    """The second call with the same settings takes the fast path: same q, status, counts,
+    trace and message as the full path (Pinocchio's check), and converged is true exactly when
+    an independent check of the returned q passes."""
+    from methods.kernel.methods import KernelResult
+
+    sm = _solve_mod()
+    rng = np.random.default_rng(31)
+    kinds = set()
+    for i in range(25):
+        T = panda.placement(panda.random_configuration(rng))
+        p = T.translation.copy() if i % 5 else np.array([3.0, 0.0, 0.0])   # some unreachable
+        rot = T.rotation.copy() if pose else None
+        q0 = panda.random_configuration(rng) if i % 2 else None
+        sm._FAST.clear()
+        full = methods.solve(panda, p, rotation=rot, q0=q0, seed=i, restarts=3)
+        fast = methods.solve(panda, p, rotation=rot, q0=q0, seed=i, restarts=3)
+        assert not isinstance(full, KernelResult) and isinstance(fast, KernelResult)
+        np.testing.assert_array_equal(fast.q, full.q)
+        assert fast.status == full.status and fast.counts == full.counts and fast.message == full.message
+        np.testing.assert_array_equal(fast.trace_q, full.trace_q)
+        np.testing.assert_array_equal(fast.trace_renewed, full.trace_renewed)
+        np.testing.assert_array_equal(fast.trace_h, full.trace_h)
+        np.testing.assert_array_equal(fast.r, full.r)
+        assert np.isclose(fast.error, full.error, rtol=0, atol=1e-12)
+        M = models.load_arm("panda").placement(fast.q)
+        ok = (np.linalg.norm(M.translation - p) < 1e-4 and panda.within_limits(fast.q, 1e-9)
+              and (not pose or np.linalg.norm(pin.log3(T.rotation @ M.rotation.T)) < 1e-3))
+        assert fast.converged == ok
+        kinds.add(ok)
+    assert kinds == {True, False}
+
+
+@pytest.mark.skipif(not methods.kernel.AVAILABLE, reason=methods.kernel.UNAVAILABLE)
+def test_fast_path_result_is_an_ordinary_result(panda, goal):
+    import dataclasses
+
+    methods.solve(panda, goal.translation.copy())
+    res = methods.solve(panda, goal.translation.copy())
+    assert type(res).__name__ == "KernelResult" and res.converged
+    assert res.method == "kernel-lm" and res.system == "known" and res.params["clamp"] is True
+    assert res.counts.joint_updates >= len(res.trace_q) - 1   # the trace: the last attempt's
+    assert res.counts.observations == res.counts.restarts + 1 + res.counts.joint_updates
+    assert res.row()["status"] == "converged" and res.wall_time_s > 0
+    copy = dataclasses.replace(res, message="edited")
+    assert copy.message == "edited" and np.array_equal(copy.q, res.q) and copy.counts == res.counts
+    res.status = methods.Status.MAX_ITER   # fields stay assignable
+    assert not res.converged
+    assert len(res.trace_secant) == len(res.trace_q) and not res.trace_secant.any()
+
+
+@pytest.mark.skipif(not methods.kernel.AVAILABLE, reason=methods.kernel.UNAVAILABLE)
+@pytest.mark.parametrize("kwargs,match", [
+    (dict(target=np.array([0.3, np.nan, 0.5])), "non-finite"),
+    (dict(target=np.array([0.3, 0.0])), "shape"),
+    (dict(target=np.array([0.3, 0.0, 0.5]), q0=np.full(7, 5.0)), "outside the joint limits"),
+    (dict(target=np.array([0.3, 0.0, 0.5]), q0=np.zeros(3)), "q0 must be 7"),
+    (dict(target=np.array([0.3, 0.0, 0.5]), q0=np.full(7, np.nan)), "non-finite"),
+    (dict(target=np.array([0.3, 0.0, 0.5]), rotation=np.diag([1.0, -1.0, 1.0])), "not a rotation"),
+    (dict(target=np.array([0.3, 0.0, 0.5]), rotation=np.eye(3) * 2), "not a rotation"),
+])
+def test_fast_path_still_names_bad_inputs(panda, kwargs, match):
+    """After a call that built the fast path, bad array inputs still raise the full path's errors."""
+    rotation = kwargs.get("rotation")
+    methods.solve(panda, np.array([0.3, 0.0, 0.5]), rotation=None if rotation is None else np.eye(3))
+    with pytest.raises(methods.InvalidProblem, match=match):
+        methods.solve(panda, **kwargs)
+
+
+@pytest.mark.skipif(not methods.kernel.AVAILABLE, reason=methods.kernel.UNAVAILABLE)
+def test_fast_path_takes_other_array_types_through_the_full_path(panda, goal):
+    """int, read-only or strided arrays: numba is compiled for one signature; they go the full
+    path and give the same answer."""
+    p = goal.translation.copy()
+    q0 = panda.random_configuration(np.random.default_rng(4))
+    ref = methods.solve(panda, p, q0=q0)
+    ro = q0.copy()
+    ro.flags.writeable = False
+    strided = np.repeat(q0, 2)[::2]
+    for q in (ro, strided):
+        np.testing.assert_array_equal(methods.solve(panda, p, q0=q).q, ref.q)
+    assert methods.solve(panda, np.array([0, 0, 1]), restarts=1).counts.restarts <= 1

@@ -361,28 +361,42 @@ class FastKernel:
         self._run = _jit.run
         self._empty = np.empty(0)
 
+        self.call = self._closure()
+
+    def _closure(self) -> Any:
+        """The call as a closure over its constants (locals are faster than attributes: the
+        whole Python side of a fast solve is about a microsecond)."""
+        run, S, I, size, empty, pose = self._run, self.S, self.I, self.size, self._empty, self.pose
+        fast = self
+        new_buf, clock, concat, ndarray = np.empty, time.perf_counter, np.concatenate, np.ndarray
+
+        def call(target: np.ndarray, rotation: Any, q0: Any, seed: int) -> KernelResult | None:
+            if pose:
+                if type(rotation) is not ndarray or rotation.shape != (3, 3):
+                    return None
+                target = concat((target, rotation.reshape(9)))
+            if q0 is None:
+                q0 = empty
+            elif type(q0) is not ndarray:
+                return None
+            buf = new_buf(size)
+            try:   # shapes, finiteness and limits are checked inside; the array types by numba
+                t0 = clock()
+                code = run(q0, target, seed, S, I, buf)
+                wall = clock() - t0
+            except (TypeError, ValueError, OverflowError):
+                return None
+            if code >= BAD_START and code != REFUTED:
+                return None
+            res = _new(KernelResult)   # the lazy fields read _f (KernelResult.__init__ is for copies)
+            res._f = (fast, buf, code, wall)
+            return res
+
+        return call
+
     def __call__(self, target: np.ndarray, rotation: Any, q0: Any, seed: int) -> KernelResult | None:
         """One solve; ``target`` an ndarray, ``seed`` an int >= 0 (the caller checks these)."""
-        if self.pose:
-            if type(rotation) is not np.ndarray or rotation.shape != (3, 3):
-                return None
-            target = np.concatenate((target, rotation.reshape(9)))
-        if q0 is None:
-            q0 = self._empty
-        elif type(q0) is not np.ndarray:
-            return None
-        buf = np.empty(self.size)
-        try:   # shapes, finiteness and limits are checked inside; the array types by numba
-            t0 = time.perf_counter()
-            code = self._run(q0, target, seed, self.S, self.I, buf)
-            wall = time.perf_counter() - t0
-        except (TypeError, ValueError, OverflowError):
-            return None
-        if code >= BAD_START and code != REFUTED:
-            return None
-        res = _new(KernelResult)   # the lazy fields read _f (KernelResult.__init__ is for copies)
-        res._f = (self, buf, code, wall)
-        return res
+        return self.call(target, rotation, q0, seed)
 
 
 _KERNELS: dict[int, tuple[Arm, ArmKernel]] = {}
