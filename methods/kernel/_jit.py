@@ -408,10 +408,15 @@ def _solve(q0, lower, upper, draw_lo, draw_hi, target, fpar, ipar, seed, ws, out
             jacobian(org, zax, p, rows, jf, ji, G)
             jacs += 1
             trace[length - 1, n + 3] = 1.0
-            if not step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
-                status = SINGULAR
-                break
-            if clamp:   # joints at a bound the step pushes beyond it: held, the step solved again
+            singular = False
+            for solve_pass in range(2):   # one call site of step: the code is inlined once
+                if not step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
+                    singular = True
+                    break
+                if not clamp or solve_pass == 1:
+                    break
+                # clamping: joints at a bound the step pushes beyond it are held (their
+                # Jacobian columns zeroed) and the step solved again
                 again = False
                 for i in range(n):
                     v = q[i] + dq[i]
@@ -419,9 +424,11 @@ def _solve(q0, lower, upper, draw_lo, draw_hi, target, fpar, ipar, seed, ws, out
                         for r in range(rows):
                             G[r, i] = 0.0
                         again = True
-                if again and not step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
-                    status = SINGULAR
+                if not again:
                     break
+            if singular:
+                status = SINGULAR
+                break
             moved = False
             for i in range(n):
                 v = q[i] + dq[i]
