@@ -78,6 +78,11 @@ _LIMITS: dict[int, tuple[Arm, tuple[list[float], list[float]]]] = {}
 #: (arm name or id, method, tol, rot_tol, restarts, max_iter, limits, no rotation) -> (Arm,
 #: FastKernel.call)
 _FAST: dict[tuple, Any] = {}
+#: method -> the arguments of its last fast call (compared by identity: a loop of calls passes
+#: the same objects, which is cheaper to see than a key to build and hash) and its
+#: FastKernel.call
+_LAST: dict[Any, tuple] = {}
+_NO_LAST = (object(),) * 7 + (None,)
 
 
 def _arm(arm: str | Arm) -> Arm:
@@ -268,14 +273,24 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
     seed : the restart stream (>= 0); limits : keep q within the joint limits.
     Raises :class:`InvalidProblem` for bad inputs, naming the problem.
     """
-    hit = _FAST.get((arm if type(arm) is str else id(arm), method, tol, rot_tol, restarts, max_iter,
-                     limits, rotation is None))
-    if (hit is not None and type(target) is np.ndarray and type(seed) is int and seed >= 0
-            and type(restarts) is int and type(max_iter) is int and type(limits) is bool
-            and (type(arm) is str or hit[0] is arm)):
-        res = hit[1](target, rotation, q0, seed)
-        if res is not None:
-            return res
+    if method is None or type(method) is str:   # the fast path (see the module docstring)
+        # the same settings as the last fast call of this method?
+        a0, t0, r0, re0, mi0, l0, nr0, call = _LAST.get(method, _NO_LAST)
+        if not (arm is a0 and tol is t0 and rot_tol is r0 and restarts is re0 and max_iter is mi0
+                and limits is l0 and (rotation is None) is nr0):
+            hit = _FAST.get((arm if type(arm) is str else id(arm), method, tol, rot_tol, restarts,
+                             max_iter, limits, rotation is None))
+            call = None
+            if (hit is not None and type(restarts) is int and type(max_iter) is int
+                    and type(limits) is bool and (type(arm) is str or hit[0] is arm)):
+                call = hit[1]
+                if len(_LAST) > 64:
+                    _LAST.clear()
+                _LAST[method] = (arm, tol, rot_tol, restarts, max_iter, limits, rotation is None, call)
+        if call is not None and type(target) is np.ndarray and type(seed) is int and seed >= 0:
+            res = call(target, rotation, q0, seed)
+            if res is not None:
+                return res
     a = _arm(arm)
     p, R_t = parse_target(target, rotation)
     tol, rot_tol = _tol("tol", tol), _tol("rot_tol", rot_tol)
@@ -327,6 +342,7 @@ def _remember(arm: str | Arm, a: Arm, m: Any, method: str | None, tol: float, ro
         return
     if len(_FAST) > 256:
         _FAST.clear()
+        _LAST.clear()
     key = (arm if type(arm) is str else id(arm), method, tol, rot_tol, restarts, max_iter, limits,
            no_rotation)
     if key not in _FAST:

@@ -207,6 +207,7 @@ def test_fast_path_equals_the_full_path(panda, pose):
         rot = T.rotation.copy() if pose else None
         q0 = panda.random_configuration(rng) if i % 2 else None
         sm._FAST.clear()
+        sm._LAST.clear()
         full = methods.solve(panda, p, rotation=rot, q0=q0, seed=i, restarts=3)
         fast = methods.solve(panda, p, rotation=rot, q0=q0, seed=i, restarts=3)
         assert not isinstance(full, KernelResult) and isinstance(fast, KernelResult)

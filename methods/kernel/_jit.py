@@ -30,7 +30,7 @@ _M2 = np.uint64(0x94D049BB133111EB)
 _S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def uniform(seed, m):
     """The m-th uniform number in [0, 1) of stream ``seed``: splitmix64 of seed + (m+1) gamma,
     top 53 bits (counter-based, so the Python twin in :mod:`methods.kernel.starts` draws the
@@ -42,7 +42,7 @@ def uniform(seed, m):
     return float(z >> _S11) * (1.0 / 9007199254740992.0)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def draw_start(seed, k, lo, hi, q):
     """Start k of stream ``seed``: q_i = lo_i + (hi_i - lo_i) u_{k n + i}."""
     n = q.shape[0]
@@ -50,7 +50,7 @@ def draw_start(seed, k, lo, hi, q):
         q[i] = lo[i] + (hi[i] - lo[i]) * uniform(seed, k * n + i)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def forward(q, org, zax, R_out, p_out, jf, ji, endT):
     """End-frame placement (R_out, p_out) at user coordinates q, and for every chain joint its
     world origin ``org[j]`` and world axis ``zax[j]`` (for the Jacobian).  ``jf``, ``ji``,
@@ -135,7 +135,7 @@ def forward(q, org, zax, R_out, p_out, jf, ji, endT):
         R_out[2, c] = r20 * b0 + r21 * b1 + r22 * b2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def jacobian(org, zax, p_end, rows, jf, ji, G):
     """Geometric Jacobian of the end frame, world-aligned (Pinocchio's LOCAL_WORLD_ALIGNED):
     column i sums mult_j [z_j x (p_end - o_j); z_j] (revolute) or mult_j [z_j; 0] (prismatic)
@@ -159,7 +159,7 @@ def jacobian(org, zax, p_end, rows, jf, ji, G):
             G[2, c] += m * z2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def log3(R, out):
     """The rotation vector w with exp([w]x) = R (SO(3) log), |w| in [0, pi].
 
@@ -195,7 +195,7 @@ def log3(R, out):
         out[0], out[1], out[2] = th * a0, th * a1, th * a2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _norm(f, m, norm):
     """||f[:m]||: norm 0 = 2-norm, 1 = inf-norm, 2 = 1-norm."""
     s = 0.0
@@ -212,7 +212,7 @@ def _norm(f, m, norm):
     return s
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def error(target_p, target_R, pose, norm, p, R, f, T):
     """f = [p_d - p; log(R_d R^T)] (the rotation rows only when ``pose``); returns
     (||p_d - p|| in the problem's norm, ||log(R_d R^T)||_2)."""
@@ -229,7 +229,7 @@ def error(target_p, target_R, pose, norm, p, R, f, T):
     return e, np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
     """dq = alpha G^T (G G^T + lambda I)^-1 f with lambda = w E + w_n (Sugihara), w E (Chan),
     0 (Newton's pseudo-inverse step, alpha = h), E = f'f / 2; the m x m system by Cholesky.
@@ -287,14 +287,14 @@ def step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
     return True
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def workspace_size(n, k, max_iter):
     """Length of the float scratch :func:`_solve`'s work arrays are cut from (see
     :func:`_carve`)."""
     return 3 * (9 + 2 * k + 1) + 6 * n + 36 + 12 + 3 * n + max_iter + 1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _carve(ws, n, k, max_iter):
     """The work arrays as views of the scratch ws: W3 (the 3-column ones: R_d, joint origins,
     joint axes, R, T and p, by row slices, which cost nothing), G (6 x n), A (6 x 6) and v1
@@ -310,7 +310,7 @@ def _carve(ws, n, k, max_iter):
     return W3, G, A, ws[o:]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _solve(q0, lower, upper, draw_lo, draw_hi, target, fpar, ipar, seed, ws, out, trace, jf, ji,
            endT):
     """The whole solve: attempt 0 from q0, attempt k >= 1 from start k of stream ``seed``
@@ -466,7 +466,7 @@ def _solve(q0, lower, upper, draw_lo, draw_hi, target, fpar, ipar, seed, ws, out
     return status
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def solve(q0, box, target, fpar, ipar, out, trace, jf, ji, endT):
     """The whole solve (see :func:`_solve`, inlined here and in :func:`run`); the seed is
     ipar[5]."""
@@ -485,7 +485,7 @@ def buffer_size(n, k, max_iter):
 RUN_SIGNATURE = "int64(float64[::1], float64[::1], int64, float64[::1], int64[::1], float64[::1])"
 
 
-@njit(RUN_SIGNATURE, cache=True)
+@njit(RUN_SIGNATURE, cache=True, error_model="numpy")
 def run(q0, target, seed, S, I, buf):
     """One call of the public fast path (:func:`methods.solve`): :func:`_solve`, then the
     final check of the q it returns.  Five array arguments instead of ten (numba's dispatch
@@ -579,7 +579,7 @@ def run(q0, target, seed, S, I, buf):
     return REFUTED if code == CONVERGED else code
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def fk_and_jacobian(q, G, R_out, p_out, jf, ji, endT):
     """End placement and the 6 x n world-aligned frame Jacobian at q (for tests and callers)."""
     k = ji.shape[0]
@@ -589,7 +589,7 @@ def fk_and_jacobian(q, G, R_out, p_out, jf, ji, endT):
     jacobian(org, zax, p_out, 6, jf, ji, G)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def one_step(q, target_p, target_R, pose, rule, w, w_n, alpha, dq, jf, ji, endT):
     """The step :func:`solve` takes from q (unclipped), into dq; False if singular."""
     n = q.shape[0]
