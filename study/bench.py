@@ -250,11 +250,11 @@ def bench(arms: list[str], specs: list[str] | None = None, pose_arms: list[str] 
 
 
 def format_table(df: pd.DataFrame) -> str:
-    head = (f"{'arm':8s} {'task':8s} {'row':24s} {'success':>8s} {'median ms':>10s} {'p95 ms':>8s} "
+    head = (f"{'arm':8s} {'task':8s} {'row':32s} {'success':>8s} {'median ms':>10s} {'p95 ms':>8s} "
             f"{'mean ms':>8s} {'x ik_LM':>8s} {'spread':>12s}")
     out = [head, "-" * len(head)]
     for _, r in df.iterrows():
-        out.append(f"{r['arm']:8s} {r['task']:8s} {r['row']:24s} {100 * r['success_rate']:7.1f}% "
+        out.append(f"{r['arm']:8s} {r['task']:8s} {r['row']:32s} {100 * r['success_rate']:7.1f}% "
                    f"{r['median_ms']:10.4f} {r['p95_ms']:8.3f} {r['mean_ms']:8.3f} {r['ratio']:8.3f} "
                    f"{r['ratio_min']:5.3f}-{r['ratio_max']:5.3f}")
     return "\n".join(out)

@@ -9,10 +9,21 @@ restarts, stop test, no-progress restart), one code for every arm; :mod:`.method
 Technology: numba (``njit(cache=True)``).  Measured side by side with raw ``ik_LM`` on the same
 targets, a whole-solve numba kernel took 0.10-0.16x ik_LM's median time in the prototypes of
 the issue that asked for it, CasADi-generated C called once per solve 0.18-0.21x, a tight
-Python loop 0.70-0.88x; this kernel's bare call measures 0.19-0.28x on a loaded 2-core machine
+Python loop 0.70-0.88x; this kernel's bare call measures 0.12-0.19x on a loaded 2-core machine
 (``python -m study bench``, row ``/bare``).  numba is the fastest, needs no C compiler at run
 time, compiles once and caches the machine code next to the sources (``__pycache__``), so
-later processes load it (0.2-0.5 s) instead of compiling (7-15 s).
+later processes load it (0.2-0.5 s) instead of compiling (7-15 s; longer since the helpers
+are inlined).
+
+What made the call fast (each measured on ur5 position targets, a few us per call): the
+helpers inlined into the solve (``inline="always"``: no reference counting of ~30 array
+arguments per iteration; -1.3 us per call, -0.14 us per iteration); no allocation and few
+reshapes inside the call (the work arrays are cut from the call's one output buffer; a numba
+reshape costs ~20 ns, as much as an allocation); joint cos/sin computed before the chain
+product, and the products with the zero entries of exp(th [a]x) skipped for axes along a
+coordinate axis and for identity placements (FK 194 -> 102 ns on 6 joints, the same numbers);
+numpy's error model (no division checks); one entry point with one explicit signature and six
+arguments (:func:`._jit.run`; dispatch costs ~0.06 us per argument).
 
 Where numba cannot be imported (or ``IKREFORM_NO_NUMBA=1`` is set, which CI uses to test that
 path), the kernel methods are registered as unavailable with the reason, and
