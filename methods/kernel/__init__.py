@@ -12,8 +12,8 @@ the issue that asked for it, CasADi-generated C called once per solve 0.18-0.21x
 Python loop 0.70-0.88x; this kernel's bare call measures 0.12-0.19x on a loaded 2-core machine
 (``python -m study bench``, row ``/bare``).  numba is the fastest, needs no C compiler at run
 time, compiles once and caches the machine code next to the sources (``__pycache__``), so
-later processes load it (0.2-0.5 s) instead of compiling (7-15 s; longer since the helpers
-are inlined).
+later processes load it (0.2-0.5 s) instead of compiling (about 30 s on a fresh checkout, 2
+cores: the helpers are inlined into two entry points, :func:`._jit.solve` and :func:`._jit.run`).
 
 What made the call fast (each measured on ur5 position targets, a few us per call): the
 helpers inlined into the solve (``inline="always"``: no reference counting of ~30 array
