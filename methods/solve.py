@@ -4,10 +4,12 @@
 >>> res = methods.solve("panda", [0.4, 0.2, 0.5])                 # doctest: +SKIP
 >>> res.converged, res.q, res.counts.restarts                     # doctest: +SKIP
 
-The default method is ``kernel-lm`` with w = 0.1 (Levenberg-Marquardt compiled whole, see
-:mod:`methods.kernel`): the fastest of the registered methods that succeeds on every catalog
-arm in ``python -m study bench``.  Without numba it falls back, with a warning, to the Python
-method of the same rule (``lm`` with w = 0.1); a kernel method asked for by name does the same.
+The default method is ``kernel-lm`` with w = 0.1 and clamping (Levenberg-Marquardt compiled
+whole, see :mod:`methods.kernel`; clamping: a joint the step pushes beyond the bound it sits on
+is held and the step solved again, see :mod:`methods.kernel.methods`): the fastest of the
+registered methods that succeeds on every catalog arm in ``python -m study bench``.  Without
+numba it falls back, with a warning, to the Python method of the same rule (``lm`` with w = 0.1,
+plain clipping); a kernel method asked for by name does the same.
 
 Restarts (every method, so the bench has one timing boundary): attempt 0 starts from ``q0``
 (default: start 0 of the seeded stream of :mod:`methods.kernel.starts`), attempt k >= 1 from
@@ -15,11 +17,25 @@ start k of that stream, until the returned q passes the check or ``restarts`` mo
 have failed.  The kernel runs the attempts inside its compiled call; other methods run one
 :meth:`Method.solve` per attempt, from the same starts.
 
-``converged`` is decided here, not by the method: Pinocchio's forward kinematics at the
-returned q is within ``tol`` [m] of the target (2-norm) and, for the pose task, the rotation
-error ||log(R_d R(q)^T)|| is below ``rot_tol`` [rad], and q is within the joint limits (1e-9
-slack) when ``limits``.  A method that reports convergence the check refutes gets status
-``max_iter`` and a message saying so.
+``converged`` is decided by a check of the returned q, never taken from the method: the
+forward kinematics at the returned q is within ``tol`` [m] of the target (2-norm) and, for the
+pose task, the rotation error ||log(R_d R(q)^T)|| is below ``rot_tol`` [rad], and q is within
+the joint limits (1e-9 slack) when ``limits``.  A method that reports convergence the check
+refutes gets status ``max_iter`` and a message saying so.  Which forward kinematics:
+
+- the fast path (a kernel method, the same arm and settings as an earlier call, and the
+  target, ``rotation`` and ``q0`` given as float arrays or ``q0=None``): the kernel's own, at
+  the returned q, checked inside the same compiled call after the loop ends
+  (:func:`methods.kernel._jit.run`).  It equals Pinocchio's to 1e-12 (tested at 1000
+  configurations per arm), and skipping a Pinocchio call, a second dispatch and the
+  ``IKResult``'s five trace arrays (built lazily, :class:`methods.kernel.methods.KernelResult`)
+  is what makes the call a few microseconds.  Everything that does not change between calls
+  (arm, method, tolerances, budget) was validated on the first call and packed once
+  (:class:`methods.kernel.methods.FastKernel`); the shapes, finiteness, limits of q0 and the
+  rotation's orthonormality are checked inside the compiled call, and any input it refuses
+  is handed to the full path, which raises the error that names the problem;
+- every other call (the first one, other target forms, the Python methods): Pinocchio's
+  (:func:`check`).
 
 Counts add up over the attempts (``counts.restarts`` = attempts - 1); the trace is the last
 attempt's.
@@ -48,7 +64,7 @@ from .registry import entry, get
 from .result import IKResult, Status
 from .system import Counts, KnownSystem
 
-DEFAULT_METHOD = "kernel-lm:w=0.1"
+DEFAULT_METHOD = "kernel-lm:w=0.1:clamp=true"
 LIMIT_SLACK = 1e-9
 _PROGRESS = {"progress_window", "progress_ratio"} <= {f.name for f in dataclasses.fields(Problem)}
 _HAS_RESTARTS_COUNT = "restarts" in {f.name for f in dataclasses.fields(Counts)}
@@ -59,6 +75,14 @@ _METHODS: dict[str, Any] = {}
 _BOXES: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 _PACKED: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 _LIMITS: dict[int, tuple[Arm, tuple[list[float], list[float]]]] = {}
+#: (arm name or id, method, tol, rot_tol, restarts, max_iter, limits, no rotation) -> (Arm,
+#: FastKernel.call)
+_FAST: dict[tuple, Any] = {}
+#: method -> the arguments of its last fast call (compared by identity: a loop of calls passes
+#: the same objects, which is cheaper to see than a key to build and hash) and its
+#: FastKernel.call
+_LAST: dict[Any, tuple] = {}
+_NO_LAST = (object(),) * 7 + (None,)
 
 
 def _arm(arm: str | Arm) -> Arm:
@@ -163,7 +187,8 @@ def _method(method: str | None) -> Any:
         warnings.warn(f"methods.solve: {name} is unavailable ({kernel.UNAVAILABLE}); using the "
                       f"Python method {twin!r} of the same rule instead", RuntimeWarning, stacklevel=3)
         params = {k: v for k, v in params.items() if k not in ("restarts", "seed", "stall_window",
-                                                                 "stall_ratio", "pose_stall_window")}
+                                                                 "stall_ratio", "pose_stall_window",
+                                                                 "clamp")}
         name = twin
     entry(name)  # unknown / unavailable names raise, naming the registered methods
     _METHODS[key] = get(name, **params)
@@ -242,12 +267,30 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
         the target orientation).  rotation : 3 x 3 target orientation; any rotation makes the
         task ``pose``.
     q0 : first start (default: start 0 of the seeded stream); within the limits when ``limits``.
-    method : registered name or ``name:param=value...`` (default ``kernel-lm:w=0.1``).
+    method : registered name or ``name:param=value...`` (default ``kernel-lm:w=0.1:clamp=true``).
     tol [m], rot_tol [rad] : the check's thresholds (and the method's stop rule).
     restarts : further attempts after a failed one; max_iter : joint updates per attempt.
     seed : the restart stream (>= 0); limits : keep q within the joint limits.
     Raises :class:`InvalidProblem` for bad inputs, naming the problem.
     """
+    if method is None or type(method) is str:   # the fast path (see the module docstring)
+        # the same settings as the last fast call of this method?
+        a0, t0, r0, re0, mi0, l0, nr0, call = _LAST.get(method, _NO_LAST)
+        if not (arm is a0 and tol is t0 and rot_tol is r0 and restarts is re0 and max_iter is mi0
+                and limits is l0 and (rotation is None) is nr0):
+            hit = _FAST.get((arm if type(arm) is str else id(arm), method, tol, rot_tol, restarts,
+                             max_iter, limits, rotation is None))
+            call = None
+            if (hit is not None and type(restarts) is int and type(max_iter) is int
+                    and type(limits) is bool and (type(arm) is str or hit[0] is arm)):
+                call = hit[1]
+                if len(_LAST) > 64:
+                    _LAST.clear()
+                _LAST[method] = (arm, tol, rot_tol, restarts, max_iter, limits, rotation is None, call)
+        if call is not None and type(target) is np.ndarray and type(seed) is int and seed >= 0:
+            res = call(target, rotation, q0, seed)
+            if res is not None:
+                return res
     a = _arm(arm)
     p, R_t = parse_target(target, rotation)
     tol, rot_tol = _tol("tol", tol), _tol("rot_tol", rot_tol)
@@ -274,6 +317,9 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
             raise InvalidProblem(_bad_start(a, q_start, lo, hi))
     if kernel_method:
         res = _solve_kernel(m, a, p, R_t, q_start, tol, rot_tol, restarts, max_iter, seed, limits)
+        if type(tol) is float and type(rot_tol) is float and (method is None or type(method) is str):
+            _remember(arm, a, m, method, tol, rot_tol, restarts, max_iter, limits, R_t is not None,
+                      rotation is None)
     else:
         res = _solve_python(m, a, p, R_t, q_start, *_box(a), tol, rot_tol, restarts, max_iter, seed,
                             limits, task)
@@ -286,6 +332,23 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
         res.message = (f"the method reported convergence but the check refutes it: position error "
                        f"{pos:.3g} m, rotation error {rot:.3g} rad, limit violation {viol:.3g}")
     return res
+
+
+def _remember(arm: str | Arm, a: Arm, m: Any, method: str | None, tol: float, rot_tol: float,
+              restarts: int, max_iter: int, limits: bool, pose: bool, no_rotation: bool) -> None:
+    """Keep a :class:`kernel.methods.FastKernel` for these (validated) settings: the next call
+    with the same arm, method and settings and array inputs takes the fast path."""
+    if pose == no_rotation:   # the fast path reads the rotation from `rotation=` only
+        return
+    if len(_FAST) > 256:
+        _FAST.clear()
+        _LAST.clear()
+    key = (arm if type(arm) is str else id(arm), method, tol, rot_tol, restarts, max_iter, limits,
+           no_rotation)
+    if key not in _FAST:
+        fast = kernel.methods.FastKernel(m, a, tol=tol, rot_tol=rot_tol, max_iter=max_iter,
+                                         restarts=restarts, limits=bool(limits), pose=pose)
+        _FAST[key] = (a, fast.call)
 
 
 def _bad_start(a: Arm, q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> str:
@@ -310,7 +373,7 @@ def _solve_kernel(m: Any, a: Arm, p: np.ndarray, R_t: np.ndarray | None, q_start
         packed = _PACKED[key] = k.pack(
             tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts, limits=limits, rule=code,
             w=w, w_n=w_n, alpha=alpha, pose=R_t is not None, stall_window=m.window(R_t is not None),
-            stall_ratio=m.stall_ratio)
+            stall_ratio=m.stall_ratio, clamp=bool(m.clamp))
     t0 = time.perf_counter()
     code, out, trace = k.call(q_start, p, R_t, packed, seed)
     wall = time.perf_counter() - t0

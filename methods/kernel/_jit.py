@@ -12,8 +12,13 @@ import numpy as np
 from numba import njit
 
 # statuses, in the order of methods.kernel.methods.STATUSES; BAD_START: q0 non-finite or
-# outside the limits (the caller raises, naming the joint)
+# outside the limits (the caller raises, naming the joint); REFUTED: the loop stopped as
+# converged but the final check of the returned q disagrees (:func:`run`); BAD_TARGET: a
+# non-finite target or a rotation that is not one (:func:`run`; the caller raises)
 CONVERGED, MAX_ITER, SINGULAR, DIVERGED, STALLED, NO_PROGRESS, BAD_START = 0, 1, 2, 3, 4, 5, 6
+REFUTED, BAD_TARGET = 7, 8
+#: slack of the final check's limit test [rad or m] (as methods.solve.LIMIT_SLACK)
+LIMIT_SLACK = 1e-9
 # step rules
 SUGIHARA, CHAN, NEWTON = 0, 1, 2
 SINGULAR_RCOND = 1e-12
@@ -25,7 +30,7 @@ _M2 = np.uint64(0x94D049BB133111EB)
 _S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always", error_model="numpy")
 def uniform(seed, m):
     """The m-th uniform number in [0, 1) of stream ``seed``: splitmix64 of seed + (m+1) gamma,
     top 53 bits (counter-based, so the Python twin in :mod:`methods.kernel.starts` draws the
@@ -37,7 +42,7 @@ def uniform(seed, m):
     return float(z >> _S11) * (1.0 / 9007199254740992.0)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always", error_model="numpy")
 def draw_start(seed, k, lo, hi, q):
     """Start k of stream ``seed``: q_i = lo_i + (hi_i - lo_i) u_{k n + i}."""
     n = q.shape[0]
@@ -45,53 +50,76 @@ def draw_start(seed, k, lo, hi, q):
         q[i] = lo[i] + (hi[i] - lo[i]) * uniform(seed, k * n + i)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always", error_model="numpy")
 def forward(q, org, zax, R_out, p_out, jf, ji, endT):
     """End-frame placement (R_out, p_out) at user coordinates q, and for every chain joint its
     world origin ``org[j]`` and world axis ``zax[j]`` (for the Jacobian).  ``jf``, ``ji``,
     ``endT``: the packed chain (:meth:`methods.kernel.chain.Chain.arrays`).  Written in scalars
     (the running placement in 12 locals): numba keeps them in registers."""
+    for j in range(ji.shape[0]):   # the joint angles' cos and sin first, parked in zax (the
+        th = jf[j, 15] * q[ji[j, 1]] + jf[j, 16]   # library calls then do not interrupt the chain)
+        zax[j, 0], zax[j, 1], zax[j, 2] = np.cos(th), np.sin(th), th
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
     p0, p1, p2 = 0.0, 0.0, 0.0
     for j in range(ji.shape[0]):
+        c, s, th = zax[j, 0], zax[j, 1], zax[j, 2]
         # p += R t_j;  T = R P_j   (the joint's placement in its parent)
         t0, t1, t2 = jf[j, 9], jf[j, 10], jf[j, 11]
         p0, p1, p2 = (p0 + r00 * t0 + r01 * t1 + r02 * t2, p1 + r10 * t0 + r11 * t1 + r12 * t2,
                       p2 + r20 * t0 + r21 * t1 + r22 * t2)
-        b00, b01, b02 = jf[j, 0], jf[j, 1], jf[j, 2]
-        b10, b11, b12 = jf[j, 3], jf[j, 4], jf[j, 5]
-        b20, b21, b22 = jf[j, 6], jf[j, 7], jf[j, 8]
-        a00 = r00 * b00 + r01 * b10 + r02 * b20
-        a01 = r00 * b01 + r01 * b11 + r02 * b21
-        a02 = r00 * b02 + r01 * b12 + r02 * b22
-        a10 = r10 * b00 + r11 * b10 + r12 * b20
-        a11 = r10 * b01 + r11 * b11 + r12 * b21
-        a12 = r10 * b02 + r11 * b12 + r12 * b22
-        a20 = r20 * b00 + r21 * b10 + r22 * b20
-        a21 = r20 * b01 + r21 * b11 + r22 * b21
-        a22 = r20 * b02 + r21 * b12 + r22 * b22
+        if ji[j, 2] != 0:   # the placement's rotation is the identity: T = R
+            a00, a01, a02, a10, a11, a12, a20, a21, a22 = r00, r01, r02, r10, r11, r12, r20, r21, r22
+        else:
+            b00, b01, b02 = jf[j, 0], jf[j, 1], jf[j, 2]
+            b10, b11, b12 = jf[j, 3], jf[j, 4], jf[j, 5]
+            b20, b21, b22 = jf[j, 6], jf[j, 7], jf[j, 8]
+            a00 = r00 * b00 + r01 * b10 + r02 * b20
+            a01 = r00 * b01 + r01 * b11 + r02 * b21
+            a02 = r00 * b02 + r01 * b12 + r02 * b22
+            a10 = r10 * b00 + r11 * b10 + r12 * b20
+            a11 = r10 * b01 + r11 * b11 + r12 * b21
+            a12 = r10 * b02 + r11 * b12 + r12 * b22
+            a20 = r20 * b00 + r21 * b10 + r22 * b20
+            a21 = r20 * b01 + r21 * b11 + r22 * b21
+            a22 = r20 * b02 + r21 * b12 + r22 * b22
         x, y, z = jf[j, 12], jf[j, 13], jf[j, 14]
         z0 = a00 * x + a01 * y + a02 * z
         z1 = a10 * x + a11 * y + a12 * z
         z2 = a20 * x + a21 * y + a22 * z
         zax[j, 0], zax[j, 1], zax[j, 2] = z0, z1, z2
-        th = jf[j, 15] * q[ji[j, 1]] + jf[j, 16]
         if ji[j, 0] == 0:   # revolute: R = T exp(th [a]x)
             org[j, 0], org[j, 1], org[j, 2] = p0, p1, p2
-            c, s = np.cos(th), np.sin(th)
             v = 1.0 - c
-            m00, m01, m02 = c + x * x * v, x * y * v - z * s, x * z * v + y * s
-            m10, m11, m12 = y * x * v + z * s, c + y * y * v, y * z * v - x * s
-            m20, m21, m22 = z * x * v - y * s, z * y * v + x * s, c + z * z * v
-            r00 = a00 * m00 + a01 * m10 + a02 * m20
-            r01 = a00 * m01 + a01 * m11 + a02 * m21
-            r02 = a00 * m02 + a01 * m12 + a02 * m22
-            r10 = a10 * m00 + a11 * m10 + a12 * m20
-            r11 = a10 * m01 + a11 * m11 + a12 * m21
-            r12 = a10 * m02 + a11 * m12 + a12 * m22
-            r20 = a20 * m00 + a21 * m10 + a22 * m20
-            r21 = a20 * m01 + a21 * m11 + a22 * m21
-            r22 = a20 * m02 + a21 * m12 + a22 * m22
+            # an axis along a coordinate axis (most URDF joints) skips the products with the
+            # zero entries of exp(th [a]x): the same numbers as the general formula below
+            if x == 0.0 and y == 0.0:
+                m00, m01, m10, m11, m22 = c, -z * s, z * s, c, c + z * z * v
+                r00, r01, r02 = a00 * m00 + a01 * m10, a00 * m01 + a01 * m11, a02 * m22
+                r10, r11, r12 = a10 * m00 + a11 * m10, a10 * m01 + a11 * m11, a12 * m22
+                r20, r21, r22 = a20 * m00 + a21 * m10, a20 * m01 + a21 * m11, a22 * m22
+            elif x == 0.0 and z == 0.0:
+                m00, m02, m11, m20, m22 = c, y * s, c + y * y * v, -y * s, c
+                r00, r01, r02 = a00 * m00 + a02 * m20, a01 * m11, a00 * m02 + a02 * m22
+                r10, r11, r12 = a10 * m00 + a12 * m20, a11 * m11, a10 * m02 + a12 * m22
+                r20, r21, r22 = a20 * m00 + a22 * m20, a21 * m11, a20 * m02 + a22 * m22
+            elif y == 0.0 and z == 0.0:
+                m00, m11, m12, m21, m22 = c + x * x * v, c, -x * s, x * s, c
+                r00, r01, r02 = a00 * m00, a01 * m11 + a02 * m21, a01 * m12 + a02 * m22
+                r10, r11, r12 = a10 * m00, a11 * m11 + a12 * m21, a11 * m12 + a12 * m22
+                r20, r21, r22 = a20 * m00, a21 * m11 + a22 * m21, a21 * m12 + a22 * m22
+            else:
+                m00, m01, m02 = c + x * x * v, x * y * v - z * s, x * z * v + y * s
+                m10, m11, m12 = y * x * v + z * s, c + y * y * v, y * z * v - x * s
+                m20, m21, m22 = z * x * v - y * s, z * y * v + x * s, c + z * z * v
+                r00 = a00 * m00 + a01 * m10 + a02 * m20
+                r01 = a00 * m01 + a01 * m11 + a02 * m21
+                r02 = a00 * m02 + a01 * m12 + a02 * m22
+                r10 = a10 * m00 + a11 * m10 + a12 * m20
+                r11 = a10 * m01 + a11 * m11 + a12 * m21
+                r12 = a10 * m02 + a11 * m12 + a12 * m22
+                r20 = a20 * m00 + a21 * m10 + a22 * m20
+                r21 = a20 * m01 + a21 * m11 + a22 * m21
+                r22 = a20 * m02 + a21 * m12 + a22 * m22
         else:   # prismatic: p += th z, R = T
             p0, p1, p2 = p0 + z0 * th, p1 + z1 * th, p2 + z2 * th
             org[j, 0], org[j, 1], org[j, 2] = p0, p1, p2
@@ -107,7 +135,7 @@ def forward(q, org, zax, R_out, p_out, jf, ji, endT):
         R_out[2, c] = r20 * b0 + r21 * b1 + r22 * b2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always", error_model="numpy")
 def jacobian(org, zax, p_end, rows, jf, ji, G):
     """Geometric Jacobian of the end frame, world-aligned (Pinocchio's LOCAL_WORLD_ALIGNED):
     column i sums mult_j [z_j x (p_end - o_j); z_j] (revolute) or mult_j [z_j; 0] (prismatic)
@@ -131,7 +159,7 @@ def jacobian(org, zax, p_end, rows, jf, ji, G):
             G[2, c] += m * z2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always", error_model="numpy")
 def log3(R, out):
     """The rotation vector w with exp([w]x) = R (SO(3) log), |w| in [0, pi].
 
@@ -167,7 +195,7 @@ def log3(R, out):
         out[0], out[1], out[2] = th * a0, th * a1, th * a2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always", error_model="numpy")
 def _norm(f, m, norm):
     """||f[:m]||: norm 0 = 2-norm, 1 = inf-norm, 2 = 1-norm."""
     s = 0.0
@@ -184,7 +212,7 @@ def _norm(f, m, norm):
     return s
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always", error_model="numpy")
 def error(target_p, target_R, pose, norm, p, R, f, T):
     """f = [p_d - p; log(R_d R^T)] (the rotation rows only when ``pose``); returns
     (||p_d - p|| in the problem's norm, ||log(R_d R^T)||_2)."""
@@ -201,7 +229,7 @@ def error(target_p, target_R, pose, norm, p, R, f, T):
     return e, np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always", error_model="numpy")
 def step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
     """dq = alpha G^T (G G^T + lambda I)^-1 f with lambda = w E + w_n (Sugihara), w E (Chan),
     0 (Newton's pseudo-inverse step, alpha = h), E = f'f / 2; the m x m system by Cholesky.
@@ -259,8 +287,32 @@ def step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
     return True
 
 
-@njit(cache=True)
-def solve(q0, box, target, fpar, ipar, out, trace, jf, ji, endT):
+@njit(cache=True, inline="always", error_model="numpy")
+def workspace_size(n, k, max_iter):
+    """Length of the float scratch :func:`_solve`'s work arrays are cut from (see
+    :func:`_carve`)."""
+    return 3 * (9 + 2 * k + 1) + 6 * n + 36 + 12 + 3 * n + max_iter + 1
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _carve(ws, n, k, max_iter):
+    """The work arrays as views of the scratch ws: W3 (the 3-column ones: R_d, joint origins,
+    joint axes, R, T and p, by row slices, which cost nothing), G (6 x n), A (6 x 6) and v1
+    (f, x, dq, q, q_new, the error history).  Three reshapes in all: numba's reshape costs
+    about 20 ns, as much as an allocation."""
+    m3 = 9 + 2 * k + 1
+    W3 = ws[:3 * m3].reshape((m3, 3))
+    o = 3 * m3
+    G = ws[o:o + 6 * n].reshape((6, n))
+    o += 6 * n
+    A = ws[o:o + 36].reshape((6, 6))
+    o += 36
+    return W3, G, A, ws[o:]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _solve(q0, lower, upper, draw_lo, draw_hi, target, fpar, ipar, seed, ws, out, trace, jf, ji,
+           endT):
     """The whole solve: attempt 0 from q0, attempt k >= 1 from start k of stream ``seed``
     (:func:`draw_start` within the draw box), until one converges or ``restarts`` more
     attempts have failed.  Each attempt is the every-step-Jacobian loop of
@@ -271,10 +323,10 @@ def solve(q0, box, target, fpar, ipar, out, trace, jf, ji, endT):
     joint updates is not below ``stall_rho`` times the smallest before them (``stall_k`` = 0:
     never).
 
-    Packed arguments (few arguments: numba's dispatch costs ~0.15 us per argument):
-    box = [lower; upper; draw_lo; draw_hi] (4 x n); target = [p_d (3), R_d row-major (9)];
+    lower, upper: the limits; draw_lo, draw_hi: the box starts are drawn in; target = [p_d (3),
+    R_d row-major (9)]; ws: scratch of :func:`workspace_size` floats (nothing is allocated);
     fpar = [tol, rot_tol, w, w_n, alpha, stall_rho]; ipar = [pose, norm, after_step, max_iter,
-    restarts, seed, limits, rule, stall_k].  Writes out = [q (n), attempts, joint updates,
+    restarts, seed, limits, rule, stall_k, clamp].  Writes out = [q (n), attempts, joint updates,
     Jacobian updates, observations, trace length, final ||f_p||, final ||f_w||] and the last
     attempt's iterates to trace = [q (n), p (3), Jacobian computed (1), h (1)] per row;
     returns the last attempt's status (BAD_START, nothing run, for a bad q0).
@@ -283,34 +335,36 @@ def solve(q0, box, target, fpar, ipar, out, trace, jf, ji, endT):
     k6 = ji.shape[0]
     pose = ipar[0] != 0
     norm, after_step, max_iter, restarts = ipar[1], ipar[2] != 0, ipar[3], ipar[4]
-    seed, limits, rule, stall_k = ipar[5], ipar[6] != 0, ipar[7], ipar[8]
+    limits, rule, stall_k = ipar[6] != 0, ipar[7], ipar[8]
+    clamp = limits and ipar.shape[0] > 9 and ipar[9] != 0
     tol, rot_tol, w, w_n, alpha, stall_rho = fpar[0], fpar[1], fpar[2], fpar[3], fpar[4], fpar[5]
-    lower, upper = box[0], box[1]
     for i in range(n):
         if not np.isfinite(q0[i]) or (limits and (q0[i] < lower[i] - 1e-12 or q0[i] > upper[i] + 1e-12)):
             out[n] = 0.0
             return BAD_START
+    W3, G6, A, v1 = _carve(ws, n, k6, max_iter)
+    target_R = W3[0:3]
+    R = W3[3:6]
+    T = W3[6:9]
+    org = W3[9:9 + k6]
+    zax = W3[9 + k6:9 + 2 * k6]
+    p = W3[9 + 2 * k6]
+    rows = 6 if pose else 3
+    G = G6[:rows]
+    f = v1[0:6]
+    x = v1[6:12]
+    dq = v1[12:12 + n]
+    q = v1[12 + n:12 + 2 * n]
+    qn = v1[12 + 2 * n:12 + 3 * n]
+    errs = v1[12 + 3 * n:13 + 3 * n + max_iter]
+    for i in range(6):
+        f[i] = 0.0
     target_p = target[:3]
-    target_R = np.empty((3, 3))
     for i in range(3):
         for c in range(3):
             target_R[i, c] = target[3 + 3 * i + c]
     if not pose:
         rot_tol = np.inf
-    rows = 6 if pose else 3
-    org = np.empty((k6, 3))
-    zax = np.empty((k6, 3))
-    R = np.empty((3, 3))
-    p = np.empty(3)
-    T = np.empty((3, 3))
-    f = np.zeros(6)
-    G = np.empty((rows, n))
-    A = np.empty((6, 6))
-    x = np.empty(6)
-    dq = np.empty(n)
-    q = np.empty(n)
-    qn = np.empty(n)
-    errs = np.empty(max_iter + 1)
     status = MAX_ITER
     updates = jacs = obs = 0
     attempts = 0
@@ -318,17 +372,19 @@ def solve(q0, box, target, fpar, ipar, out, trace, jf, ji, endT):
     for attempt in range(restarts + 1):
         attempts += 1
         if attempt == 0:
-            q[:] = q0
+            for i in range(n):
+                q[i] = q0[i]
         else:
-            draw_start(seed, attempt, box[2], box[3], q)
+            draw_start(seed, attempt, draw_lo, draw_hi, q)
         forward(q, org, zax, R, p, jf, ji, endT)
         obs += 1
         e, ew = error(target_p, target_R, pose, norm, p, R, f, T)
         e0 = e
-        errs[0] = np.hypot(e, ew)
+        errs[0] = np.sqrt(e * e + ew * ew)
         length = 1
-        trace[0, :n] = q
-        trace[0, n:n + 3] = p
+        for i in range(n):
+            trace[0, i] = q[i]
+        trace[0, n], trace[0, n + 1], trace[0, n + 2] = p[0], p[1], p[2]
         trace[0, n + 3] = 0.0
         trace[0, n + 4] = np.nan
         min_before = np.inf
@@ -352,7 +408,25 @@ def solve(q0, box, target, fpar, ipar, out, trace, jf, ji, endT):
             jacobian(org, zax, p, rows, jf, ji, G)
             jacs += 1
             trace[length - 1, n + 3] = 1.0
-            if not step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
+            singular = False
+            for solve_pass in range(2):   # one call site of step: the code is inlined once
+                if not step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
+                    singular = True
+                    break
+                if not clamp or solve_pass == 1:
+                    break
+                # clamping: joints at a bound the step pushes beyond it are held (their
+                # Jacobian columns zeroed) and the step solved again
+                again = False
+                for i in range(n):
+                    v = q[i] + dq[i]
+                    if (v < lower[i] and q[i] <= lower[i]) or (v > upper[i] and q[i] >= upper[i]):
+                        for r in range(rows):
+                            G[r, i] = 0.0
+                        again = True
+                if not again:
+                    break
+            if singular:
                 status = SINGULAR
                 break
             moved = False
@@ -365,17 +439,19 @@ def solve(q0, box, target, fpar, ipar, out, trace, jf, ji, endT):
             if not moved:
                 status = STALLED
                 break
-            q[:] = qn
+            for i in range(n):
+                q[i] = qn[i]
             updates += 1
             forward(q, org, zax, R, p, jf, ji, endT)
             obs += 1
-            trace[length, :n] = q
-            trace[length, n:n + 3] = p
+            for i in range(n):
+                trace[length, i] = q[i]
+            trace[length, n], trace[length, n + 1], trace[length, n + 2] = p[0], p[1], p[2]
             trace[length, n + 3] = 0.0
             trace[length, n + 4] = alpha
             length += 1
             e, ew = error(target_p, target_R, pose, norm, p, R, f, T)
-            errs[it + 1] = np.hypot(e, ew)
+            errs[it + 1] = np.sqrt(e * e + ew * ew)
             if done:   # after_step: the stop test on the error before this step
                 status = CONVERGED
                 break
@@ -383,13 +459,127 @@ def solve(q0, box, target, fpar, ipar, out, trace, jf, ji, endT):
             status = CONVERGED
         if status == CONVERGED:
             break
-    out[:n] = q
+    for i in range(n):
+        out[i] = q[i]
     out[n], out[n + 1], out[n + 2], out[n + 3], out[n + 4] = attempts, updates, jacs, obs, length
     out[n + 5], out[n + 6] = e, ew
     return status
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def solve(q0, box, target, fpar, ipar, out, trace, jf, ji, endT):
+    """The whole solve (see :func:`_solve`, inlined here and in :func:`run`); the seed is
+    ipar[5]."""
+    ws = np.empty(workspace_size(q0.shape[0], ji.shape[0], ipar[3]))
+    return _solve(q0, box[0], box[1], box[2], box[3], target, fpar, ipar, ipar[5], ws, out, trace,
+                  jf, ji, endT)
+
+
+def buffer_size(n, k, max_iter):
+    """Length of :func:`run`'s ``buf`` for n coordinates, k chain joints, max_iter."""
+    return n + 7 + (max_iter + 1) * (n + 5) + workspace_size(n, k, max_iter) + 12 + n
+
+
+#: the one signature :func:`run` is compiled for: other array types (another dtype, a
+#: non-contiguous or read-only array) raise TypeError instead of compiling again
+RUN_SIGNATURE = "int64(float64[::1], float64[::1], int64, float64[::1], int64[::1], float64[::1])"
+
+
+@njit(RUN_SIGNATURE, cache=True, error_model="numpy")
+def run(q0, target, seed, S, I, buf):
+    """One call of the public fast path (:func:`methods.solve`): :func:`_solve`, then the
+    final check of the q it returns.  Five array arguments instead of ten (numba's dispatch
+    costs ~0.06 us per argument), the settings and the chain packed once per (arm, settings)
+    by :meth:`methods.kernel.methods.ArmKernel.static`:
+
+    S (float) = [lower, upper, draw_lo, draw_hi (4 n) | fpar (6) | jf (17 k) | endT (12)],
+    I (int64) = [n, k | ipar (10) | ji (3 k)];
+    q0: n coordinates, or an empty array for start 0 of stream ``seed`` (:func:`draw_start`);
+    target: p_d (3 entries, position task) or [p_d, R_d row-major] (12, pose task);
+    buf (fresh per call, written; length :func:`buffer_size`): [out (n + 7) | trace
+    ((max_iter + 1) x (n + 5)) | scratch] -- out and trace as :func:`_solve` writes them
+    (out[n + 5], out[n + 6] are then the final check's errors), the scratch for its work
+    arrays, the packed target and the drawn start (nothing is allocated inside).
+
+    Final check (the loop's own status is not trusted): on the errors of the forward
+    kinematics at the returned q (the loop evaluates them after every change of q, 2-norm),
+    ||p_d - p||_2 < tol, ||log(R_d R^T)|| < rot_tol (pose), and, with limits, lower - 1e-9 <=
+    q <= upper + 1e-9.  Returns CONVERGED when it passes; REFUTED when the loop claimed
+    convergence and it does not; else the loop's status.  (Recomputing the forward kinematics
+    once more for the check cost 0.5-0.8 us of a ~9 us call on a cold cache: the code inlined
+    a third time; the numbers would be the same.)  BAD_TARGET (nothing
+    run) for a non-finite target, or a rotation with max |R^T R - I| > 1e-6 or det R <= 0.
+    """
+    n, k = I[0], I[1]
+    lower, upper, draw_lo, draw_hi = S[:n], S[n:2 * n], S[2 * n:3 * n], S[3 * n:4 * n]
+    o = 4 * n
+    fpar = S[o:o + 6]
+    jf = S[o + 6:o + 6 + 17 * k].reshape((k, 17))
+    endT = S[o + 6 + 17 * k:o + 18 + 17 * k]
+    ipar = I[2:12]
+    ji = I[12:12 + 3 * k].reshape((k, 3))
+    pose = ipar[0] != 0
+    max_iter = ipar[3]
+    size = workspace_size(n, k, max_iter)
+    ws = buf[n + 7 + (max_iter + 1) * (n + 5):]
+    if ws.shape[0] < size + 12 + n:
+        return BAD_TARGET
+    tgt = ws[size:size + 12]
+    if pose:
+        if target.shape[0] != 12:
+            return BAD_TARGET
+        for i in range(12):
+            tgt[i] = target[i]
+        for i in range(3):
+            for j in range(3):
+                d = 0.0
+                for c in range(3):
+                    d += tgt[3 + 3 * c + i] * tgt[3 + 3 * c + j]
+                if not abs(d - (1.0 if i == j else 0.0)) <= 1e-6:
+                    return BAD_TARGET
+        r = tgt[3:]
+        det = (r[0] * (r[4] * r[8] - r[5] * r[7]) - r[1] * (r[3] * r[8] - r[5] * r[6])
+               + r[2] * (r[3] * r[7] - r[4] * r[6]))
+        if not det > 0.0:
+            return BAD_TARGET
+    else:
+        if target.shape[0] != 3:
+            return BAD_TARGET
+        for i in range(3):
+            tgt[i] = target[i]
+        for i in range(3, 12):
+            tgt[i] = 0.0
+        tgt[3] = tgt[7] = tgt[11] = 1.0
+    if not (np.isfinite(tgt[0]) and np.isfinite(tgt[1]) and np.isfinite(tgt[2])):
+        return BAD_TARGET
+    out = buf[:n + 7]
+    trace = buf[n + 7:n + 7 + (max_iter + 1) * (n + 5)].reshape((max_iter + 1, n + 5))
+    if q0.shape[0] != n and q0.shape[0] != 0:
+        return BAD_START
+    if q0.shape[0] == 0:
+        start = ws[size + 12:size + 12 + n]
+        draw_start(seed, 0, draw_lo, draw_hi, start)
+    else:
+        start = q0
+    code = _solve(start, lower, upper, draw_lo, draw_hi, tgt, fpar, ipar, seed, ws, out, trace, jf,
+                  ji, endT)
+    if code == BAD_START:
+        return code
+    # the final check, on the q written to out
+    q = out[:n]
+    e, ew = out[n + 5], out[n + 6]   # the errors of FK at the returned q (2-norm: norm 0)
+    ok = e < fpar[0] and (not pose or ew < fpar[1])
+    if ok and ipar[6] != 0:
+        for i in range(n):
+            if not (lower[i] - LIMIT_SLACK <= q[i] <= upper[i] + LIMIT_SLACK):
+                ok = False
+    out[n + 5], out[n + 6] = e, ew
+    if ok:
+        return CONVERGED
+    return REFUTED if code == CONVERGED else code
+
+
+@njit(cache=True, error_model="numpy")
 def fk_and_jacobian(q, G, R_out, p_out, jf, ji, endT):
     """End placement and the 6 x n world-aligned frame Jacobian at q (for tests and callers)."""
     k = ji.shape[0]
@@ -399,7 +589,7 @@ def fk_and_jacobian(q, G, R_out, p_out, jf, ji, endT):
     jacobian(org, zax, p_out, 6, jf, ji, G)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def one_step(q, target_p, target_R, pose, rule, w, w_n, alpha, dq, jf, ji, endT):
     """The step :func:`solve` takes from q (unclipped), into dq; False if singular."""
     n = q.shape[0]

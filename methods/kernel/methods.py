@@ -29,6 +29,16 @@ default) that is the whole run, so counts equal the trace.
 
 The problem's ``time_limit`` is not checked inside the compiled loop: its work is bounded by
 (restarts + 1) x max_iter joint updates.
+
+Clamping (``clamp=true``, off by default so the rule stays that of the Python method; the
+default of :func:`methods.solve`): with the limits on, a joint that sits on a bound and that
+the step would push beyond it is held for this step: its Jacobian column is zeroed and the
+step solved again, so the other joints take the whole step instead of a clipped one (an
+active-set step; plain clipping otherwise).  On a tuning split (targets of seed 12345, not the
+bench's 0; 300 targets, 20 restarts of 30 updates) it raised panda pose success from 298 to
+299/300 at 17 instead of 27 median updates, panda position from 299 to 300/300, and cut the
+mean updates on xarm7, ur5 and kinova (9.3/9.2/11.3 to 7.1/8.7/8.3) at equal success
+(300/300).
 """
 
 from __future__ import annotations
@@ -61,7 +71,7 @@ STATUS_MESSAGES = ("", "no convergence in {max_iter} joint updates", "G G^T + la
                    "q unchanged (cut to zero by the joint limits)", "no progress: the error fell "
                    "less than 1/ratio over the last window of joint updates")
 SUGIHARA, CHAN, NEWTON = 0, 1, 2
-BAD_START = 6
+BAD_START, REFUTED, BAD_TARGET = 6, 7, 8
 NORM_CODES = {"2": 0, "inf": 1, "1": 2}
 STALL_WINDOW, STALL_RATIO = 5, 10 ** -0.5
 #: the pose task's window: 5 cut panda pose success on the tuning split (294/300 vs 298/300
@@ -118,12 +128,21 @@ class ArmKernel:
     def pack(self, *, tol: float, rot_tol: float, max_iter: int, restarts: int, limits: bool,
              rule: int, w: float, w_n: float, alpha: float, pose: bool,
              stall_window: int = STALL_WINDOW, stall_ratio: float = STALL_RATIO, norm: int = 0,
-             after_step: bool = False) -> tuple[np.ndarray, np.ndarray]:
+             after_step: bool = False, clamp: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """The settings packed as the compiled solve takes them (``fpar``, ``ipar``); a caller
         that solves many targets with the same settings packs once."""
         return (np.array([tol, rot_tol if pose else math.inf, w, w_n, alpha, stall_ratio], float),
-                np.array([pose, norm, after_step, max_iter, restarts, 0, limits, rule, stall_window],
-                         np.int64))
+                np.array([pose, norm, after_step, max_iter, restarts, 0, limits, rule, stall_window,
+                          clamp], np.int64))
+
+    def static(self, packed: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """The arrays :func:`._jit.run` takes (``S`` float, ``I`` int64): the arm's limits and
+        draw box, the packed settings and the chain, concatenated once per settings."""
+        fpar, ipar = packed
+        jf, ji, endT = self.arrays
+        S = np.concatenate([self.box.reshape(-1), fpar, jf.reshape(-1), endT])
+        I = np.concatenate([np.array([self.n, ji.shape[0]], np.int64), ipar, ji.reshape(-1)])
+        return np.ascontiguousarray(S, float), np.ascontiguousarray(I, np.int64)
 
     def call(self, q0: np.ndarray, target: np.ndarray, rotation: np.ndarray | None,
              packed: tuple[np.ndarray, np.ndarray], seed: int,
@@ -168,7 +187,8 @@ class ArmKernel:
             rot_tol: float, max_iter: int, restarts: int, seed: int, limits: bool, rule: int,
             w: float, w_n: float, alpha: float, stall_window: int = STALL_WINDOW,
             stall_ratio: float = STALL_RATIO, lower: np.ndarray | None = None,
-            upper: np.ndarray | None = None, norm: int = 0, after_step: bool = False) -> KernelRun:
+            upper: np.ndarray | None = None, norm: int = 0, after_step: bool = False,
+            clamp: bool = False) -> KernelRun:
         """One compiled solve, its output unpacked (for tests and :class:`KernelMethod`)."""
         box = None
         if lower is not None or upper is not None:
@@ -178,7 +198,7 @@ class ArmKernel:
         packed = self.pack(tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts,
                            limits=limits, rule=rule, w=w, w_n=w_n, alpha=alpha,
                            pose=rotation is not None, stall_window=stall_window,
-                           stall_ratio=stall_ratio, norm=norm, after_step=after_step)
+                           stall_ratio=stall_ratio, norm=norm, after_step=after_step, clamp=clamp)
         code, out, trace = self.call(np.array(q0, dtype=float), np.asarray(target, float),
                                      None if rotation is None else np.asarray(rotation, float),
                                      packed, seed, box)
@@ -216,6 +236,170 @@ class ArmKernel:
         return dq if ok else None
 
 
+_MISSING = object()
+_new = object.__new__
+_LAZY = ("method", "system", "status", "q", "r", "error", "counts", "trace_q", "trace_r", "trace_h",
+         "trace_renewed", "wall_time_s", "message", "params", "trace_secant")
+
+
+class KernelResult(IKResult):
+    """The :class:`IKResult` of :class:`FastKernel`: the same fields, each cut from the
+    kernel's output buffer when first read (``q``, ``r`` and the traces are views of it) --
+    a solve costs a few microseconds, and building fifteen fields, five trace arrays and a
+    message the caller may never read would double that.  Assigning a field works as on an
+    IKResult; so does ``dataclasses.replace`` (its copy has every field set)."""
+
+    def __init__(self, *args: Any, _fast: tuple | None = None, **kwargs: Any):
+        if _fast is None:   # dataclasses.replace, copy: an ordinary IKResult
+            IKResult.__init__(self, *args, **kwargs)
+            return
+        # (the FastKernel, its output buffer, the status code, wall time [s])
+        self.__dict__["_f"] = _fast
+
+    def _trace(self) -> np.ndarray:
+        fast, buf = self.__dict__["_f"][:2]
+        n = fast.n
+        L = int(buf[n + 4])
+        return buf[n + 7:n + 7 + L * (n + 5)].reshape(L, n + 5)
+
+    def _compute(self, name: str) -> Any:
+        fast, buf, code, wall = self.__dict__["_f"]
+        n = fast.n
+        if name == "q":
+            return buf[:n]
+        if name == "status":
+            return STATUSES[code] if code < BAD_START else Status.MAX_ITER
+        if name == "error":
+            return float(buf[n + 5])
+        if name == "method":
+            return fast.name
+        if name == "system":
+            return "known"
+        if name == "wall_time_s":
+            return wall
+        if name == "params":
+            return dict(fast.params)
+        if name == "counts":
+            a, u, j, o = (int(x) for x in buf[n:n + 4].tolist())
+            return (Counts(u, j, o, restarts=a - 1)  # type: ignore[call-arg]
+                    if _HAS_RESTARTS_COUNT else Counts(u, j, o))
+        if name == "message":
+            attempts = int(buf[n])
+            if code == REFUTED:
+                lo, hi = fast.limits
+                q = buf[:n]
+                viol = max(float(np.maximum(lo - q, q - hi).max()), 0.0)
+                message = (f"the loop reported convergence but the final check refutes it: position "
+                           f"error {buf[n + 5]:.3g} m, rotation error {buf[n + 6]:.3g} rad, limit "
+                           f"violation {viol:.3g}")
+            else:
+                message = STATUS_MESSAGES[code].format(max_iter=fast.max_iter) if code else ""
+            if attempts > 1:
+                message = f"{attempts} attempts ({attempts - 1} restarts); last: {message or 'converged'}"
+            return message
+        tr = self._trace()
+        if name == "r":
+            return tr[-1, n:n + 3]
+        if name == "trace_q":
+            return tr[:, :n]
+        if name == "trace_r":
+            return tr[:, n:n + 3]
+        if name == "trace_h":
+            return tr[:, n + 4]
+        if name == "trace_renewed":
+            return tr[:, n + 3] > 0
+        return np.zeros(tr.shape[0], bool)   # trace_secant: the kernels make no secant updates
+
+
+def _lazy(name: str) -> property:
+    key = "_lazy_" + name
+
+    def get(self: KernelResult) -> Any:
+        v = self.__dict__.get(key, _MISSING)
+        if v is _MISSING:
+            v = self.__dict__[key] = self._compute(name)
+        return v
+
+    def set_(self: KernelResult, value: Any) -> None:
+        self.__dict__[key] = value
+
+    return property(get, set_)
+
+
+for _name in _LAZY:
+    setattr(KernelResult, _name, _lazy(_name))
+
+
+class FastKernel:
+    """The public fast path of :func:`methods.solve` for one (arm, kernel method, settings):
+    everything that does not change from call to call (the method's rule, the packed
+    settings, the chain, the limits) is validated and packed once, at construction; a call
+    checks only what it is given (target, rotation, q0, seed) and makes one compiled call,
+    :func:`._jit.run`, whose final check decides ``converged`` (see there).
+
+    :meth:`__call__` returns None when an input needs the full path of :func:`methods.solve`
+    (a form other than a float array, a start or target the kernel refuses): that path then
+    validates it and raises the error that names the problem.
+    """
+
+    def __init__(self, method: "KernelMethod", arm: Arm, *, tol: float, rot_tol: float,
+                 max_iter: int, restarts: int, limits: bool, pose: bool):
+        from . import _jit
+
+        self.arm, self.pose, self.name = arm, pose, method.name
+        self.kernel = kernel_for(arm)
+        code, w, w_n, alpha = method.rule()
+        packed = self.kernel.pack(tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts,
+                                  limits=limits, rule=code, w=w, w_n=w_n, alpha=alpha, pose=pose,
+                                  stall_window=method.window(pose), stall_ratio=method.stall_ratio,
+                                  clamp=bool(method.clamp))
+        self.S, self.I = self.kernel.static(packed)
+        self.n = self.kernel.n
+        self.size = _jit.buffer_size(self.n, self.kernel.chain.jtype.shape[0], max_iter)
+        self.max_iter = max_iter
+        self.limits = (self.kernel.lower, self.kernel.upper)
+        self.params = method.params()
+        self._run = _jit.run
+        self._empty = np.empty(0)
+
+        self.call = self._closure()
+
+    def _closure(self) -> Any:
+        """The call as a closure over its constants (locals are faster than attributes: the
+        whole Python side of a fast solve is about a microsecond)."""
+        run, S, I, size, empty, pose = self._run, self.S, self.I, self.size, self._empty, self.pose
+        fast = self
+        new_buf, clock, concat, ndarray = np.empty, time.perf_counter, np.concatenate, np.ndarray
+
+        def call(target: np.ndarray, rotation: Any, q0: Any, seed: int) -> KernelResult | None:
+            if pose:
+                if type(rotation) is not ndarray or rotation.shape != (3, 3):
+                    return None
+                target = concat((target, rotation.reshape(9)))
+            if q0 is None:
+                q0 = empty
+            elif type(q0) is not ndarray:
+                return None
+            buf = new_buf(size)
+            try:   # shapes, finiteness and limits are checked inside; the array types by numba
+                t0 = clock()
+                code = run(q0, target, seed, S, I, buf)
+                wall = clock() - t0
+            except (TypeError, ValueError, OverflowError):
+                return None
+            if code >= BAD_START and code != REFUTED:
+                return None
+            res = _new(KernelResult)   # the lazy fields read _f (KernelResult.__init__ is for copies)
+            res._f = (fast, buf, code, wall)
+            return res
+
+        return call
+
+    def __call__(self, target: np.ndarray, rotation: Any, q0: Any, seed: int) -> KernelResult | None:
+        """One solve; ``target`` an ndarray, ``seed`` an int >= 0 (the caller checks these)."""
+        return self.call(target, rotation, q0, seed)
+
+
 _KERNELS: dict[int, tuple[Arm, ArmKernel]] = {}
 
 
@@ -245,6 +429,7 @@ class KernelMethod(Method):
     stall_window: int = STALL_WINDOW
     stall_ratio: float = STALL_RATIO
     pose_stall_window: int = POSE_STALL_WINDOW
+    clamp: bool = False
 
     def window(self, pose: bool) -> int:
         """The no-progress window of the task (0: off)."""
@@ -266,6 +451,8 @@ class KernelMethod(Method):
             if not (isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 0):
                 raise InvalidParameter(f"parameter {name} must be an integer >= 0, got {v!r}")
         positive("stall_ratio", self.stall_ratio, at_most=1.0)
+        if not isinstance(self.clamp, (bool, np.bool_)):
+            raise InvalidParameter(f"parameter clamp must be true or false, got {self.clamp!r}")
 
     def solve(self, problem: Problem, system: System, task: str | None = None) -> IKResult:
         if task is None:
@@ -296,6 +483,7 @@ class KernelMethod(Method):
             lower=_c(system.lower),
             upper=_c(system.upper),
             norm=NORM_CODES[problem.norm], after_step=problem.stop_test == "after_step",
+            clamp=bool(self.clamp),
         )
         wall = time.perf_counter() - t0
         return result_of(self.name, run, problem.max_iter, wall, self.params())
@@ -325,7 +513,9 @@ class KernelLm(KernelMethod):
     w : weight of E in lambda [1/rad^2]; w_n : constant damping [m^2/rad^2] (Sugihara);
     alpha : step size in (0, 1].  restarts, seed : seeded restarts inside the call;
     stall_window, stall_ratio : the no-progress test (window 0: off); pose_stall_window : its
-    window for the pose task.
+    window for the pose task.  clamp : hold the joints the step pushes beyond a bound they sit
+    on, and solve the step again without them (see the module docstring; off by default: the
+    rule of ``lm``).
     """
 
     variant: str = "sugihara"
@@ -337,6 +527,7 @@ class KernelLm(KernelMethod):
     stall_window: int = STALL_WINDOW
     stall_ratio: float = STALL_RATIO
     pose_stall_window: int = POSE_STALL_WINDOW
+    clamp: bool = False
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -361,6 +552,7 @@ class KernelNewton(KernelMethod):
     stall_window: int = STALL_WINDOW
     stall_ratio: float = STALL_RATIO
     pose_stall_window: int = POSE_STALL_WINDOW
+    clamp: bool = False
 
     def __post_init__(self) -> None:
         positive("h", self.h, at_most=1.0)
