@@ -65,7 +65,7 @@ from .sweep import SweepConfig, judge, start_configuration, target_configuration
 
 REFERENCE = "ik_LM"
 DEFAULT_METHODS = ("kernel-lm:w=0.1:clamp=true,kernel-lm:w=0.1,kernel-newton,"
-                   "kernel-lm:w=0.1:clamp=true/bare,lm:w=0.1,newton-const:h=1,rtb-lm")
+                   "kernel-lm:w=0.1:clamp=true/bare,lm:w=0.1,newton-const:h=1,rtb-lm,pink")
 DEFAULT_ARMS = "panda,xarm7,ur5,kinova"
 DEFAULT_RESTARTS, DEFAULT_MAX_ITER = 20, 30
 
