@@ -377,7 +377,7 @@ def _solve_kernel(m: Any, a: Arm, p: np.ndarray, R_t: np.ndarray | None, q_start
     t0 = time.perf_counter()
     code, out, trace = k.call(q_start, p, R_t, packed, seed)
     wall = time.perf_counter() - t0
-    return k.result(m.name, code, out, trace, wall, m.params())
+    return k.result(m.name, code, out, trace, wall, m.params(), max_iter)
 
 
 def _solve_python(m: Any, a: Arm, p: np.ndarray, R_t: np.ndarray | None, q_start: np.ndarray,

@@ -111,7 +111,9 @@ def test_an_unreachable_target_ends_whatever_max_iter(name, arm_name):
 def test_a_tolerance_below_rounding_ends_with_a_status(paper_arm, name):
     problem = methods.Problem(PAPER_Q0, [2.0, 2.0, 2.0], tol=1e-300, max_iter=10**9)
     res = methods.get(name).solve(problem, methods.make_system(paper_arm))
-    assert res.status in (methods.Status.NO_PROGRESS, methods.Status.STALLED), res.message
+    # kernel-lm lands on the target exactly (error 0.0 by Pinocchio too): only that is converged
+    exact = res.status is methods.Status.CONVERGED and fk_error("paper", res.q, problem.target) == 0.0
+    assert exact or res.status in (methods.Status.NO_PROGRESS, methods.Status.STALLED), res.message
     assert res.counts.joint_updates < 20_000
 
 

@@ -17,6 +17,14 @@ from numba import njit
 # non-finite target or a rotation that is not one (:func:`run`; the caller raises)
 CONVERGED, MAX_ITER, SINGULAR, DIVERGED, STALLED, NO_PROGRESS, BAD_START = 0, 1, 2, 3, 4, 5, 6
 REFUTED, BAD_TARGET = 7, 8
+#: :func:`solve` stopped after its budget of joint updates; called again with ``resume`` it
+#: goes on where it stopped (its state is in ``ws``, ``out`` and ``trace``)
+PAUSED = 9
+#: the most rows a trace keeps: iterates 0 .. TRACE_ROWS - 2 and the last one (the row
+#: TRACE_ROWS - 1 is overwritten by every later iterate); the counts stay exact
+TRACE_ROWS = 10_000
+#: floats of the resume state at the end of the scratch (see :func:`_solve`)
+STATE = 8
 #: slack of the final check's limit test [rad or m] (as methods.solve.LIMIT_SLACK)
 LIMIT_SLACK = 1e-9
 # step rules
@@ -288,14 +296,21 @@ def step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def workspace_size(n, k, max_iter):
+def workspace_size(n, k, window):
     """Length of the float scratch :func:`_solve`'s work arrays are cut from (see
-    :func:`_carve`)."""
-    return 3 * (9 + 2 * k + 1) + 6 * n + 36 + 12 + 3 * n + max_iter + 1
+    :func:`_carve`): bounded by the no-progress ``window`` (a ring of window + 1 errors),
+    whatever max_iter is."""
+    return 3 * (9 + 2 * k + 1) + 6 * n + 36 + 12 + 3 * n + window + 1 + STATE
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _carve(ws, n, k, max_iter):
+def trace_rows(max_iter):
+    """Rows of the trace: max_iter + 1, at most TRACE_ROWS."""
+    return min(max_iter + 1, TRACE_ROWS)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _carve(ws, n, k):
     """The work arrays as views of the scratch ws: W3 (the 3-column ones: R_d, joint origins,
     joint axes, R, T and p, by row slices, which cost nothing), G (6 x n), A (6 x 6) and v1
     (f, x, dq, q, q_new, the error history).  Three reshapes in all: numba's reshape costs
@@ -311,25 +326,33 @@ def _carve(ws, n, k, max_iter):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _solve(q0, lower, upper, draw_lo, draw_hi, target, fpar, ipar, seed, ws, out, trace, jf, ji,
-           endT):
+def _solve(q0, lower, upper, draw_lo, draw_hi, target, fpar, ipar, seed, ws, out, trace, budget,
+           resume, jf, ji, endT):
     """The whole solve: attempt 0 from q0, attempt k >= 1 from start k of stream ``seed``
     (:func:`draw_start` within the draw box), until one converges or ``restarts`` more
     attempts have failed.  Each attempt is the every-step-Jacobian loop of
-    :class:`methods.base.JacobianEveryStep`: stop test (before the step, or after it when
-    ``after_step``), divergence test, Jacobian, :func:`step`, clip to [lower, upper] when
-    ``limits``, stalled when q does not move; it also ends with no-progress when the smallest
-    progress error (||f|| position, hypot(||f_p||, ||f_w||) pose) over the last ``stall_k``
-    joint updates is not below ``stall_rho`` times the smallest before them (``stall_k`` = 0:
-    never).
+    :class:`methods.base.JacobianEveryStep`: the stop rule of :meth:`methods.Problem.met`
+    (``done``: ||f_p|| < tol and ||f_w|| < rot_tol; converged when done at the attempt's start,
+    or, with ``after_step``, when done at this iterate and at the one before it: the step from
+    a point within tol must land within tol), divergence test, Jacobian, :func:`step`, clip to
+    [lower, upper] when ``limits``, stalled when q does not move (a singular or stalled step
+    from a point within tol ends converged there, as in the Python loop); it also ends with
+    no-progress when the smallest progress error (||f|| position, hypot(||f_p||, ||f_w||)
+    pose) over the last ``stall_k`` joint updates is not below ``stall_rho`` times the
+    smallest before them (``stall_k`` = 0: never; a ring of stall_k + 1 errors).
 
     lower, upper: the limits; draw_lo, draw_hi: the box starts are drawn in; target = [p_d (3),
     R_d row-major (9)]; ws: scratch of :func:`workspace_size` floats (nothing is allocated);
     fpar = [tol, rot_tol, w, w_n, alpha, stall_rho]; ipar = [pose, norm, after_step, max_iter,
     restarts, seed, limits, rule, stall_k, clamp].  Writes out = [q (n), attempts, joint updates,
     Jacobian updates, observations, trace length, final ||f_p||, final ||f_w||] and the last
-    attempt's iterates to trace = [q (n), p (3), Jacobian computed (1), h (1)] per row;
-    returns the last attempt's status (BAD_START, nothing run, for a bad q0).
+    attempt's iterates to trace = [q (n), p (3), Jacobian computed (1), h (1)] per row (at most
+    :func:`trace_rows` rows: past that the last row holds the latest iterate); returns the last
+    attempt's status (BAD_START, nothing run, for a bad q0).
+
+    budget > 0: after that many joint updates in this call the loop stops with PAUSED (its
+    state in ws, out and trace); a call with ``resume`` true and the same arrays goes on from
+    there, the same numbers as one call (the caller reads a clock between calls).
     """
     n = q0.shape[0]
     k6 = ji.shape[0]
@@ -342,7 +365,7 @@ def _solve(q0, lower, upper, draw_lo, draw_hi, target, fpar, ipar, seed, ws, out
         if not np.isfinite(q0[i]) or (limits and (q0[i] < lower[i] - 1e-12 or q0[i] > upper[i] + 1e-12)):
             out[n] = 0.0
             return BAD_START
-    W3, G6, A, v1 = _carve(ws, n, k6, max_iter)
+    W3, G6, A, v1 = _carve(ws, n, k6)
     target_R = W3[0:3]
     R = W3[3:6]
     T = W3[6:9]
@@ -356,9 +379,10 @@ def _solve(q0, lower, upper, draw_lo, draw_hi, target, fpar, ipar, seed, ws, out
     dq = v1[12:12 + n]
     q = v1[12 + n:12 + 2 * n]
     qn = v1[12 + 2 * n:12 + 3 * n]
-    errs = v1[12 + 3 * n:13 + 3 * n + max_iter]
-    for i in range(6):
-        f[i] = 0.0
+    ring = stall_k + 1
+    errs = v1[12 + 3 * n:13 + 3 * n + stall_k]
+    state = v1[13 + 3 * n + stall_k:13 + 3 * n + stall_k + STATE]
+    cap = trace.shape[0]
     target_p = target[:3]
     for i in range(3):
         for c in range(3):
@@ -366,42 +390,61 @@ def _solve(q0, lower, upper, draw_lo, draw_hi, target, fpar, ipar, seed, ws, out
     if not pose:
         rot_tol = np.inf
     status = MAX_ITER
-    updates = jacs = obs = 0
-    attempts = 0
-    length = 0
-    for attempt in range(restarts + 1):
-        attempts += 1
-        if attempt == 0:
-            for i in range(n):
-                q[i] = q0[i]
+    e = ew = e0 = 0.0
+    min_before = np.inf
+    prev_done = False
+    if resume:
+        attempts, updates, jacs, obs, length = (int(out[n]), int(out[n + 1]), int(out[n + 2]),
+                                                int(out[n + 3]), int(out[n + 4]))
+        attempt, it0 = int(state[0]), int(state[1])
+        e, ew, e0, min_before, prev_done = state[2], state[3], state[4], state[5], state[6] != 0.0
+    else:
+        for i in range(6):
+            f[i] = 0.0
+        updates = jacs = obs = 0
+        attempts = 0
+        length = 0
+        attempt, it0 = 0, 0
+    used = 0
+    paused = False
+    while attempt <= restarts:
+        if resume:
+            resume = False
         else:
-            draw_start(seed, attempt, draw_lo, draw_hi, q)
-        forward(q, org, zax, R, p, jf, ji, endT)
-        obs += 1
-        e, ew = error(target_p, target_R, pose, norm, p, R, f, T)
-        e0 = e
-        errs[0] = np.sqrt(e * e + ew * ew)
-        length = 1
-        for i in range(n):
-            trace[0, i] = q[i]
-        trace[0, n], trace[0, n + 1], trace[0, n + 2] = p[0], p[1], p[2]
-        trace[0, n + 3] = 0.0
-        trace[0, n + 4] = np.nan
-        min_before = np.inf
+            attempts += 1
+            if attempt == 0:
+                for i in range(n):
+                    q[i] = q0[i]
+            else:
+                draw_start(seed, attempt, draw_lo, draw_hi, q)
+            forward(q, org, zax, R, p, jf, ji, endT)
+            obs += 1
+            e, ew = error(target_p, target_R, pose, norm, p, R, f, T)
+            e0 = e
+            errs[0] = np.sqrt(e * e + ew * ew)
+            length = 1
+            for i in range(n):
+                trace[0, i] = q[i]
+            trace[0, n], trace[0, n + 1], trace[0, n + 2] = p[0], p[1], p[2]
+            trace[0, n + 3] = 0.0
+            trace[0, n + 4] = np.nan
+            min_before = np.inf
+            prev_done = False
+            it0 = 0
         status = MAX_ITER
-        for it in range(max_iter):
+        for it in range(it0, max_iter):
             done = e < tol and ew < rot_tol
-            if done and not after_step:
+            if done and (not after_step or it == 0 or prev_done):   # Problem.met
                 status = CONVERGED
                 break
             if not np.isfinite(e) or not np.isfinite(ew) or e > DIVERGENCE_FACTOR * max(e0, tol):
                 status = DIVERGED
                 break
             if stall_k > 0 and it >= stall_k and not done:
-                min_before = min(min_before, errs[it - stall_k])
+                min_before = min(min_before, errs[(it - stall_k) % ring])
                 win = np.inf
                 for u in range(it - stall_k + 1, it + 1):
-                    win = min(win, errs[u])
+                    win = min(win, errs[u % ring])
                 if win >= stall_rho * min_before:
                     status = NO_PROGRESS
                     break
@@ -426,8 +469,8 @@ def _solve(q0, lower, upper, draw_lo, draw_hi, target, fpar, ipar, seed, ws, out
                         again = True
                 if not again:
                     break
-            if singular:
-                status = SINGULAR
+            if singular:   # after_step: no step from a point within tol, but it meets tol
+                status = CONVERGED if done else SINGULAR
                 break
             moved = False
             for i in range(n):
@@ -437,47 +480,57 @@ def _solve(q0, lower, upper, draw_lo, draw_hi, target, fpar, ipar, seed, ws, out
                 qn[i] = v
                 moved = moved or v != q[i]
             if not moved:
-                status = STALLED
+                status = CONVERGED if done else STALLED
                 break
             for i in range(n):
                 q[i] = qn[i]
             updates += 1
             forward(q, org, zax, R, p, jf, ji, endT)
             obs += 1
+            row = length if length < cap else cap - 1   # a full trace: the last row moves on
             for i in range(n):
-                trace[length, i] = q[i]
-            trace[length, n], trace[length, n + 1], trace[length, n + 2] = p[0], p[1], p[2]
-            trace[length, n + 3] = 0.0
-            trace[length, n + 4] = alpha
-            length += 1
+                trace[row, i] = q[i]
+            trace[row, n], trace[row, n + 1], trace[row, n + 2] = p[0], p[1], p[2]
+            trace[row, n + 3] = 0.0
+            trace[row, n + 4] = alpha
+            length = row + 1
             e, ew = error(target_p, target_R, pose, norm, p, R, f, T)
-            errs[it + 1] = np.sqrt(e * e + ew * ew)
-            if done:   # after_step: the stop test on the error before this step
-                status = CONVERGED
+            errs[(it + 1) % ring] = np.sqrt(e * e + ew * ew)
+            prev_done = done
+            used += 1
+            if budget > 0 and used >= budget and it + 1 < max_iter:
+                state[0], state[1] = attempt, it + 1
+                state[2], state[3], state[4], state[5] = e, ew, e0, min_before
+                state[6] = 1.0 if prev_done else 0.0
+                paused = True
                 break
-        if status == MAX_ITER and not after_step and e < tol and ew < rot_tol:
+        if paused:
+            break
+        if (status == MAX_ITER and e < tol and ew < rot_tol
+                and (not after_step or prev_done)):
             status = CONVERGED
         if status == CONVERGED:
             break
+        attempt += 1
     for i in range(n):
         out[i] = q[i]
     out[n], out[n + 1], out[n + 2], out[n + 3], out[n + 4] = attempts, updates, jacs, obs, length
     out[n + 5], out[n + 6] = e, ew
-    return status
+    return PAUSED if paused else status
 
 
 @njit(cache=True, error_model="numpy")
-def solve(q0, box, target, fpar, ipar, out, trace, jf, ji, endT):
+def solve(q0, box, target, fpar, ipar, out, trace, ws, budget, resume, jf, ji, endT):
     """The whole solve (see :func:`_solve`, inlined here and in :func:`run`); the seed is
-    ipar[5]."""
-    ws = np.empty(workspace_size(q0.shape[0], ji.shape[0], ipar[3]))
+    ipar[5]; ws: :func:`workspace_size` floats, kept between the calls of a paused solve."""
     return _solve(q0, box[0], box[1], box[2], box[3], target, fpar, ipar, ipar[5], ws, out, trace,
-                  jf, ji, endT)
+                  budget, resume, jf, ji, endT)
 
 
-def buffer_size(n, k, max_iter):
-    """Length of :func:`run`'s ``buf`` for n coordinates, k chain joints, max_iter."""
-    return n + 7 + (max_iter + 1) * (n + 5) + workspace_size(n, k, max_iter) + 12 + n
+def buffer_size(n, k, max_iter, window):
+    """Length of :func:`run`'s ``buf`` for n coordinates, k chain joints, max_iter and the
+    no-progress window: bounded whatever max_iter is."""
+    return n + 7 + trace_rows(max_iter) * (n + 5) + workspace_size(n, k, window) + 12 + n
 
 
 #: the one signature :func:`run` is compiled for: other array types (another dtype, a
@@ -497,7 +550,7 @@ def run(q0, target, seed, S, I, buf):
     q0: n coordinates, or an empty array for start 0 of stream ``seed`` (:func:`draw_start`);
     target: p_d (3 entries, position task) or [p_d, R_d row-major] (12, pose task);
     buf (fresh per call, written; length :func:`buffer_size`): [out (n + 7) | trace
-    ((max_iter + 1) x (n + 5)) | scratch] -- out and trace as :func:`_solve` writes them
+    (:func:`trace_rows` x (n + 5)) | scratch] -- out and trace as :func:`_solve` writes them
     (out[n + 5], out[n + 6] are then the final check's errors), the scratch for its work
     arrays, the packed target and the drawn start (nothing is allocated inside).
 
@@ -520,8 +573,9 @@ def run(q0, target, seed, S, I, buf):
     ji = I[12:12 + 3 * k].reshape((k, 3))
     pose = ipar[0] != 0
     max_iter = ipar[3]
-    size = workspace_size(n, k, max_iter)
-    ws = buf[n + 7 + (max_iter + 1) * (n + 5):]
+    size = workspace_size(n, k, ipar[8])
+    rows = trace_rows(max_iter)
+    ws = buf[n + 7 + rows * (n + 5):]
     if ws.shape[0] < size + 12 + n:
         return BAD_TARGET
     tgt = ws[size:size + 12]
@@ -553,7 +607,7 @@ def run(q0, target, seed, S, I, buf):
     if not (np.isfinite(tgt[0]) and np.isfinite(tgt[1]) and np.isfinite(tgt[2])):
         return BAD_TARGET
     out = buf[:n + 7]
-    trace = buf[n + 7:n + 7 + (max_iter + 1) * (n + 5)].reshape((max_iter + 1, n + 5))
+    trace = buf[n + 7:n + 7 + rows * (n + 5)].reshape((rows, n + 5))
     if q0.shape[0] != n and q0.shape[0] != 0:
         return BAD_START
     if q0.shape[0] == 0:
@@ -561,8 +615,8 @@ def run(q0, target, seed, S, I, buf):
         draw_start(seed, 0, draw_lo, draw_hi, start)
     else:
         start = q0
-    code = _solve(start, lower, upper, draw_lo, draw_hi, tgt, fpar, ipar, seed, ws, out, trace, jf,
-                  ji, endT)
+    code = _solve(start, lower, upper, draw_lo, draw_hi, tgt, fpar, ipar, seed, ws, out, trace, 0,
+                  False, jf, ji, endT)
     if code == BAD_START:
         return code
     # the final check, on the q written to out

@@ -20,15 +20,28 @@ bench's seed 0), 300 targets, 20 restarts of 30 updates: on panda position the w
 the mean updates per target from 16.6 to 9.6 at equal success (299/300); on panda pose 5 cost
 success (294 vs 298/300) and 10 kept it at 40 instead of 79 updates.
 
+Stop rule: :meth:`methods.Problem.met`, as the Python loop applies it: a start (of any
+attempt) within tol is converged with 0 joint updates; under ``stop_test = "after_step"`` a
+later iterate within tol counts only if the iterate before it was within tol too (the step
+taken from a point within tol must land within tol), else the loop goes on.
+
 Counts (DESIGN.md convention, over all attempts): joint updates = changes of q; Jacobian
 updates = Jacobians computed; observations = forward kinematics evaluated (each attempt's
-start and one per joint update); ``restarts`` = attempts - 1 (also in ``message``).
+start and one per joint update); ``restarts`` = attempts - 1 (also in ``message``); exact
+whatever the trace keeps.
 Reduced trace: the iterates of the last attempt only (the one whose q is returned), with
-``trace_renewed`` where that attempt computed a Jacobian; with one attempt (the registered
-default) that is the whole run, so counts equal the trace.
+``trace_renewed`` where that attempt computed a Jacobian, at most ``_jit.TRACE_ROWS`` (10,000)
+rows: past that, the rows keep iterates 0 .. 9,998 and the last row the final iterate (so
+the trace's last row is always the returned q).  With one attempt (the registered default)
+of at most 9,999 updates that is the whole run, so counts equal the trace.  No buffer grows
+with ``max_iter``: the trace is capped, the no-progress test keeps a ring of window + 1 errors.
 
-The problem's ``time_limit`` is not checked inside the compiled loop: its work is bounded by
-(restarts + 1) x max_iter joint updates.
+Bounded runs: the no-progress test above, the iteration cap, and the problem's ``time_limit``
+[s]: with a limit set, :meth:`ArmKernel.call` runs the compiled loop in slices of joint updates
+(1, then 8x more per slice up to ``SLICE_MAX``; the loop's state stays in its buffers, so the
+numbers are those of one call) and reads the clock between slices, ending with status
+``time_limit`` once it has passed (numba's nopython mode has no clock).  Without a limit, one
+call (the fast path of :func:`methods.solve` never slices).
 
 Clamping (``clamp=true``, off by default so the rule stays that of the Python method; the
 default of :func:`methods.solve`): with the limits on, a joint that sits on a bound and that
@@ -71,7 +84,11 @@ STATUS_MESSAGES = ("", "no convergence in {max_iter} joint updates", "G G^T + la
                    "q unchanged (cut to zero by the joint limits)", "no progress: the error fell "
                    "less than 1/ratio over the last window of joint updates")
 SUGIHARA, CHAN, NEWTON = 0, 1, 2
-BAD_START, REFUTED, BAD_TARGET = 6, 7, 8
+BAD_START, REFUTED, BAD_TARGET, PAUSED = 6, 7, 8, 9
+#: joint updates per compiled call when a time limit is set: the first call makes 1 (as
+#: :class:`methods.base.Progress`, which reads the clock after update 1), each next one 8x
+#: more up to SLICE_MAX (about a millisecond), the clock read between calls
+SLICE_MAX = 4096
 NORM_CODES = {"2": 0, "inf": 1, "1": 2}
 STALL_WINDOW, STALL_RATIO = 5, 10 ** -0.5
 #: the pose task's window: 5 cut panda pose success on the tuning split (294/300 vs 298/300
@@ -146,11 +163,14 @@ class ArmKernel:
 
     def call(self, q0: np.ndarray, target: np.ndarray, rotation: np.ndarray | None,
              packed: tuple[np.ndarray, np.ndarray], seed: int,
-             box: np.ndarray | None = None) -> tuple[int, np.ndarray, np.ndarray]:
+             box: np.ndarray | None = None,
+             time_limit: float | None = None) -> tuple[int, np.ndarray, np.ndarray]:
         """One compiled solve: (status code, out, trace) as :func:`._jit.solve` writes them.
         ``q0``: a fresh float array (the kernel checks it is finite and, with limits, within
         them: :class:`InvalidProblem` otherwise); ``box``: [lower; upper; draw box] (default
-        the arm's)."""
+        the arm's).  ``time_limit`` [s]: the solve runs in slices of joint updates (see
+        ``SLICE_MAX``) and ends with code PAUSED (status ``time_limit``) once the clock read
+        after a slice passes it; None: one call."""
         fpar, ipar = packed
         tgt = self._target
         tgt[:3] = target
@@ -158,21 +178,35 @@ class ArmKernel:
             tgt[3:] = rotation.reshape(9)
         ipar[5] = seed
         n = self.n
-        out, trace = np.empty(n + 7), np.empty((int(ipar[3]) + 1, n + 5))
+        jit = self._jit
+        out = np.empty(n + 7)
+        trace = np.empty((jit.trace_rows(int(ipar[3])), n + 5))
+        ws = np.empty(jit.workspace_size(n, self.chain.jtype.shape[0], int(ipar[8])))
         box = self.box if box is None else box
-        code = self._solve(q0, box, tgt, fpar, ipar, out, trace, *self.arrays)
+        if time_limit is None:
+            code = self._solve(q0, box, tgt, fpar, ipar, out, trace, ws, 0, False, *self.arrays)
+        else:   # slices of joint updates, the clock read between them
+            deadline = time.perf_counter() + time_limit
+            budget, resume = 1, False
+            while True:
+                code = self._solve(q0, box, tgt, fpar, ipar, out, trace, ws, budget, resume,
+                                   *self.arrays)
+                if code != PAUSED or time.perf_counter() >= deadline:
+                    break
+                budget, resume = min(8 * budget, SLICE_MAX), True
         if code == BAD_START:
             raise InvalidProblem(self.bad_start(q0, box[0], box[1], bool(ipar[6])))
         return code, out, trace
 
     def result(self, name: str, code: int, out: np.ndarray, trace: np.ndarray, wall: float,
-               params: dict[str, Any]) -> IKResult:
-        """The :class:`IKResult` of :meth:`call`'s output (reduced trace: the last attempt)."""
+               params: dict[str, Any], max_iter: int) -> IKResult:
+        """The :class:`IKResult` of :meth:`call`'s output (reduced trace: the last attempt,
+        at most ``_jit.TRACE_ROWS`` rows)."""
         n = self.n
         attempts, updates, jacs, obs, L, e, _ = out[n:].tolist()
         attempts = int(attempts)
         tr = trace[:int(L)]
-        message = STATUS_MESSAGES[code].format(max_iter=trace.shape[0] - 1) if code else ""
+        message = STATUS_MESSAGES[code].format(max_iter=max_iter) if code else ""
         if attempts > 1:
             message = f"{attempts} attempts ({attempts - 1} restarts); last: {message or 'converged'}"
         counts = (Counts(int(updates), int(jacs), int(obs), restarts=attempts - 1)  # type: ignore[call-arg]
@@ -188,7 +222,7 @@ class ArmKernel:
             w: float, w_n: float, alpha: float, stall_window: int = STALL_WINDOW,
             stall_ratio: float = STALL_RATIO, lower: np.ndarray | None = None,
             upper: np.ndarray | None = None, norm: int = 0, after_step: bool = False,
-            clamp: bool = False) -> KernelRun:
+            clamp: bool = False, time_limit: float | None = None) -> KernelRun:
         """One compiled solve, its output unpacked (for tests and :class:`KernelMethod`)."""
         box = None
         if lower is not None or upper is not None:
@@ -201,11 +235,12 @@ class ArmKernel:
                            stall_ratio=stall_ratio, norm=norm, after_step=after_step, clamp=clamp)
         code, out, trace = self.call(np.array(q0, dtype=float), np.asarray(target, float),
                                      None if rotation is None else np.asarray(rotation, float),
-                                     packed, seed, box)
+                                     packed, seed, box, time_limit)
         n = self.n
         attempts, updates, jacs, obs, L, e, ew = out[n:].tolist()
         tr = trace[:int(L)]
-        return KernelRun(STATUSES[code], out[:n], int(attempts), int(updates), int(jacs), int(obs),
+        status = Status.TIME_LIMIT if code == PAUSED else STATUSES[code]
+        return KernelRun(status, out[:n], int(attempts), int(updates), int(jacs), int(obs),
                          tr[:, :n], tr[:, n:n + 3], tr[:, n + 3] > 0, tr[:, n + 4], e, ew)
 
     def bad_start(self, q0: np.ndarray, lower: np.ndarray, upper: np.ndarray, limits: bool) -> str:
@@ -355,7 +390,8 @@ class FastKernel:
                                   clamp=bool(method.clamp))
         self.S, self.I = self.kernel.static(packed)
         self.n = self.kernel.n
-        self.size = _jit.buffer_size(self.n, self.kernel.chain.jtype.shape[0], max_iter)
+        self.size = _jit.buffer_size(self.n, self.kernel.chain.jtype.shape[0], max_iter,
+                                     method.window(pose))
         self.max_iter = max_iter
         self.limits = (self.kernel.lower, self.kernel.upper)
         self.params = method.params()
@@ -483,17 +519,20 @@ class KernelMethod(Method):
             lower=_c(system.lower),
             upper=_c(system.upper),
             norm=NORM_CODES[problem.norm], after_step=problem.stop_test == "after_step",
-            clamp=bool(self.clamp),
+            clamp=bool(self.clamp), time_limit=problem.time_limit,
         )
         wall = time.perf_counter() - t0
-        return result_of(self.name, run, problem.max_iter, wall, self.params())
+        return result_of(self.name, run, problem.max_iter, wall, self.params(), problem.time_limit)
 
 
 def result_of(name: str, run: KernelRun, max_iter: int, wall: float,
-              params: dict[str, Any]) -> IKResult:
+              params: dict[str, Any], time_limit: float | None = None) -> IKResult:
     """The :class:`IKResult` of a compiled run (reduced trace: the last attempt)."""
     message = ""
-    if run.status is not Status.CONVERGED:
+    if run.status is Status.TIME_LIMIT:
+        message = (f"time limit {time_limit:g} s reached after {run.joint_updates} joint updates "
+                   f"(error {run.error:.6g})")
+    elif run.status is not Status.CONVERGED:
         message = STATUS_MESSAGES[STATUSES.index(run.status)].format(max_iter=max_iter)
     if run.attempts > 1:
         message = f"{run.attempts} attempts ({run.attempts - 1} restarts); last: {message or 'converged'}"
