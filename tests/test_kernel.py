@@ -270,3 +270,50 @@ def test_clamping_keeps_the_limits_and_solves_at_least_as_often(arms, name):
     assert wins[True] >= wins[False] and wins[True] >= 30
     with pytest.raises(methods.InvalidParameter, match="clamp"):
         methods.get("kernel-lm", clamp="yes")
+
+
+@pytest.mark.parametrize("after_step,restarts,pose", [(False, 0, False), (True, 3, False), (False, 2, True)])
+def test_a_solve_in_slices_is_the_same_numbers_as_one_call(arms, after_step, restarts, pose):
+    """With a time limit the kernel runs in slices of 1, 8, 64, ... joint updates, resuming
+    from its buffers; far from the limit the result is bit for bit that of one call."""
+    arm = arms["panda"]
+    k = kernel(arm)
+    q0 = arm.lower * 0.6 + arm.upper * 0.4
+    rotation = arm.placement(q0).rotation if pose else None
+    for target in ([3.0, 0.0, 0.0], arm.fk(arm.lower * 0.3 + arm.upper * 0.7)):
+        common = dict(tol=1e-12, rot_tol=1e-9, max_iter=700, restarts=restarts, seed=3, limits=True,
+                      rule=0, w=0.1, w_n=1e-3, alpha=1.0, stall_window=0, after_step=after_step)
+        one = k.run(q0, target, rotation, **common)
+        sliced = k.run(q0, target, rotation, time_limit=1e3, **common)
+        assert one.status == sliced.status and one.attempts == sliced.attempts
+        assert (one.joint_updates, one.jacobian_updates, one.observations) == (
+            sliced.joint_updates, sliced.jacobian_updates, sliced.observations)
+        assert one.joint_updates > 9   # at least three slices (1, 8, 64, ...)
+        np.testing.assert_array_equal(sliced.q, one.q)
+        np.testing.assert_array_equal(sliced.trace_q, one.trace_q)
+        np.testing.assert_array_equal(sliced.trace_jac, one.trace_jac)
+        assert sliced.error == one.error
+
+
+def test_the_trace_is_capped_the_counts_stay_exact(arms):
+    """Past _jit.TRACE_ROWS rows the trace keeps iterates 0 .. TRACE_ROWS - 2 and the last one;
+    the buffers do not grow with max_iter (max_iter = 10**9 allocates the same)."""
+    from methods.kernel import _jit
+
+    arm = arms["paper"]
+    system = methods.make_system(arm)
+    cap = _jit.TRACE_ROWS
+    # steps of alpha = 1e-3 of the LM step: the error falls by ~0.999 per update, no stall, no
+    # convergence to 1e-12 within cap + 500 updates
+    far = methods.Problem(np.radians([30, 45, 30, 15]), arm.fk(np.radians([-20, 60, 10, 40])),
+                          tol=1e-12, max_iter=cap + 500, progress_window=None)
+    m = methods.get("kernel-lm", stall_window=0, alpha=1e-3)
+    res = m.solve(far, system)
+    assert res.status is methods.Status.MAX_ITER and res.counts.joint_updates == cap + 500
+    assert res.counts.jacobian_updates == cap + 500 and res.counts.observations == cap + 501
+    assert res.trace_q.shape == (cap, arm.dof)
+    np.testing.assert_array_equal(res.trace_q[-1], res.q)
+    np.testing.assert_allclose(res.trace_r[-1], arm.fk(res.q), atol=1e-12)
+    head = m.solve(dataclasses.replace(far, max_iter=cap - 2), system)   # its whole trace: cap - 1 rows
+    np.testing.assert_array_equal(res.trace_q[:-1], head.trace_q)
+    assert _jit.buffer_size(7, 9, 10**9, 5) == _jit.buffer_size(7, 9, cap, 5)
