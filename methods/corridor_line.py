@@ -266,6 +266,7 @@ class CorridorLine(Method):
                 if self.secant and system.kind == "broyden":  # the system's own per-step secant
                     G = system.jacobian(q, r)
                     rec.mark_renewed(system.last_jacobian)
+                    fresh = True    # the system's estimate at this q: asking again changes nothing
                 elif self.secant:
                     G = system.secant_update(G, dq, r - r_prev)
                     rec.mark_renewed("secant")
@@ -278,9 +279,10 @@ class CorridorLine(Method):
                 if min(history[-self.progress_window:]) > self.progress_ratio * old:
                     if not to_goal:   # give up the line, aim at the target with a fresh G
                         to_goal, history = True, [e_new]
-                        G = system.jacobian(q, r)
-                        rec.mark_renewed(system.last_jacobian)
-                        fresh = True
+                        if not fresh:   # (a G renewed at this q already is fresh)
+                            G = system.jacobian(q, r)
+                            rec.mark_renewed(system.last_jacobian)
+                            fresh = True
                         continue
                     return Status.NO_PROGRESS, (
                         f"error {e_new:.3g} has not fallen below {self.progress_ratio} x "
