@@ -42,6 +42,8 @@ class NewtonClamped(JacobianEveryStep):
 def main(out: Path) -> int:
     cfg = load_config(None)                          # the embedded default study config
     cfg["comparison"]["systems"] = ["known", "unknown"]
+    cfg["suite"].update(arms=["paper"], evaluation=5)   # a small suite; the real-arm and
+    cfg["robustness"]["enabled"] = False                # robustness stages are for the full study
     cfg["comparison"]["sweeps"] = {"newton-clamped": {"dq_max": [0.01, 0.05, 0.2]}}
     tables = run_study(cfg, out, only=["newton-clamped:dq_max=0.05", "newton-const:h=0.5"],
                        calibrate=False, arms=False, log=lambda *_: None)

@@ -24,3 +24,37 @@ def paper_arm() -> models.Arm:
 def paper_problem() -> methods.Problem:
     """Section 4: Theta0 = [30, 45, 30, 15] deg, r_d = [2, 2, 2], calibrated stop rule."""
     return methods.Problem(PAPER_Q0, PAPER_TARGET, tol=0.04, norm="2", stop_test="after_step")
+
+
+#: TOML that keeps the scenario-suite and robustness stages of a test's study run small (a
+#: few scenarios each): append it to a test config that has neither section.
+SMALL_STAGES = """
+[suite]
+arms = ["paper"]
+methods = ["newton-adaptive", "corridor-line"]
+tuning = 2
+evaluation = 3
+pareto_methods = ["corridor-line"]
+
+[suite.arm.paper]
+systems = ["known"]
+
+[robustness]
+arms = ["panda"]
+targets = 1
+noise_mm = [0.0, 0.5]
+model_errors_mm_deg = [[1.0, 0.2]]
+paper_break_noise_m = []
+goal_methods = []
+"""
+
+
+def small_stages(cfg: dict) -> dict:
+    """The same for a config already loaded (a dict): a small suite, a one-target robustness."""
+    cfg["suite"].update(arms=["paper"], methods=["newton-adaptive", "corridor-line"], tuning=2,
+                        evaluation=3, pareto_methods=["corridor-line"])
+    cfg["suite"]["arm"]["paper"]["systems"] = ["known"]
+    cfg["robustness"].update(arms=["panda"], targets=1, noise_mm=[0.0, 0.5],
+                             model_errors_mm_deg=[[1.0, 0.2]], paper_break_noise_m=[],
+                             goal_methods=[])
+    return cfg

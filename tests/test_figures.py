@@ -24,6 +24,8 @@ from study.scenario import Scenario
 from study.run import run_study
 from study.style import style
 
+from .conftest import SMALL_STAGES
+
 matplotlib.use("Agg")
 
 SMALL = """
@@ -51,7 +53,7 @@ names = ["panda"]
 targets = 3
 restarts = 2
 methods = ["newton-const:h=1", "lm", "lm:w=0.1", "pink", "rtb-lm"]
-"""
+""" + SMALL_STAGES
 
 
 @pytest.fixture(scope="module")

@@ -21,6 +21,7 @@ from study.index import SLOTS, register_section, render_index
 from study.paper import PAPER_TABLE1, PAPER_TABLE2
 from study.provenance import config_diff, config_hash, toml_dumps
 from study.scenario import Scenario
+from .conftest import SMALL_STAGES
 
 CUSTOM = """
 [scenario]
@@ -32,7 +33,7 @@ systems = ["known"]
 
 [comparison.sweeps.newton-const]
 h = [0.5]
-"""
+""" + SMALL_STAGES
 
 PAPER_SMALL = """
 [comparison]
@@ -41,7 +42,7 @@ systems = ["known"]
 
 [comparison.sweeps.newton-const]
 h = [0.5]
-"""
+""" + SMALL_STAGES
 
 
 def _run(tmp_path: Path, text: str, *flags: str, quiet: bool = True) -> tuple[Path, Path]:

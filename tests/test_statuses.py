@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 import methods
 import models
 
-from .conftest import PAPER_Q0
+from .conftest import PAPER_Q0, small_stages
 
 OWN_METHODS = [m for m in methods.available() if not methods.entry(m).external]
 PEERS = [m for m in methods.available() if methods.entry(m).external]
@@ -279,6 +279,7 @@ def test_the_study_survives_a_singular_start(tmp_path: Path):
     cfg = load_config(cfg_file)
     cfg["comparison"]["methods"] = ["newton-const", "dls"]
     cfg["comparison"]["sweeps"] = {}
+    small_stages(cfg)
     tables = run_study(cfg, tmp_path / "out", calibrate=False, arms=False, log=lambda *a: None)
     assert (tmp_path / "out" / "convergence.png").is_file()
     assert (tmp_path / "out" / "index.md").is_file()
