@@ -37,7 +37,7 @@ evaluation = 3
 pareto_methods = ["corridor-line"]
 
 [suite.arm.paper]
-systems = ["known"]
+systems = ["known", "unknown"]
 
 [robustness]
 arms = ["panda"]
@@ -53,7 +53,7 @@ def small_stages(cfg: dict) -> dict:
     """The same for a config already loaded (a dict): a small suite, a one-target robustness."""
     cfg["suite"].update(arms=["paper"], methods=["newton-adaptive", "corridor-line"], tuning=2,
                         evaluation=3, pareto_methods=["corridor-line"])
-    cfg["suite"]["arm"]["paper"]["systems"] = ["known"]
+    cfg["suite"]["arm"]["paper"]["systems"] = ["known", "unknown"]
     cfg["robustness"].update(arms=["panda"], targets=1, noise_mm=[0.0, 0.5],
                              model_errors_mm_deg=[[1.0, 0.2]], paper_break_noise_m=[],
                              goal_methods=[])

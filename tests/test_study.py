@@ -10,6 +10,8 @@ from study.__main__ import main
 from study.config import ConfigError, load_config
 from study.run import run_study
 
+from .conftest import SMALL_STAGES
+
 SMALL = """
 [calibration]
 stop_tols = [0.04]
@@ -29,29 +31,11 @@ h = [0.05, 0.5]
 [comparison.sweeps.newton-adaptive]
 orbit_tol = [0.0108]
 
-[suite]
-arms = ["paper"]
-methods = ["newton-adaptive", "corridor-line"]
-tuning = 2
-evaluation = 3
-pareto_methods = ["corridor-line"]
-
-[suite.arm.paper]
-systems = ["known", "unknown"]
-
 [arms]
 names = ["panda"]
 targets = 2
 methods = ["newton-const:h=1", "pink", "rtb-lm"]
-
-[robustness]
-arms = ["panda"]
-targets = 1
-noise_mm = [0.0, 0.5]
-model_errors_mm_deg = [[1.0, 0.2]]
-paper_break_noise_m = []
-goal_methods = []
-"""
+""" + SMALL_STAGES
 
 EXPECTED = [
     "index.md", "table1.csv", "table1.md", "table2.csv", "table2.md", "table3.csv", "table3.md",
