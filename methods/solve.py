@@ -66,8 +66,6 @@ from .system import Counts, KnownSystem
 
 DEFAULT_METHOD = "kernel-lm:w=0.1:clamp=true"
 LIMIT_SLACK = 1e-9
-_PROGRESS = {"progress_window", "progress_ratio"} <= {f.name for f in dataclasses.fields(Problem)}
-_HAS_RESTARTS_COUNT = "restarts" in {f.name for f in dataclasses.fields(Counts)}
 
 _ARMS: dict[str, Arm] = {}
 _SYSTEMS: dict[int, tuple[Arm, KnownSystem]] = {}
@@ -385,7 +383,7 @@ def _solve_python(m: Any, a: Arm, p: np.ndarray, R_t: np.ndarray | None, q_start
                   max_iter: int, seed: int, limits: bool, task: str) -> IKResult:
     system = _system(a)
     window = kernel.methods.POSE_STALL_WINDOW if R_t is not None else kernel.methods.STALL_WINDOW
-    extra = {"progress_window": window, "progress_ratio": kernel.methods.STALL_RATIO} if _PROGRESS else {}
+    extra = {"progress_window": window, "progress_ratio": kernel.methods.STALL_RATIO}
     total = Counts()
     wall = 0.0
     res = None
@@ -400,8 +398,7 @@ def _solve_python(m: Any, a: Arm, p: np.ndarray, R_t: np.ndarray | None, q_start
         if check(a, res.q, p, R_t, tol, rot_tol, limits)[0]:
             break
     assert res is not None  # restarts >= 0: at least one attempt
-    if _HAS_RESTARTS_COUNT:
-        total.restarts = k  # type: ignore[attr-defined]
+    total.restarts = k
     res.counts, res.wall_time_s = total, wall
     if k:
         res.message = f"{k + 1} attempts ({k} restarts); last: {res.message or str(res.status)}"
