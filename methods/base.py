@@ -304,10 +304,10 @@ class JacobianEveryStep(Method):
     A subclass implements :meth:`step` (and :meth:`prepare` for per-solve state such as a QP
     set up once); ``step_coefficient`` is what the trace records as h.
 
-    Pose task (known system only): the same loop with f = [p_d - p(q); log(R_d R(q)^T)]
-    (SO(3) log, world frame) and the 6 x n world-aligned frame Jacobian in place of eq. 5
-    and eq. 8; it stops when ||p_d - p|| < tol and ||log(R_d R^T)|| < rot_tol (tested before
-    each step); its no-progress test runs on max(||p_d - p|| / tol, ||log(R_d R^T)|| /
+    Pose task (every system that observes the orientation: known, unknown, Broyden, nominal):
+    the same loop with f = [p_d - p(q); log(R_d R(q)^T)] (SO(3) log, world frame) and the
+    6 x n world-aligned frame Jacobian (or its estimate) in place of eq. 5 and eq. 8; it stops
+    when ||p_d - p|| < tol and ||log(R_d R^T)|| < rot_tol (tested before each step); its no-progress test runs on max(||p_d - p|| / tol, ||log(R_d R^T)|| /
     rot_tol).  It observes the pose once more at the start (the base observed the position).
     """
 
@@ -392,7 +392,7 @@ class JacobianEveryStep(Method):
                 if end is not None:
                     return end
             G = system.pose_jacobian(q)
-            rec.mark_renewed()
+            rec.mark_renewed(system.last_jacobian)   # "secant" on the Broyden system
             try:
                 q = self._next_q(state, problem, system, rec, q, G, f, k, e)
             except StepFailed as exc:

@@ -24,7 +24,7 @@ class NewtonConst(JacobianEveryStep):
 
     h : step coefficient, unitless, 0 < h <= 1 (the paper's "dumping coefficient").
 
-    Pose task (known system only): see :class:`methods.base.JacobianEveryStep`.
+    Pose task: see :class:`methods.base.JacobianEveryStep`.
     """
 
     h: float = 0.005

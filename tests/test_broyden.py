@@ -67,3 +67,16 @@ def test_bad_parameters(paper_arm):
         methods.make_system(paper_arm, "broyden", step=1.0)
     with pytest.raises(methods.InvalidParameter, match="broyden"):
         methods.make_system(paper_arm, "magic")
+
+
+def test_pose_secant_updates_are_traced_as_secant():
+    """On the Broyden system the pose loop marks its secant updates as secant, not renewals:
+    the trace's flags add up to the counts."""
+    arm = models.load_arm("panda")
+    q0 = np.full(7, 0.3)
+    T = arm.placement(q0 + 0.08)
+    problem = methods.Problem(q0, T.translation, target_rotation=T.rotation, max_iter=200)
+    res = methods.get("lm").solve(problem, methods.make_system(arm, "broyden"))
+    assert res.counts.secant_updates > 0
+    assert int(res.trace_renewed.sum()) == res.counts.jacobian_updates
+    assert int(res.trace_secant.sum()) == res.counts.secant_updates
