@@ -308,7 +308,8 @@ class JacobianEveryStep(Method):
     the same loop with f = [p_d - p(q); log(R_d R(q)^T)] (SO(3) log, world frame) and the
     6 x n world-aligned frame Jacobian (or its estimate) in place of eq. 5 and eq. 8; it stops
     when ||p_d - p|| < tol and ||log(R_d R^T)|| < rot_tol (tested before each step); its
-    no-progress test runs on max(||p_d - p|| / tol, ||log(R_d R^T)|| / rot_tol).  It observes the pose once more at the start (the base observed the position).
+    no-progress test runs on max(||p_d - p|| / tol, ||log(R_d R^T)|| / rot_tol).  It observes
+    the pose once more at the start (the base observed the position).
     """
 
     tasks = ("position", "pose")
