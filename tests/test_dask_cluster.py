@@ -76,8 +76,13 @@ class Cluster:
         env = dict(os.environ)
         if with_project:
             env["PYTHONPATH"] = str(ROOT)
-        else:
-            env.pop("PYTHONPATH", None)
+        else:  # stubs that refuse to import shadow the project, even a pip-installed one
+            stubs = self.folder / "no-project"
+            for pkg in ("models", "methods", "study"):
+                (stubs / pkg).mkdir(parents=True, exist_ok=True)
+                (stubs / pkg / "__init__.py").write_text(
+                    "raise ImportError('this worker has no ikreform')\n")
+            env["PYTHONPATH"] = str(stubs)
         before = set(self.client.nthreads())
         p = subprocess.Popen(
             [DASK, "worker", self.address, "--host", "127.0.0.1", "--nthreads", "1", "--no-nanny",
@@ -186,7 +191,8 @@ def test_a_worker_without_the_project_is_named_and_nothing_is_written(cluster, t
         proc = _cli(*CLI, "--scheduler", cluster.address, "--out", str(out))
         assert proc.returncode == 2
         assert f"worker {bad.address} cannot import the project" in proc.stderr
-        assert "No module named 'study'" in proc.stderr and "pip install -e ." in proc.stderr
+        # the worker's own import error is relayed, with what to do about it
+        assert "this worker has no ikreform" in proc.stderr and "pip install -e ." in proc.stderr
         assert not out.exists()
     finally:
         cluster.remove_worker(bad)
