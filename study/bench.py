@@ -61,7 +61,7 @@ import pandas as pd
 import methods
 import models
 
-from .sweep import SweepConfig, judge, start_configuration, target_configuration
+from .sweep import SweepConfig, judge, seed_c_rand, start_configuration, target_configuration
 
 REFERENCE = "ik_LM"
 DEFAULT_METHODS = ("kernel-lm:w=0.1:clamp=true,kernel-lm:w=0.1,kernel-newton,"
@@ -207,6 +207,7 @@ def bench_arm(arm_name: str, task: str, specs: list[str], targets: int = 100, re
             for j in np.random.default_rng([seed, rep, i]).permutation(len(labels)):
                 label = labels[j]
                 call = rows[label]
+                seed_c_rand(seed, i, 0)   # ik_LM's restarts draw from C rand(): same draws each repeat
                 t0 = time.perf_counter()
                 out = call(case)
                 t1 = time.perf_counter()
