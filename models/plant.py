@@ -47,7 +47,7 @@ class Plant:
     noise : standard deviation sigma of the position noise [m], >= 0 (0: exact plant).
     seed : seed of the noise stream (any value ``numpy.random.default_rng`` accepts).
     rot_noise : standard deviation of the orientation noise [rad per axis]; None: the same
-        number as ``noise`` (the issue's convention: sigma in metres and in radians).
+        number as ``noise`` (sigma in metres for position and in radians for orientation).
     """
 
     def __init__(self, arm: Arm, noise: float = 0.0, seed: int | None = 0,

@@ -203,7 +203,7 @@ def pareto_figure(points: pd.DataFrame, path: Path, split: str) -> Path:
 # ---------------------------------------------------------------------------- goal
 def goal_table(summary: pd.DataFrame, method: str, split: str = "evaluation",
                reference: str = REFERENCE) -> pd.DataFrame:
-    """The issue's goal for ``method`` (default parameters) on ``split``: one row per criterion
+    """The goal for ``method`` (default parameters) on ``split``: one row per criterion
     with the value, the bound and whether it is met."""
     s = summary[summary.split == split].set_index(["arm", "system", "label"])
     rows = []

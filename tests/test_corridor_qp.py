@@ -1,4 +1,4 @@
-"""corridor-qp: the issue-3 goal on the paper scenario, corridor geometry, honest failures."""
+"""corridor-qp: the goal on the paper scenario, corridor geometry, honest failures."""
 
 from __future__ import annotations
 
@@ -85,7 +85,7 @@ class JumpySystem(KnownSystem):
 
 def test_infeasible_corridor_falls_back_to_the_closed_form(paper_arm, paper_problem):
     # the corridor cannot be regained within the trust region: the closed-form step takes over
-    # (issue 7: an OSQP failure never ends the run) and the rule is recorded
+    # (an OSQP failure never ends the run) and the rule is recorded
     res = methods.get("corridor-qp", rho=0.001, rho_min=0.0).solve(paper_problem, JumpySystem(paper_arm))
     assert res.status is not methods.Status.INFEASIBLE
     assert "fallback" in res.step_rules and len(res.step_rules) == res.counts.joint_updates

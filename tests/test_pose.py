@@ -61,7 +61,7 @@ def test_pose_jacobian_is_counted(panda):
 
 
 def test_position_only_plant_refuses_pose(panda):
-    """The unknown system observes poses (issue 12) when its plant can; one that observes
+    """The unknown system observes poses when its plant can; one that observes
     positions only refuses the pose task."""
     class PositionOnly:
         def __init__(self, arm):

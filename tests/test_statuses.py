@@ -302,7 +302,7 @@ def test_a_method_that_claims_convergence_falsely_is_reported(paper_arm):
 
 
 def test_full_newton_from_the_paper_start_to_the_origin_is_converged_not_singular(paper_arm):
-    """The issue's case: the last step lands at 1e-9 m on the folded (singular) arm; under
+    """The reported case: the last step lands at 1e-9 m on the folded (singular) arm; under
     "after_step" the step from there cannot be taken, and the q returned meets tol."""
     problem = methods.Problem(PAPER_Q0, [0.0, 0.0, 0.0], tol=1e-4, stop_test="after_step")
     res = methods.get("newton-const", h=1.0).solve(problem, methods.make_system(paper_arm))

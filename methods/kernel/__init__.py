@@ -7,8 +7,8 @@ restarts, stop test, no-progress restart), one code for every arm; :mod:`.method
 ``kernel-lm`` and ``kernel-newton`` on it.
 
 Technology: numba (``njit(cache=True)``).  Measured side by side with raw ``ik_LM`` on the same
-targets, a whole-solve numba kernel took 0.10-0.16x ik_LM's median time in the prototypes of
-the issue that asked for it, CasADi-generated C called once per solve 0.18-0.21x, a tight
+targets, a whole-solve numba kernel took 0.10-0.16x ik_LM's median time in prototypes written
+before it (outside the project), CasADi-generated C called once per solve 0.18-0.21x, a tight
 Python loop 0.70-0.88x; this kernel's bare call measures 0.12-0.19x on a loaded 2-core machine
 (``python -m study bench``, row ``/bare``).  numba is the fastest, needs no C compiler at run
 time, compiles once and caches the machine code next to the sources (``__pycache__``), so
