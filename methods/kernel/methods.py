@@ -455,6 +455,7 @@ def make_counts(run: KernelRun) -> Counts:
     return Counts(run.joint_updates, run.jacobian_updates, run.observations)
 
 
+@dataclass
 class KernelMethod(Method):
     """Common frame of the kernel methods: validation as :meth:`Method.solve`, then one
     compiled call.  A subclass gives its rule as (code, w, w_n, alpha)."""
@@ -561,12 +562,6 @@ class KernelLm(KernelMethod):
     w: float = 1.0
     w_n: float = W_N_DEFAULT
     alpha: float = 1.0
-    restarts: int = 0
-    seed: int = 0
-    stall_window: int = STALL_WINDOW
-    stall_ratio: float = STALL_RATIO
-    pose_stall_window: int = POSE_STALL_WINDOW
-    clamp: bool = False
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -586,12 +581,6 @@ class KernelNewton(KernelMethod):
     default h = 1, the full Newton step.  Other parameters as ``kernel-lm``."""
 
     h: float = 1.0
-    restarts: int = 0
-    seed: int = 0
-    stall_window: int = STALL_WINDOW
-    stall_ratio: float = STALL_RATIO
-    pose_stall_window: int = POSE_STALL_WINDOW
-    clamp: bool = False
 
     def __post_init__(self) -> None:
         positive("h", self.h, at_most=1.0)
