@@ -198,9 +198,9 @@ class CorridorLine(Method):
         lever = float(np.sqrt(np.max(np.sum(G * G, axis=0))))
         rho = min(self.dq_max, math.sqrt(self.aim * self.corridor / max(lever, 1e-12)))
         fresh, to_goal = True, False
-        history = [e0]
-        # the problem's time limit (this method's own no-progress test is below)
-        clock, e_before = Progress(dataclasses.replace(problem, progress_window=None), e0, rec.t0), None
+        own = dataclasses.replace(problem, progress_window=self.progress_window,
+                                  progress_ratio=self.progress_ratio)  # this method's own test
+        watch, e_before = Progress(own, e0, rec.t0), None   # and the problem's time limit
         for k in range(problem.max_iter):
             f = target - r
             e = problem.error_norm(f)
@@ -271,22 +271,16 @@ class CorridorLine(Method):
                     G = system.secant_update(G, dq, r - r_prev)
                     rec.mark_renewed("secant")
             e_new = problem.error_norm(target - r)
-            if (end := clock.update(e_new)) is not None:
+            if (end := watch.update(e_new)) is not None:
+                if end[0] is Status.NO_PROGRESS and not to_goal:
+                    # give up the line, aim at the target with a fresh G (and a fresh test)
+                    to_goal, watch = True, Progress(own, e_new, rec.t0)
+                    if not fresh:   # (a G renewed at this q already is fresh)
+                        G = system.jacobian(q, r)
+                        rec.mark_renewed(system.last_jacobian)
+                        fresh = True
+                    continue
                 return end
-            history.append(e_new)
-            if len(history) > self.progress_window:
-                old = min(history[:-self.progress_window])
-                if min(history[-self.progress_window:]) > self.progress_ratio * old:
-                    if not to_goal:   # give up the line, aim at the target with a fresh G
-                        to_goal, history = True, [e_new]
-                        if not fresh:   # (a G renewed at this q already is fresh)
-                            G = system.jacobian(q, r)
-                            rec.mark_renewed(system.last_jacobian)
-                            fresh = True
-                        continue
-                    return Status.NO_PROGRESS, (
-                        f"error {e_new:.3g} has not fallen below {self.progress_ratio} x "
-                        f"{old:.3g} in {self.progress_window} joint updates")
         if problem.met(problem.error_norm(target - r), e_before):
             return Status.CONVERGED, ""
         return Status.MAX_ITER, f"no convergence in {problem.max_iter} joint updates"
