@@ -17,9 +17,12 @@ from .scenario import Scenario
 
 def comparison_methods(cfg: dict[str, Any], only: list[str] | None = None) -> list[str]:
     """The methods to compare: ``only`` if given, else the config's list, else every
-    registered non-external method."""
+    registered non-external method except the compiled twins (``kernel-lm``, ``kernel-newton``:
+    the same steps as ``lm`` and ``newton-const``, tested equal; ``python -m study bench``
+    measures them, and leaving them out spares a fresh checkout their compilation here)."""
     names = only or cfg["comparison"]["methods"] or [
-        m for m in methods.available() if not methods.entry(m).external
+        m for m in methods.available()
+        if not methods.entry(m).external and m not in methods.kernel.KERNEL_METHODS
     ]
     for n in names:
         methods.entry(n)  # unknown -> error listing the registered names
