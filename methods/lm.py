@@ -18,6 +18,16 @@ VARIANTS = ("sugihara", "chan-lawrence")
 W_N_DEFAULT = 1e-5
 
 
+def check_parameters(variant: str, w: float, w_n: float, alpha: float) -> None:
+    """Raise :class:`InvalidParameter` unless ``variant`` is known, ``w`` and ``w_n`` are
+    positive and 0 < ``alpha`` <= 1 (``lm`` and its compiled twin ``kernel-lm``)."""
+    if variant not in VARIANTS:
+        raise InvalidParameter(f"parameter variant={variant!r} is not one of {list(VARIANTS)}")
+    positive("w", w)
+    positive("w_n", w_n)
+    positive("alpha", alpha, at_most=1.0)
+
+
 @register("lm", description="Levenberg-Marquardt, error-dependent damping (Sugihara / Chan-Lawrence)")
 @dataclass
 class Lm(JacobianEveryStep):
@@ -59,11 +69,7 @@ class Lm(JacobianEveryStep):
     alpha: float = 1.0
 
     def __post_init__(self) -> None:
-        if self.variant not in VARIANTS:
-            raise InvalidParameter(f"parameter variant={self.variant!r} is not one of {list(VARIANTS)}")
-        for name in ("w", "w_n"):
-            positive(name, getattr(self, name))
-        positive("alpha", self.alpha, at_most=1.0)
+        check_parameters(self.variant, self.w, self.w_n, self.alpha)
 
     def damping(self, f: np.ndarray) -> float:
         """lambda_k [m^2/rad^2] for the error f [m]."""

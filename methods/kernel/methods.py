@@ -68,7 +68,8 @@ from models import Arm
 
 from ..base import Method, positive
 from ..errors import InvalidParameter, InvalidProblem, UnsupportedTask
-from ..lm import VARIANTS, W_N_DEFAULT
+from ..lm import W_N_DEFAULT
+from ..lm import check_parameters as check_lm_parameters
 from ..problem import Problem
 from ..registry import register, register_unavailable
 from ..result import IKResult, Status
@@ -564,11 +565,7 @@ class KernelLm(KernelMethod):
     alpha: float = 1.0
 
     def __post_init__(self) -> None:
-        if self.variant not in VARIANTS:
-            raise InvalidParameter(f"parameter variant={self.variant!r} is not one of {list(VARIANTS)}")
-        positive("w", self.w)
-        positive("w_n", self.w_n)
-        positive("alpha", self.alpha, at_most=1.0)
+        check_lm_parameters(self.variant, self.w, self.w_n, self.alpha)   # lm's checks
         self._check_common()
 
     def rule(self) -> tuple[int, float, float, float]:
