@@ -109,6 +109,40 @@ def code_version() -> str:
 
 
 # ----------------------------------------------------------------------------- worker side
+#: glibc ``mallopt`` parameters, and the values set in a worker started with
+#: ``MALLOC_TRIM_THRESHOLD_`` (the ceilings glibc's dynamic thresholds reach on 64-bit Linux)
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
+TRIM_THRESHOLD, MMAP_THRESHOLD = 64 << 20, 32 << 20
+_ALLOCATOR_SET = False
+
+
+def restore_allocator() -> bool:
+    """Undo, in this process, what ``MALLOC_TRIM_THRESHOLD_`` does to glibc's allocator; True
+    if it did (the variable is set and the C library has ``mallopt``).
+
+    A Dask nanny starts every worker with ``MALLOC_TRIM_THRESHOLD_=65536`` (its
+    ``distributed.nanny.pre-spawn-environ``, so that idle workers return memory).  Setting it
+    also freezes glibc's mmap threshold at 128 KiB: every allocation of that size or more becomes
+    an ``mmap``/``munmap`` pair with fresh zeroed pages.  IPOPT allocates like that on every
+    solve; ``nlp-casadi`` on panda took 1.37x as long in one process with the variable set, and
+    1.58x in each of two concurrent workers (the other methods 3-10 % longer).  With the
+    thresholds at glibc's own dynamic ceilings (``M_MMAP_THRESHOLD`` 32 MiB, ``M_TRIM_THRESHOLD``
+    64 MiB) it is back to its time without the variable.  A sweep's worker holds a few MB, so
+    nothing is lost by keeping them.  Called once per process, when a worker builds its first
+    context."""
+    global _ALLOCATOR_SET
+    if _ALLOCATOR_SET or "MALLOC_TRIM_THRESHOLD_" not in os.environ:
+        return _ALLOCATOR_SET
+    try:
+        import ctypes
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):  # not glibc: the variable means nothing there
+        return False
+    _ALLOCATOR_SET = bool(mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD)
+                          and mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD))
+    return _ALLOCATOR_SET
+
+
 _CONTEXTS: OrderedDict[tuple[int, Hashable], Any] = OrderedDict()
 _CONTEXTS_LOCK = threading.Lock()
 
@@ -122,6 +156,7 @@ def context(workload: Workload) -> tuple[Any, float]:
         if key in _CONTEXTS:
             _CONTEXTS.move_to_end(key)
             return _CONTEXTS[key], 0.0
+    restore_allocator()
     t0 = time.perf_counter()
     ctx = workload.setup()
     setup_s = time.perf_counter() - t0

@@ -89,6 +89,11 @@ def scaling(base: Path, targets: int, jobs: int, seed: int, log=print) -> None:
             f"executor start {s['start_s']:.1f} s")
     log(f"   speed-up --jobs {jobs} over --jobs 1: {w1 / wn:.2f}x end to end, "
         f"{s1['wall_s'] / sn['wall_s']:.2f}x sweep phase (goal >= 1.7x)")
+    serial1, serialn = w1 - s1["wall_s"], wn - sn["wall_s"]
+    log(f"   outside the sweep phase (imports, method set-up, summary, figures; with --jobs {jobs} "
+        f"also waiting for the cluster): {serial1:.1f} s with --jobs 1, {serialn:.1f} s with "
+        f"--jobs {jobs}; end to end is at most {w1 / (serial1 + s1['wall_s'] / jobs):.2f}x "
+        f"(a free cluster and a perfect split of the sweep phase)")
     a, b = (read_rows(base / d / "sweep.csv").drop(columns="wall_time_s")
             for d in ("jobs1", f"jobs{jobs}"))
     log(f"   rows identical apart from wall_time_s: {'yes' if a.equals(b) else 'NO'} ({len(a)} rows)")

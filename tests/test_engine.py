@@ -123,3 +123,60 @@ def test_progress_line_shows_targets_and_an_eta():
     bar.close()
     text = out.getvalue()
     assert "5/10 targets" in text and "ETA" in text and text.endswith("\n")
+
+
+ALLOCATOR_PROBE = r"""
+import ctypes, sys
+from study import engine
+
+class MallInfo2(ctypes.Structure):
+    _fields_ = [(n, ctypes.c_size_t) for n in (
+        "arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks",
+        "fordblks", "keepcost")]
+
+libc = ctypes.CDLL(None)
+libc.mallinfo2.restype = MallInfo2
+libc.malloc.restype = ctypes.c_void_p
+libc.free.argtypes = [ctypes.c_void_p]
+
+def mmapped_while_holding(size):
+    n0 = libc.mallinfo2().hblks
+    p = libc.malloc(size)
+    n = libc.mallinfo2().hblks - n0
+    libc.free(p)
+    return n
+
+before = mmapped_while_holding(1 << 20)
+done = engine.restore_allocator()
+again = engine.restore_allocator()
+after = mmapped_while_holding(1 << 20)
+print(before, done, again, after)
+"""
+
+
+def _allocator_probe(env_value):
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "MALLOC_TRIM_THRESHOLD_"}
+    if env_value is not None:
+        env["MALLOC_TRIM_THRESHOLD_"] = env_value
+    out = subprocess.run([sys.executable, "-c", ALLOCATOR_PROBE], env=env, capture_output=True,
+                         text=True, check=True).stdout.split()
+    return int(out[0]), out[1] == "True", out[2] == "True", int(out[3])
+
+
+def test_workers_started_with_a_trim_threshold_get_the_dynamic_allocator_back():
+    """A Dask nanny's MALLOC_TRIM_THRESHOLD_ freezes glibc's mmap threshold at 128 KiB: a
+    1 MiB block is then mmapped (counted by mallinfo2().hblks).  After restore_allocator it
+    comes from the heap; without the variable the function leaves the allocator alone."""
+    import ctypes
+
+    if not hasattr(ctypes.CDLL(None), "mallinfo2"):
+        pytest.skip("needs glibc >= 2.33 (mallinfo2)")
+    before, done, again, after = _allocator_probe("65536")
+    assert (before, done, again) == (1, True, True)
+    assert after == 0
+    before, done, again, after = _allocator_probe(None)
+    assert (done, again) == (False, False)
