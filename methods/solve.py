@@ -76,9 +76,9 @@ _LIMITS: dict[int, tuple[Arm, tuple[list[float], list[float]]]] = {}
 #: (arm name or id, method, tol, rot_tol, restarts, max_iter, limits, no rotation) -> (Arm,
 #: FastKernel.call)
 _FAST: dict[tuple, Any] = {}
-#: method -> the arguments of its last fast call (compared by identity: a loop of calls passes
-#: the same objects, which is cheaper to see than a key to build and hash) and its
-#: FastKernel.call
+#: (method, id of the arm argument) -> the arguments of its last fast call (compared by
+#: identity: a loop of calls passes the same objects, which is cheaper to see than a key to
+#: build and hash) and its FastKernel.call; the entry holds the arm, so its id is not reused
 _LAST: dict[Any, tuple] = {}
 _NO_LAST = (object(),) * 7 + (None,)
 
@@ -193,11 +193,15 @@ def _method(method: str | None) -> Any:
     return _METHODS[key]
 
 
+#: the integers the compiled kernel takes are int64
+INT_MAX = 2 ** 63 - 1
+
+
 def _int(name: str, v: Any, least: int) -> int:
-    if type(v) is int and v >= least:   # the common case first: this runs on every call
+    if type(v) is int and least <= v <= INT_MAX:   # the common case first: this runs on every call
         return v
-    if not (isinstance(v, numbers.Integral) and not isinstance(v, bool) and v >= least):
-        raise InvalidProblem(f"{name} must be an integer >= {least}, got {v!r}")
+    if not (isinstance(v, numbers.Integral) and not isinstance(v, bool) and least <= v <= INT_MAX):
+        raise InvalidProblem(f"{name} must be an integer in [{least}, 2**63 - 1], got {v!r}")
     return int(v)
 
 
@@ -273,7 +277,8 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
     """
     if method is None or type(method) is str:   # the fast path (see the module docstring)
         # the same settings as the last fast call of this method?
-        a0, t0, r0, re0, mi0, l0, nr0, call = _LAST.get(method, _NO_LAST)
+        last = (method, id(arm))   # per arm object too: calls may alternate between arms
+        a0, t0, r0, re0, mi0, l0, nr0, call = _LAST.get(last, _NO_LAST)
         if not (arm is a0 and tol is t0 and rot_tol is r0 and restarts is re0 and max_iter is mi0
                 and limits is l0 and (rotation is None) is nr0):
             hit = _FAST.get((arm if type(arm) is str else id(arm), method, tol, rot_tol, restarts,
@@ -284,7 +289,7 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
                 call = hit[1]
                 if len(_LAST) > 64:
                     _LAST.clear()
-                _LAST[method] = (arm, tol, rot_tol, restarts, max_iter, limits, rotation is None, call)
+                _LAST[last] = (arm, tol, rot_tol, restarts, max_iter, limits, rotation is None, call)
         if call is not None and type(target) is np.ndarray and type(seed) is int and seed >= 0:
             res = call(target, rotation, q0, seed)
             if res is not None:

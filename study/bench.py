@@ -34,7 +34,11 @@ arm as the loaded ``Arm`` and arrays for target, rotation and q0: its input hand
 solve with its restarts, ``converged`` decided by its check, and the ``IKResult``.  For the
 kernel methods that is :func:`methods.solve`'s fast path (see there: one compiled call whose
 final check recomputes the kernel's forward kinematics at the returned q; a lazily filled
-result).  The ``/bare`` row: the fast path's output buffer and compiled call alone.
+result; its output buffer from a pool of two, see :func:`methods.kernel.methods.take_buffer`:
+here every result is dropped after its check, as ik_LM's solution object is).  The ``/bare``
+row: the fast path's output buffer and compiled call alone.  The ``/kept`` row: the public
+call of its spec (on a second load of the arm, so with its own fast path), every result kept
+to the end: what a caller that stores its results pays (a new buffer per call).
 
 Success is judged by the study for every row: :func:`study.sweep.judge` on a fresh load of the
 arm (position error < tol, rotation error < rot_tol for pose, q within the limits).
@@ -65,7 +69,8 @@ from .sweep import SweepConfig, judge, seed_c_rand, start_configuration, target_
 
 REFERENCE = "ik_LM"
 DEFAULT_METHODS = ("kernel-lm:w=0.1:clamp=true,kernel-lm:w=0.1,kernel-newton,"
-                   "kernel-lm:w=0.1:clamp=true/bare,lm:w=0.1,newton-const:h=1,rtb-lm,pink")
+                   "kernel-lm:w=0.1:clamp=true/bare,kernel-lm:w=0.1:clamp=true/kept,lm:w=0.1,"
+                   "newton-const:h=1,rtb-lm,pink")
 DEFAULT_ARMS = "panda,xarm7,ur5,kinova"
 DEFAULT_RESTARTS, DEFAULT_MAX_ITER = 20, 30
 
@@ -139,12 +144,31 @@ def _ours(arm: models.Arm, spec: str, restarts: int, max_iter: int, tol: float,
     return call
 
 
+def _kept(arm: models.Arm, spec: str, restarts: int, max_iter: int, tol: float,
+          rot_tol: float) -> Callable[[Case], Any]:
+    """``spec/kept``: the ``spec`` row, but every result is kept until the end of the bench
+    (a caller that stores its results): the fast path's output buffers are then never free,
+    and every call allocates a new one.  ``arm`` must be another object than the ``spec``
+    row's (the fast path, and its buffers, are per arm object)."""
+    ours = _ours(arm, spec, restarts, max_iter, tol, rot_tol)
+    kept: list[Any] = []
+
+    def call(case: Case) -> Any:
+        res = ours(case)
+        kept.append(res)   # after the call: only what later calls find held is measured
+        return res
+
+    call.to_user = ours.to_user  # type: ignore[attr-defined]
+    return call
+
+
 def _bare(arm: models.Arm, spec: str, restarts: int, max_iter: int, tol: float, rot_tol: float,
           pose: bool) -> Callable[[Case], Any]:
     """The compiled call of :func:`methods.solve`'s fast path alone (``spec/bare``): its output
-    buffer and :func:`methods.kernel._jit.run`, nothing else (no input checks, no result
-    object) -- what the one-call API adds is the difference to the ``spec`` row."""
-    from methods.kernel.methods import FastKernel, KernelMethod
+    buffer (from the fast path's pool) and :func:`methods.kernel._jit.run`'s compiled entry,
+    nothing else (no input checks, no result object) -- what the one-call API adds is the
+    difference to the ``spec`` row."""
+    from methods.kernel.methods import FastKernel, KernelMethod, take_buffer
     from methods.solve import _method
 
     m = _method(spec)
@@ -152,11 +176,11 @@ def _bare(arm: models.Arm, spec: str, restarts: int, max_iter: int, tol: float, 
         raise methods.InvalidProblem(f"bench row {spec}/bare: {spec} is not a kernel method here")
     fast = FastKernel(m, arm, tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts,
                       limits=True, pose=pose)
-    run, S, I, size = fast._run, fast.S, fast.I, fast.size
+    run, S, I, size, pool = fast._entry, fast.S, fast.I, fast.size, fast.pool
     n = arm.dof
 
     def call(case: Case) -> Any:
-        buf = np.empty(size)
+        buf = take_buffer(pool, size)
         target = case.target if case.rotation is None else np.concatenate((case.target,
                                                                            case.rotation.reshape(9)))
         run(case.q0, target, case.seed, S, I, buf)
@@ -195,6 +219,9 @@ def bench_arm(arm_name: str, task: str, specs: list[str], targets: int = 100, re
     for spec in specs:
         if spec.endswith("/bare"):
             rows[spec] = _bare(arm, spec[:-5], restarts, max_iter, tol, rot_tol, pose)
+        elif spec.endswith("/kept"):
+            rows[spec] = _kept(models.load_arm(arm_name), spec[:-5], restarts, max_iter, tol,
+                               rot_tol)
         else:
             rows[spec] = _ours(arm, spec, restarts, max_iter, tol, rot_tol)
     labels = list(rows)
@@ -292,7 +319,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--methods", default=DEFAULT_METHODS,
                    help=f"comma-separated specs name[:param=value...] for methods.solve "
                         f"(default: {DEFAULT_METHODS}); a spec ending in '/bare' times the compiled "
-                        "kernel call alone")
+                        "kernel call alone, one ending in '/kept' keeps every result")
     p.add_argument("--restarts", type=_nonnegative_int, default=DEFAULT_RESTARTS)
     p.add_argument("--max-iter", type=_positive_int, default=DEFAULT_MAX_ITER)
     p.add_argument("--tol", type=_positive_float, default=1e-4)

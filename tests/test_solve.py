@@ -136,6 +136,7 @@ def test_converged_is_checked_not_taken_from_the_method(panda, goal, monkeypatch
     (dict(target=[0.3, 0.0, 0.5], restarts=-1), "restarts"),
     (dict(target=[0.3, 0.0, 0.5], max_iter=0), "max_iter"),
     (dict(target=[0.3, 0.0, 0.5], seed=-2), "seed"),
+    (dict(target=[0.3, 0.0, 0.5], seed=2 ** 63), "seed"),
     (dict(target=[0.3, 0.0, 0.5], limits="yes"), "limits"),
     (dict(target=[0.3, 0.0, 0.5], method="lm:w"), "param=value"),
 ])
@@ -275,3 +276,96 @@ def test_fast_path_takes_other_array_types_through_the_full_path(panda, goal):
     for q in (ro, strided):
         np.testing.assert_array_equal(methods.solve(panda, p, q0=q).q, ref.q)
     assert methods.solve(panda, np.array([0, 0, 1]), restarts=1).counts.restarts <= 1
+
+
+def _odd_forms(v):
+    """The same numbers as arrays the compiled entry must not be handed as they are."""
+    ro = v.copy()
+    ro.flags.writeable = False
+    return {"read-only": ro, "strided": np.repeat(v, 2)[::2], "big-endian": v.astype(">f8"),
+            "float32": v.astype(np.float32), "column": v.reshape(-1, 1)[:, 0],
+            "fortran 2-d view": np.asfortranarray(np.stack([v, v]))[0]}
+
+
+@pytest.mark.skipif(not methods.kernel.AVAILABLE, reason=methods.kernel.UNAVAILABLE)
+@pytest.mark.parametrize("pose", [False, True])
+def test_fast_path_hands_the_compiled_entry_only_its_own_types(panda, goal, pose):
+    """The fast path calls the compiled entry point without numba's type dispatch, so it
+    checks dtype, dimension and contiguity itself: every other form of the same numbers (for
+    q0 and for the target) gives the answer of a float64 copy through the full path, exactly
+    (the entry point would read a big-endian or float32 array as garbage)."""
+    R = goal.rotation if pose else None
+    p = goal.translation.copy()
+    q0 = panda.random_configuration(np.random.default_rng(5))
+    methods.solve(panda, p, rotation=R, q0=q0)   # builds the fast path
+    ref = methods.solve(panda, p, rotation=R, q0=q0)
+    assert type(ref).__name__ == "KernelResult"   # the fast path itself
+    for name, q in _odd_forms(q0).items():
+        got = methods.solve(panda, p, rotation=R, q0=q)
+        # float32 rounds the numbers: then the answer for the rounded start
+        want = ref if name != "float32" else methods.solve(panda, p, rotation=R, q0=q.astype(float))
+        np.testing.assert_array_equal(got.q, want.q, err_msg=f"q0 {name}")
+        assert got.status == want.status
+    for name, t in _odd_forms(p).items():
+        got = methods.solve(panda, t, rotation=R, q0=q0)
+        want = ref if name != "float32" else methods.solve(panda, t.astype(float), rotation=R, q0=q0)
+        np.testing.assert_array_equal(got.q, want.q, err_msg=f"target {name}")
+
+
+def test_take_buffer_hands_out_only_buffers_nothing_holds():
+    """By reference count: a buffer of the pool is handed out when nothing but the pool holds
+    it (the test keeps ids, not names, of the pool's buffers)."""
+    from methods.kernel.methods import new_pool, take_buffer
+
+    pool = new_pool(5)
+    first, second = id(pool[0]), id(pool[1])
+    assert id(take_buffer(pool, 5)) == first      # nothing holds either: the first slot
+    held = take_buffer(pool, 5)
+    assert id(held) == first
+    assert id(take_buffer(pool, 5)) == second     # `held` holds the first
+    view = pool[1][1:3]                           # a view holds its base too
+    new = take_buffer(pool, 5)
+    assert id(new) not in (first, second) and new.shape == (5,)
+    assert pool[0] is new and id(pool[1]) == second   # the old first stays with `held`
+    assert id(take_buffer(pool, 5)) != id(new)    # `new` is held by this test's name
+    del new, view
+    assert id(take_buffer(pool, 5)) == id(pool[0])
+
+
+@pytest.mark.skipif(not methods.kernel.AVAILABLE, reason=methods.kernel.UNAVAILABLE)
+@pytest.mark.parametrize("pose", [False, True])
+def test_fast_path_never_overwrites_a_result_someone_holds(panda, goal, pose):
+    """Fast-path results share a pool of output buffers; whatever is still held (a result, or
+    only its q) keeps its numbers, equal to those of the same solve on the full path."""
+    R = goal.rotation if pose else None
+    rng = np.random.default_rng(9)
+    targets = [panda.placement(panda.random_configuration(rng)).translation for _ in range(6)]
+    full = [methods.solve(panda, t.tolist(), rotation=R, seed=k) for k, t in enumerate(targets)]
+    methods.solve(panda, targets[0], rotation=R)   # builds the fast path
+    held, qs = [], []
+    for k, t in enumerate(targets):
+        res = methods.solve(panda, t, rotation=R, seed=k)
+        assert type(res).__name__ == "KernelResult"
+        if k % 3 == 0:
+            held.append(res)                 # the whole result
+        elif k % 3 == 1:
+            qs.append((k, res.q))            # its q only (a view of the buffer)
+        # k % 3 == 2: dropped at the next call
+    for res, k in zip(held, range(0, 6, 3)):
+        np.testing.assert_array_equal(res.q, full[k].q)
+        assert res.status == full[k].status and res.counts == full[k].counts
+        np.testing.assert_array_equal(res.trace_q, full[k].trace_q)
+    for k, q in qs:
+        np.testing.assert_array_equal(q, full[k].q)
+
+
+@pytest.mark.skipif(not methods.kernel.AVAILABLE, reason=methods.kernel.UNAVAILABLE)
+def test_two_arm_objects_alternating_both_take_the_fast_path(goal):
+    a, b = models.load_arm("panda"), models.load_arm("panda")
+    p = goal.translation.copy()
+    methods.solve(a, p)
+    methods.solve(b, p)
+    for _ in range(3):
+        ra, rb = methods.solve(a, p), methods.solve(b, p)
+        assert type(ra).__name__ == type(rb).__name__ == "KernelResult"
+        np.testing.assert_array_equal(ra.q, rb.q)

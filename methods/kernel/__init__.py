@@ -23,7 +23,12 @@ reshape costs ~20 ns, as much as an allocation); joint cos/sin computed before t
 product, and the products with the zero entries of exp(th [a]x) skipped for axes along a
 coordinate axis and for identity placements (FK 194 -> 102 ns on 6 joints, the same numbers);
 numpy's error model (no division checks); one entry point with one explicit signature and six
-arguments (:func:`._jit.run`; dispatch costs ~0.06 us per argument).
+arguments (:func:`._jit.run`; dispatch costs ~0.06 us per argument).  On the fast path of
+:func:`methods.solve`, where the caches are usually cold (the call follows other work), two
+more: the compiled entry point called without numba's dispatcher, the argument types checked
+in Python instead (-1.2 to -1.6 us after a pink solve), and the output buffer taken from a
+pool of two that nothing else holds instead of ``np.empty`` (-3.5 to -4 us after a pink solve;
+a caller that keeps every result still gets a new buffer per call).
 
 Where numba cannot be imported (or ``IKREFORM_NO_NUMBA=1`` is set, which CI uses to test that
 path), the kernel methods are registered as unavailable with the reason, and

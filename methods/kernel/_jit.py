@@ -549,7 +549,8 @@ def run(q0, target, seed, S, I, buf):
     I (int64) = [n, k | ipar (10) | ji (3 k)];
     q0: n coordinates, or an empty array for start 0 of stream ``seed`` (:func:`draw_start`);
     target: p_d (3 entries, position task) or [p_d, R_d row-major] (12, pose task);
-    buf (fresh per call, written; length :func:`buffer_size`): [out (n + 7) | trace
+    buf (written, length :func:`buffer_size`; the fast path takes it from a pool, see
+    :func:`methods.kernel.methods.take_buffer`): [out (n + 7) | trace
     (:func:`trace_rows` x (n + 5)) | scratch] -- out and trace as :func:`_solve` writes them
     (out[n + 5], out[n + 6] are then the final check's errors), the scratch for its work
     arrays, the packed target and the drawn start (nothing is allocated inside).

@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 import time
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -397,28 +398,38 @@ class FastKernel:
         self.limits = (self.kernel.lower, self.kernel.upper)
         self.params = method.params()
         self._run = _jit.run
+        self._entry = compiled_entry(_jit.run)
         self._empty = np.empty(0)
+        self.pool = new_pool(self.size)
 
         self.call = self._closure()
 
     def _closure(self) -> Any:
         """The call as a closure over its constants (locals are faster than attributes: the
-        whole Python side of a fast solve is about a microsecond)."""
-        run, S, I, size, empty, pose = self._run, self.S, self.I, self.size, self._empty, self.pose
-        fast = self
-        new_buf, clock, concat, ndarray = np.empty, time.perf_counter, np.concatenate, np.ndarray
+        whole Python side of a fast solve is about a microsecond).
+
+        It calls :func:`._jit.run`'s compiled entry point directly (:func:`compiled_entry`),
+        so the array types numba's dispatcher would check are checked here first: ``q0`` and
+        the target must be 1-D, C-contiguous, native float64 ndarrays (anything else goes to
+        the full path, which converts or refuses it)."""
+        run, S, I, size, empty, pose = self._entry, self.S, self.I, self.size, self._empty, self.pose
+        fast, pool = self, self.pool
+        take, clock, concat, ndarray = take_buffer, time.perf_counter, np.concatenate, np.ndarray
 
         def call(target: np.ndarray, rotation: Any, q0: Any, seed: int) -> KernelResult | None:
             if pose:
                 if type(rotation) is not ndarray or rotation.shape != (3, 3):
                     return None
                 target = concat((target, rotation.reshape(9)))
+            if target.dtype is not F64 or target.ndim != 1 or target.strides[0] != 8:
+                return None
             if q0 is None:
                 q0 = empty
-            elif type(q0) is not ndarray:
+            elif (type(q0) is not ndarray or q0.dtype is not F64 or q0.ndim != 1
+                  or q0.strides[0] != 8):
                 return None
-            buf = new_buf(size)
-            try:   # shapes, finiteness and limits are checked inside; the array types by numba
+            buf = take(pool, size)
+            try:   # shapes, finiteness and limits are checked inside (a huge seed: OverflowError)
                 t0 = clock()
                 code = run(q0, target, seed, S, I, buf)
                 wall = clock() - t0
@@ -435,6 +446,50 @@ class FastKernel:
     def __call__(self, target: np.ndarray, rotation: Any, q0: Any, seed: int) -> KernelResult | None:
         """One solve; ``target`` an ndarray, ``seed`` an int >= 0 (the caller checks these)."""
         return self.call(target, rotation, q0, seed)
+
+
+def new_pool(size: int, slots: int = 2) -> list[np.ndarray]:
+    """Output buffers for :func:`take_buffer`: two, so that ``res = solve(...)`` in a loop
+    (the last result alive during the next call) never allocates."""
+    return [np.empty(size) for _ in range(slots)]
+
+
+def take_buffer(pool: list[np.ndarray], size: int, _refs: Any = sys.getrefcount) -> np.ndarray:
+    """An output buffer for one compiled call: a buffer of ``pool`` that nothing else holds,
+    or a new one (which then takes slot 0; the old one stays with whoever holds it).
+
+    A :class:`KernelResult` keeps its buffer (its fields are views of it), so a buffer is
+    free exactly when its reference count is the pool's slot, this function's name and
+    ``getrefcount``'s argument: no result, no view of one, no copy of one holds it.  A result
+    is therefore never overwritten by a later call.  Why a pool: after a call of another
+    library (pink, in the bench) the caches are cold and ``np.empty`` alone took 3.5-4 us of
+    a 15.9 us ur5 call (11.9 us with a free buffer)."""
+    for k in range(len(pool)):
+        buf = pool[k]
+        if _refs(buf) <= 3:
+            return buf
+    buf = pool[0] = np.empty(size)
+    return buf
+
+
+#: the dtype the compiled entry takes (native float64: one object, compared by identity)
+F64 = np.dtype(np.float64)
+
+
+def compiled_entry(dispatcher: Any) -> Any:
+    """The compiled entry point of a numba function with one signature (``RUN_SIGNATURE``):
+    the wrapper that unboxes the arguments and runs the machine code, without the dispatcher's
+    type resolution in front of it; or the dispatcher itself where there is no such entry
+    (``NUMBA_DISABLE_JIT``, another numba).
+
+    Measured on ur5 in the bench's conditions (the call after a pink solve, caches cold):
+    the dispatcher adds 1.2-1.6 us to a 12-13.5 us compiled call (0.2-0.3 us warm).  The
+    entry point checks no types (numba's unboxing compares only the item size), so its
+    caller must pass exactly the signature's types: :meth:`FastKernel._closure` does."""
+    try:
+        return dispatcher.overloads[dispatcher.signatures[0]].entry_point
+    except (AttributeError, IndexError, KeyError):
+        return dispatcher
 
 
 _KERNELS: dict[int, tuple[Arm, ArmKernel]] = {}
