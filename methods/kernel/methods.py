@@ -461,9 +461,10 @@ def take_buffer(pool: list[np.ndarray], size: int, _refs: Any = sys.getrefcount)
     A :class:`KernelResult` keeps its buffer (its fields are views of it), so a buffer is
     free exactly when its reference count is the pool's slot, this function's name and
     ``getrefcount``'s argument: no result, no view of one, no copy of one holds it.  A result
-    is therefore never overwritten by a later call.  Why a pool: after a call of another
-    library (pink, in the bench) the caches are cold and ``np.empty`` alone took 3.5-4 us of
-    a 15.9 us ur5 call (11.9 us with a free buffer)."""
+    is therefore never overwritten by a later call (threads too: a caller's own name counts
+    while it holds the buffer, and the compiled call keeps the GIL).  Why a pool: after a
+    call of another library (pink, in the bench) the caches are cold and ``np.empty`` alone
+    took 3.5-4 us of a 15.9 us ur5 call (11.9 us with a free buffer)."""
     for k in range(len(pool)):
         buf = pool[k]
         if _refs(buf) <= 3:
