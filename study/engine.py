@@ -128,8 +128,8 @@ def restore_allocator() -> bool:
     1.58x in each of two concurrent workers (the other methods 3-10 % longer).  With the
     thresholds at glibc's own dynamic ceilings (``M_MMAP_THRESHOLD`` 32 MiB, ``M_TRIM_THRESHOLD``
     64 MiB) it is back to its time without the variable.  A sweep's worker holds a few MB, so
-    nothing is lost by keeping them.  Called once per process, when a worker builds its first
-    context."""
+    nothing is lost by keeping them.  Called by :func:`context` in a Dask worker, before its
+    first context is built (an in-process run leaves the caller's own setting alone)."""
     global _ALLOCATOR_SET
     if _ALLOCATOR_SET or "MALLOC_TRIM_THRESHOLD_" not in os.environ:
         return _ALLOCATOR_SET
@@ -156,7 +156,8 @@ def context(workload: Workload) -> tuple[Any, float]:
         if key in _CONTEXTS:
             _CONTEXTS.move_to_end(key)
             return _CONTEXTS[key], 0.0
-    restore_allocator()
+    if _worker_address() != "in-process":   # a Dask worker (in this process: the user's call)
+        restore_allocator()
     t0 = time.perf_counter()
     ctx = workload.setup()
     setup_s = time.perf_counter() - t0
