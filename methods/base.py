@@ -121,6 +121,22 @@ class Progress:
         return None
 
 
+def check_own_progress(window: Any, ratio: Any) -> None:
+    """Raise :class:`InvalidParameter` unless a method's own no-progress test is valid:
+    ``progress_window`` an integer >= 1, 0 < ``progress_ratio`` <= 1."""
+    positive("progress_ratio", ratio, at_most=1.0)
+    if not (isinstance(window, int) and not isinstance(window, bool) and window >= 1):
+        raise InvalidParameter(f"parameter progress_window must be an integer >= 1, got {window!r}")
+
+
+def own_progress(problem: Problem, window: int, ratio: float, e0: float,
+                 t0: float | None = None) -> Progress:
+    """:class:`Progress` with a method's own no-progress test (``window``, ``ratio``) in place
+    of the problem's, and the problem's time limit."""
+    own = dataclasses.replace(problem, progress_window=window, progress_ratio=ratio)
+    return Progress(own, e0, t0)
+
+
 def pose_progress_error(problem: Problem, e: float, w: float) -> float:
     """The unitless error the pose loops hand to :class:`Progress`: max(e / tol, w / rot_tol)."""
     return max(e / problem.tol, w / problem.rot_tol)

@@ -13,12 +13,12 @@ limits clamp joints).
 from __future__ import annotations
 
 import math
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
-from .base import Method, Progress, SingularJacobian, positive, solve_spd
+from .base import (Method, SingularJacobian, check_own_progress, own_progress, positive,
+                   solve_spd)
 from .errors import InvalidParameter
 from .problem import Problem
 from .registry import register
@@ -157,7 +157,6 @@ class CorridorLine(Method):
         if self.rho_min > self.dq_max:
             raise InvalidParameter(f"parameter rho_min={self.rho_min} exceeds dq_max={self.dq_max}")
         positive("aim", self.aim, at_most=1.0)
-        positive("progress_ratio", self.progress_ratio, at_most=1.0)
         if not (isinstance(self.growth, (int, float)) and self.growth >= 1):
             raise InvalidParameter(f"parameter growth must be >= 1, got {self.growth!r}")
         if not (isinstance(self.centering, (int, float)) and 0 <= self.centering <= 10):
@@ -165,9 +164,7 @@ class CorridorLine(Method):
         if not (isinstance(self.damping, (int, float)) and math.isfinite(self.damping)
                 and self.damping >= 0):
             raise InvalidParameter(f"parameter damping must be >= 0, got {self.damping!r}")
-        if not (isinstance(self.progress_window, int) and self.progress_window >= 1):
-            raise InvalidParameter(
-                f"parameter progress_window must be an integer >= 1, got {self.progress_window!r}")
+        check_own_progress(self.progress_window, self.progress_ratio)
 
     def solve(self, problem: Problem, system: System, task: str | None = None) -> IKResult:
         self._rules: list[str] = []
@@ -198,9 +195,8 @@ class CorridorLine(Method):
         lever = float(np.sqrt(np.max(np.sum(G * G, axis=0))))
         rho = min(self.dq_max, math.sqrt(self.aim * self.corridor / max(lever, 1e-12)))
         fresh, to_goal = True, False
-        own = dataclasses.replace(problem, progress_window=self.progress_window,
-                                  progress_ratio=self.progress_ratio)  # this method's own test
-        watch, e_before = Progress(own, e0, rec.t0), None   # and the problem's time limit
+        watch = own_progress(problem, self.progress_window, self.progress_ratio, e0, rec.t0)
+        e_before = None
         for k in range(problem.max_iter):
             f = target - r
             e = problem.error_norm(f)
@@ -274,7 +270,9 @@ class CorridorLine(Method):
             if (end := watch.update(e_new)) is not None:
                 if end[0] is Status.NO_PROGRESS and not to_goal:
                     # give up the line, aim at the target with a fresh G (and a fresh test)
-                    to_goal, watch = True, Progress(own, e_new, rec.t0)
+                    to_goal = True
+                    watch = own_progress(problem, self.progress_window, self.progress_ratio,
+                                         e_new, rec.t0)
                     if not fresh:   # (a G renewed at this q already is fresh)
                         G = system.jacobian(q, r)
                         rec.mark_renewed(system.last_jacobian)

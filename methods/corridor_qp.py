@@ -9,12 +9,12 @@ the prediction.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
-from .base import STALLED_MESSAGE, Method, Progress, StepFailed, positive
+from .base import (STALLED_MESSAGE, Method, StepFailed, check_own_progress, own_progress,
+                   positive)
 from .errors import InvalidParameter
 from .problem import Problem
 from .qp_osqp import InfeasibleStep, OsqpQP, step_bounds
@@ -133,10 +133,7 @@ class CorridorQp(Method):
             )
         if not (isinstance(self.sides, int) and self.sides >= 2):
             raise InvalidParameter(f"parameter sides must be an integer >= 2, got {self.sides!r}")
-        positive("progress_ratio", self.progress_ratio, at_most=1.0)
-        if not (isinstance(self.progress_window, int) and self.progress_window >= 1):
-            raise InvalidParameter(
-                f"parameter progress_window must be an integer >= 1, got {self.progress_window!r}")
+        check_own_progress(self.progress_window, self.progress_ratio)
         if not (isinstance(self.solver_max_iter, int) and self.solver_max_iter >= 1):
             raise InvalidParameter(
                 f"parameter solver_max_iter must be an integer >= 1, got {self.solver_max_iter!r}"
@@ -164,9 +161,8 @@ class CorridorQp(Method):
         G = system.jacobian(q, r)          # STEP 1
         rec.mark_renewed(system.last_jacobian)
         fresh, rho = True, self.rho
-        own = dataclasses.replace(problem, progress_window=self.progress_window,
-                                  progress_ratio=self.progress_ratio)  # this method's own test
-        watch, e_before = Progress(own, e0, rec.t0), None
+        watch = own_progress(problem, self.progress_window, self.progress_ratio, e0, rec.t0)
+        e_before = None
         for k in range(problem.max_iter):
             f = target - r
             e = problem.error_norm(f)

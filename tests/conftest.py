@@ -58,3 +58,15 @@ def small_stages(cfg: dict) -> dict:
                              model_errors_mm_deg=[[1.0, 0.2]], paper_break_noise_m=[],
                              goal_methods=[])
     return cfg
+
+
+def wait_for_pause(proc, flag, timeout: float, who: str) -> None:
+    """Wait until the subprocess ``proc`` has written the file ``flag`` (it then pauses), and
+    fail if it ends first or takes longer than ``timeout`` seconds."""
+    import time
+
+    deadline = time.monotonic() + timeout
+    while not flag.exists():
+        assert proc.poll() is None, f"the {who} ended before the pause"
+        assert time.monotonic() < deadline, f"the {who} never reached the pause"
+        time.sleep(0.05)

@@ -9,13 +9,14 @@ import signal
 import sqlite3
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from study.store import Store, StoreError, write_csv
+
+from .conftest import wait_for_pause
 
 ROOT = Path(__file__).resolve().parents[1]
 KEY = ("arm", "method", "target")
@@ -125,11 +126,7 @@ def test_sigkill_in_the_middle_of_a_transaction_loses_only_that_transaction(tmp_
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen([sys.executable, "-c", _WRITER, str(path), str(flag), "10"], env=env)
     try:
-        deadline = time.monotonic() + 60
-        while not flag.exists():
-            assert proc.poll() is None, "the writer ended before the pause"
-            assert time.monotonic() < deadline, "the writer never reached the pause"
-            time.sleep(0.05)
+        wait_for_pause(proc, flag, 60, "writer")
         # mid-transaction: the rollback journal is there
         assert (tmp_path / "s.sqlite-journal").exists()
         proc.send_signal(signal.SIGKILL)

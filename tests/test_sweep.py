@@ -8,7 +8,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
@@ -21,6 +20,8 @@ from methods import registry
 from study import engine
 from study.store import Store
 from study.sweep import KEY, SweepError, read_rows, run_sweep
+
+from .conftest import wait_for_pause
 
 ROOT = Path(__file__).resolve().parents[1]
 FAST = ["newton-const:h=1.0", "newton-adaptive:h_min=0.3"]
@@ -98,11 +99,7 @@ def test_client_killed_mid_transaction_resumes_to_the_same_rows(tmp_path):
                              "--out", str(out)], cwd=ROOT, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        deadline = time.monotonic() + 120
-        while not flag.exists():
-            assert proc.poll() is None, "the client ended before the pause"
-            assert time.monotonic() < deadline, "the client never reached the pause"
-            time.sleep(0.05)
+        wait_for_pause(proc, flag, 120, "client")
         assert (out / "sweep.sqlite-journal").exists()  # inside the 2nd chunk's transaction
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=30)
