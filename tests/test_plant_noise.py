@@ -45,34 +45,51 @@ def test_noise_has_the_stated_distribution(paper_arm):
     np.testing.assert_allclose(w.std(0), sigma, rtol=0.05)
 
 
-# Numbers the code produced before noise existed (commit 83ac96a), bit for bit.
+# Counts and end errors the code produced before noise existed (commit 83ac96a).  The counts
+# are exact; the error is compared within a relative 1e-6: the BLAS kernel of another CPU moves
+# its last bits (up to 3e-9 relative on the finite-difference runs), never this far.
 BEFORE = {
-    ("unknown", "newton-const"): ((823, 823, 4116, 0), "0x1.447188e22b0c7p-5"),
-    ("broyden", "newton-const"): ((822, 1, 827, 821), "0x1.45601a6130959p-5"),
-    ("unknown", "corridor-qp"): ((45, 5, 66, 0), "0x1.2c8161caea01fp-8"),
+    ("unknown", "newton-const"): ((823, 823, 4116, 0), 0.039604918814207184),
+    ("broyden", "newton-const"): ((822, 1, 827, 821), 0.039718677065610115),
+    ("unknown", "corridor-qp"): ((45, 5, 66, 0), 0.0045853484870477515),
 }
+RTOL_BEFORE = 1e-6
+
+
+def _run_digest(res):
+    """Everything a run produced, as bytes: equal digests are equal runs bit for bit."""
+    c = res.counts
+    return (res.status, (c.joint_updates, c.jacobian_updates, c.observations, c.secant_updates),
+            res.q.tobytes(), res.trace_q.tobytes(), res.trace_r.tobytes(), res.error)
 
 
 @pytest.mark.parametrize("kind,name", sorted(BEFORE))
-@pytest.mark.parametrize("noise", [None, 0.0])
-def test_zero_noise_reproduces_the_exact_plant(paper_arm, paper_problem, kind, name, noise):
+def test_zero_noise_reproduces_the_exact_plant(paper_arm, paper_problem, kind, name):
     params = {"h": 0.005} if name == "newton-const" else {}
-    sys_kw = {} if noise is None else {"noise": noise, "seed": 5}
-    res = methods.get(name, **params).solve(paper_problem, methods.make_system(paper_arm, kind, **sys_kw))
+    runs = {}
+    for noise in (None, 0.0):
+        sys_kw = {} if noise is None else {"noise": noise, "seed": 5}
+        runs[noise] = methods.get(name, **params).solve(
+            paper_problem, methods.make_system(paper_arm, kind, **sys_kw))
+    # sigma = 0 is the exact plant bit for bit (two runs on this machine)
+    assert _run_digest(runs[0.0]) == _run_digest(runs[None])
+    res = runs[None]
     c = res.counts
     counts, err = BEFORE[kind, name]
     assert (c.joint_updates, c.jacobian_updates, c.observations, c.secant_updates) == counts
-    assert res.error.hex() == err
+    assert res.error == pytest.approx(err, rel=RTOL_BEFORE)
 
 
 def test_zero_noise_panda_dls_unchanged(panda):
     rng = np.random.default_rng(5)
     q0, qt = panda.random_configuration(rng), panda.random_configuration(rng)
     p = methods.Problem(q0, panda.fk(qt), tol=1e-4, max_iter=200, enforce_limits=True)
-    res = methods.get("dls", damping=0.05).solve(p, methods.make_system(panda, "unknown", probe=1e-4,
-                                                                         noise=0.0))
+    runs = [methods.get("dls", damping=0.05).solve(
+        p, methods.make_system(panda, "unknown", probe=1e-4, **kw)) for kw in ({"noise": 0.0}, {})]
+    assert _run_digest(runs[0]) == _run_digest(runs[1])
+    res = runs[0]
     assert (res.counts.joint_updates, res.counts.observations) == (6, 49)
-    assert res.error.hex() == "0x1.7d5702f9f2b5ap-14"
+    assert res.error == pytest.approx(9.091851452962038e-05, rel=RTOL_BEFORE)
 
 
 @pytest.mark.parametrize("bad", [-1e-3, float("nan"), float("inf"), "0.1", True])
