@@ -12,10 +12,10 @@ from typing import Any
 
 import numpy as np
 import pinocchio as pin
-from scipy.linalg import lapack
 
 from models import ConfigurationError
 
+from . import linalg
 from .errors import InvalidParameter, InvalidProblem, UnsupportedTask
 from .problem import Problem
 from .result import IKResult, Recorder, Status
@@ -41,20 +41,13 @@ class StepFailed(Exception):
         super().__init__(message)
 
 
-def solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """x = A^-1 b for a symmetric positive definite A (m x m), by Cholesky (LAPACK dposv).
-
-    Raises :class:`SingularJacobian` when A is not numerically positive definite: the
-    factorisation fails, the squared ratio of the smallest to the largest diagonal entry of
-    the factor (an estimate of the reciprocal condition number) is below
-    ``SINGULAR_RCOND``, or the solution is not finite.
-    """
-    c, x, info = lapack.dposv(A, b)
+def _checked(x: np.ndarray, info: int, lo: float, hi: float, total: float) -> np.ndarray:
+    """x, unless the Cholesky factorisation behind it failed (``info``), its pivots ``lo`` ..
+    ``hi`` show a numerically singular matrix, or ``total`` (sum of the pivots' extremes and
+    of x) is not finite: then :class:`SingularJacobian`."""
     if info != 0:
         raise SingularJacobian(f"J J^T is singular (Cholesky fails at pivot {info})")
-    d = c.diagonal().tolist()   # positive after a successful factorisation; m is 3 or 6
-    lo, hi = min(d), max(d)
-    if not math.isfinite(sum(d) + sum(x.tolist())):   # plain floats: cheaper than numpy here
+    if not math.isfinite(lo + hi + total):
         raise SingularJacobian("J J^T or the error has non-finite entries")
     if lo * lo <= SINGULAR_RCOND * hi * hi:
         raise SingularJacobian(
@@ -63,13 +56,33 @@ def solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     return x
 
 
+def solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x = A^-1 b for a symmetric positive definite A (m x m), by Cholesky A = L L^T
+    (:func:`methods.linalg.cholesky_solve`: a fixed order of operations, the same bits on
+    every CPU; only the lower triangle of A is read).
+
+    Raises :class:`SingularJacobian` when A is not numerically positive definite: the
+    factorisation fails, the squared ratio of the smallest to the largest diagonal entry of
+    the factor (an estimate of the reciprocal condition number) is below
+    ``SINGULAR_RCOND``, or the solution is not finite.
+    """
+    x, info, lo, hi = linalg.cholesky_solve(A, b)
+    return _checked(x, info, lo, hi, sum(x.tolist()))
+
+
+def spd_step(G: np.ndarray, f: np.ndarray, lam: float = 0.0) -> np.ndarray:
+    """G^T (G G^T + lam I)^-1 f (lam >= 0), the solve as in :func:`solve_spd` (and its
+    :class:`SingularJacobian`), computed in one compiled call."""
+    return _checked(*linalg.spd_step(G, f, lam))
+
+
 def pinv_step(G: np.ndarray, f: np.ndarray) -> np.ndarray:
     """The minimum-norm step G^+ f with G^+ = G^T (G G^T)^-1 (paper eq. 12).
 
     With G = dg/dq = -J this is the paper's -J^+ f of eq. 13.  Raises
     :class:`SingularJacobian` when G G^T is numerically singular (see :func:`solve_spd`).
     """
-    return G.T @ solve_spd(G @ G.T, f)
+    return _checked(*linalg.spd_step(G, f, 0.0))
 
 
 class Progress:
@@ -282,7 +295,7 @@ class Method:
                 _, R = forward_pose(q)  # uncounted: a check, not the method's observation
             except Exception:  # noqa: BLE001 - a system without a pose: nothing to check
                 return status, message
-            w = float(np.linalg.norm(pin.log3(problem.target_rotation @ R.T)))
+            w = linalg.norm(pin.log3(linalg.matmul(problem.target_rotation, R.T)))
             if w >= problem.rot_tol:
                 return Status.SOLVER_FAILED, (
                     f"the method reported convergence but the returned q has rotation error "
@@ -396,8 +409,9 @@ class JacobianEveryStep(Method):
         e0 = problem.error_norm(problem.target - p)
         watch = None
         for k in range(problem.max_iter):
-            f = np.concatenate([problem.target - p, pin.log3(problem.target_rotation @ R.T)])
-            e, w = problem.error_norm(f[:3]), math.sqrt(float(f[3:] @ f[3:]))
+            f = np.concatenate([problem.target - p,
+                                pin.log3(linalg.matmul(problem.target_rotation, R.T))])
+            e, w = problem.error_norm(f[:3]), linalg.norm(f[3:])
             if e < problem.tol and w < problem.rot_tol:
                 return Status.CONVERGED, ""
             if self.diverged(problem, e, e0):
@@ -416,7 +430,7 @@ class JacobianEveryStep(Method):
                 return exc.status, str(exc)
             p, R = system.observe_pose(q)
             rec.step(q, p, self.step_coefficient)
-        w = float(np.linalg.norm(pin.log3(problem.target_rotation @ R.T)))
+        w = linalg.norm(pin.log3(linalg.matmul(problem.target_rotation, R.T)))
         if problem.error_norm(problem.target - p) < problem.tol and w < problem.rot_tol:
             return Status.CONVERGED, ""
         return Status.MAX_ITER, f"no convergence in {problem.max_iter} joint updates"

@@ -7,6 +7,7 @@ import pinocchio as pin
 
 from models import Plant
 
+from . import linalg
 from .errors import InvalidParameter
 from .system import UnknownSystem
 
@@ -90,7 +91,7 @@ class BroydenSystem(UnknownSystem):
             self.last_jacobian = "jacobian"
         else:
             Gp, qp, pp, Rp = st
-            dr = np.concatenate([p - pp, pin.log3(R @ Rp.T)])
+            dr = np.concatenate([p - pp, pin.log3(linalg.matmul(R, Rp.T))])
             G = self.secant_update(Gp, q - qp, dr)
             self.last_jacobian = "secant"
         self._pose_state = (G, q, p, R)

@@ -9,12 +9,14 @@ the prediction.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from . import linalg
 from .base import (STALLED_MESSAGE, Method, StepFailed, check_own_progress, own_progress,
-                   positive)
+                   positive, spd_step)
 from .errors import InvalidParameter
 from .problem import Problem
 from .qp_osqp import InfeasibleStep, OsqpQP, step_bounds
@@ -34,10 +36,12 @@ def plane_directions(u: np.ndarray, sides: int) -> np.ndarray:
     """
     a = np.eye(3)[int(np.argmin(np.abs(u)))]
     e1 = np.cross(u, a)
-    e1 /= np.linalg.norm(e1)
+    e1 /= linalg.norm(e1)
     e2 = np.cross(u, e1)
-    t = np.pi * np.arange(sides) / sides
-    return np.cos(t)[:, None] * e1 + np.sin(t)[:, None] * e2
+    # libm's scalar cos/sin, not numpy's: numpy picks a SIMD implementation per CPU
+    t = [math.pi * k / sides for k in range(sides)]
+    c, s = np.array([math.cos(x) for x in t]), np.array([math.sin(x) for x in t])
+    return c[:, None] * e1 + s[:, None] * e2
 
 
 @register("corridor-qp", description="largest progress along the line in a corridor (QP, OSQP)")
@@ -145,11 +149,11 @@ class CorridorQp(Method):
         n = system.dof
         e0 = problem.error_norm(target - r)
         line = target - r_s
-        L = float(np.linalg.norm(line))
+        L = linalg.norm(line)
         u = line / L if L > 0 else np.array([1.0, 0.0, 0.0])
         N = plane_directions(u, self.sides)
         Pu = np.eye(3) - np.outer(u, u)
-        half = self.delta * np.cos(np.pi / (2 * self.sides))
+        half = self.delta * math.cos(math.pi / (2 * self.sides))
         m = 2 + self.sides + n
         mask = np.zeros((m, n + 1), bool)
         mask[0, :] = True                  # u'G dq - s >= 0
@@ -198,7 +202,7 @@ class CorridorQp(Method):
                 return Status.STALLED, STALLED_MESSAGE.format(k=k + 1, e=e)
             self._rules.append(rule)
             dq, q = q_new - q, q_new
-            r_pred, r_prev = r + G @ dq, r
+            r_pred, r_prev = r + linalg.matvec(G, dq), r
             r = system.observe(q)
             rec.step(q, r)
             fresh, e_before = False, e
@@ -206,8 +210,8 @@ class CorridorQp(Method):
                 return Status.CONVERGED, ""   # "after_step": the step from within tol landed within tol
             miss = r - r_pred
             if self.pred_test == "lateral":
-                miss = Pu @ miss
-            miss_n = float(np.linalg.norm(miss))
+                miss = linalg.matvec(Pu, miss)
+            miss_n = linalg.norm(miss)
             if self.aim is not None:   # next trust region: aim its miss at aim * pred_tol
                 step = float(np.max(np.abs(dq)))
                 rho = self.rho if miss_n <= 0 else min(self.rho, self.aim * self.pred_tol * step / miss_n)
@@ -233,11 +237,11 @@ class CorridorQp(Method):
         point of the line rho-reachable ahead, dr = (progress) u - w (w the lateral offset),
         joints clamped to the box lo..hi (trust region and limits), scaled into the box."""
         d = r - r_s
-        w = d - (d @ u) * u
-        dr = max(float(u @ (target - r)), 0.0) * u - w
+        w = d - linalg.dot(d, u) * u
+        dr = max(linalg.dot(u, target - r), 0.0) * u - w
         lam = self.eps * float(np.sum(G * G)) / 3.0 + 1e-12
         lo_, hi_ = np.minimum(lo, 0.0), np.maximum(hi, 0.0)
-        dq = G.T @ np.linalg.solve(G @ G.T + lam * np.eye(3), dr)
+        dq = spd_step(G, dr, lam)
         big = float(np.max(np.abs(dq) / np.maximum(np.where(dq < 0, -lo_, hi_), 1e-300)))
         if big > 1.0:
             dq = dq / big          # the whole step scaled into the box (direction kept)
@@ -246,20 +250,20 @@ class CorridorQp(Method):
     def _qp(self, G, r, r_s, target, u, N, Pu, half, lo, hi):
         """(P, c, A, l, u) of the step's QP in x = (dq, s)."""
         n = G.shape[1]
-        w0 = Pu @ (r - r_s)                         # lateral offset now
-        PG = Pu @ G
+        w0 = linalg.matvec(Pu, r - r_s)                       # lateral offset now
+        PG = linalg.matmul(Pu, G)
         P = np.zeros((n + 1, n + 1))
-        P[:n, :n] = self.mu * (PG.T @ PG) + self.eps * np.eye(n)
+        P[:n, :n] = self.mu * linalg.gram_t(PG) + self.eps * np.eye(n)
         c = np.zeros(n + 1)
-        c[:n] = self.mu * (PG.T @ w0)
+        c[:n] = self.mu * linalg.rmatvec(PG, w0)
         c[n] = -1.0
         A = np.zeros((2 + len(N) + n, n + 1))
-        A[0, :n], A[0, n] = u @ G, -1.0
+        A[0, :n], A[0, n] = linalg.rmatvec(G, u), -1.0
         A[1, n] = 1.0
-        A[2:2 + len(N), :n] = N @ G
+        A[2:2 + len(N), :n] = linalg.matmul(N, G)
         A[2 + len(N):, :n] = np.eye(n)
-        off = N @ (r - r_s)
+        off = linalg.matvec(N, r - r_s)
         inf = np.inf
         lower = np.concatenate([[0.0, -inf], -half - off, lo])
-        upper = np.concatenate([[inf, u @ (target - r)], half - off, hi])
+        upper = np.concatenate([[inf, linalg.dot(u, target - r)], half - off, hi])
         return P, c, A, lower, upper

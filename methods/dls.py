@@ -2,32 +2,23 @@
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
 
-from .base import JacobianEveryStep, positive, solve_spd
+from .base import JacobianEveryStep, positive, spd_step
 from .problem import Problem
 from .registry import register
 from .system import System
 
 
 def damped_step(G: np.ndarray, f: np.ndarray, lam2: float) -> np.ndarray:
-    """G^T (G G^T + lam2 I)^-1 f, the damped least-squares step (m x m solve).
+    """G^T (G G^T + lam2 I)^-1 f, the damped least-squares step (m x m solve, by
+    :func:`methods.base.spd_step`: the same bits on every CPU).
 
     Equal to (G^T G + lam2 I)^-1 G^T f; it minimises ||G dq - f||^2 + lam2 ||dq||^2.
     """
-    A = G @ G.T
-    A += lam2 * _identity(A.shape[0])
-    return G.T @ solve_spd(A, f)
-
-
-@functools.lru_cache(maxsize=None)
-def _identity(m: int) -> np.ndarray:
-    eye = np.eye(m)
-    eye.flags.writeable = False
-    return eye
+    return spd_step(G, f, lam2)
 
 
 @register("dls", description="damped least squares, fixed damping lambda (Wampler)")

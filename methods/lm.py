@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import linalg
 from .base import JacobianEveryStep, pinv_step, positive
 from .dls import damped_step
 from .errors import InvalidParameter
@@ -73,7 +74,7 @@ class Lm(JacobianEveryStep):
 
     def damping(self, f: np.ndarray) -> float:
         """lambda_k [m^2/rad^2] for the error f [m]."""
-        E = 0.5 * float(f @ f)
+        E = 0.5 * linalg.dot(f, f)
         return self.w * E + (self.w_n if self.variant == "sugihara" else 0.0)
 
     @property

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import linalg
 from .base import STALLED_MESSAGE, Method, Progress, SingularJacobian, pinv_step, positive
 from .path import line_distances
 from .errors import InvalidParameter
@@ -106,7 +107,7 @@ class NewtonAdaptive(Method):
         elif self.orbit_test == "local":
             d = float(line_distances(r_new, anchor, target)[0])
         else:
-            d = float(np.linalg.norm(r_new - (r + h * f)))
+            d = linalg.norm(r_new - (r + h * f))
         return d > self.orbit_tol
 
     def _solve(self, problem: Problem, system: System, rec: Recorder) -> tuple[Status, str]:

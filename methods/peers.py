@@ -56,6 +56,7 @@ import pinocchio as pin
 
 from models import Arm
 
+from . import linalg
 from .base import (
     STALLED_MESSAGE, Method, Progress, boolean, integer, nonnegative, pose_progress_error, positive,
 )
@@ -90,7 +91,7 @@ def _import(module: str, method: str, install: str) -> Any:
 
 def rotation_error(R_target: np.ndarray, R: np.ndarray) -> float:
     """Angle [rad] of R_target R^T (the norm of the SO(3) log)."""
-    return float(np.linalg.norm(pin.log3(R_target @ R.T)))
+    return linalg.norm(pin.log3(linalg.matmul(R_target, R.T)))
 
 
 class PeerMethod(Method):

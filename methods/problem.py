@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import linalg
 from .errors import InvalidProblem
 
 NORMS = {"2": 2, "inf": np.inf, "1": 1}
@@ -101,7 +102,7 @@ class Problem:
         if self.target_rotation is not None:
             R = _real_array("target_rotation", self.target_rotation)
             if R.shape != (3, 3) or not np.all(np.isfinite(R)) or not np.allclose(
-                    R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) <= 0:
+                    linalg.matmul(R.T, R), np.eye(3), atol=1e-6) or np.linalg.det(R) <= 0:
                 raise InvalidProblem(f"target_rotation must be a 3 x 3 rotation matrix, got {R}")
             R.flags.writeable = False
             fix("target_rotation", R)
@@ -152,7 +153,7 @@ class Problem:
     def error_norm(self, f: np.ndarray) -> float:
         """||f|| in the problem's norm."""
         if self.norm == "2":
-            return math.sqrt(float(f @ f))
+            return linalg.norm(f)
         return float(np.linalg.norm(f, NORMS[self.norm]))
 
     def check_start(self, lower: np.ndarray, upper: np.ndarray) -> None:

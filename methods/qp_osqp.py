@@ -13,6 +13,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from . import linalg
 from .base import JacobianEveryStep, StepFailed, boolean, integer, nonnegative, positive, real
 from .errors import InvalidParameter
 from .problem import Problem
@@ -33,8 +34,8 @@ def tracking_qp(G: np.ndarray, f: np.ndarray, h: float, weight: float,
     Unconstrained minimiser: dq = (w G'G + lambda I)^-1 w G' h f.
     """
     n = G.shape[1]
-    P = weight * (G.T @ G) + damping * np.eye(n)
-    return P, -weight * h * (G.T @ f)
+    P = weight * linalg.gram_t(G) + damping * np.eye(n)
+    return P, -weight * h * linalg.rmatvec(G, f)
 
 
 def step_bounds(problem: Problem, system: System, q: np.ndarray,

@@ -30,6 +30,7 @@ import pinocchio as pin
 
 from models import Arm, Plant
 
+from . import linalg
 from .errors import InvalidParameter, InvalidProblem, UnsupportedTask
 
 #: the stop threshold must be at least NOISE_FLOOR_K * sigma / sqrt(repeats) (2-norm or
@@ -126,10 +127,10 @@ class System:
     def secant_update(self, G: np.ndarray, dq: np.ndarray, dr: np.ndarray) -> np.ndarray:
         """Broyden's rank-one correction G + (dr - G dq) dq^T / (dq^T dq); no observation."""
         self.counts.secant_updates += 1
-        denom = float(dq @ dq)
+        denom = linalg.dot(dq, dq)
         if denom <= 0.0:
             return G
-        return G + np.outer(dr - G @ dq, dq) / denom
+        return G + np.outer(dr - linalg.matvec(G, dq), dq) / denom
 
 
 class KnownSystem(System):
@@ -160,8 +161,8 @@ class KnownSystem(System):
 def _rotation_mean(Rs: list[np.ndarray]) -> np.ndarray:
     """R_1 exp(mean_i log(R_1^T R_i)): the average of rotations close to each other."""
     R1 = Rs[0]
-    w = sum(pin.log3(R1.T @ R) for R in Rs[1:]) / len(Rs)
-    return R1 @ pin.exp3(w)
+    w = sum(pin.log3(linalg.matmul(R1.T, R)) for R in Rs[1:]) / len(Rs)
+    return linalg.matmul(R1, pin.exp3(w))
 
 
 class PlantSystem(System):
@@ -236,7 +237,7 @@ class PlantSystem(System):
             return False
         if R is None or pr.target_rotation is None:
             return True
-        w = float(np.linalg.norm(pin.log3(pr.target_rotation @ R.T)))
+        w = linalg.norm(pin.log3(linalg.matmul(pr.target_rotation, R.T)))
         return w < pr.rot_tol + AVERAGE_BAND * self.rot_noise
 
     # ------------------------------------------------------------------ observations
@@ -355,11 +356,11 @@ class UnknownSystem(PlantSystem):
             pp, Rp = self._pose_reading(q + dq)
             if self.scheme == "forward":
                 G[:3, i] = (pp - p) / d
-                G[3:, i] = pin.log3(Rp @ R.T) / d
+                G[3:, i] = pin.log3(linalg.matmul(Rp, R.T)) / d
             else:
                 pm, Rm = self._pose_reading(q - dq)
                 G[:3, i] = (pp - pm) / (2 * d)
-                G[3:, i] = pin.log3(Rp @ Rm.T) / (2 * d)
+                G[3:, i] = pin.log3(linalg.matmul(Rp, Rm.T)) / (2 * d)
         return G
 
 

@@ -83,7 +83,8 @@ class Plant:
         if self.noise > 0.0:
             p += self._rng.normal(0.0, self.noise, 3)
         if self.rot_noise > 0.0:
-            R = pin.exp3(self._rng.normal(0.0, self.rot_noise, 3)) @ R
+            from methods.linalg import matmul  # here: methods imports models at load time
+            R = matmul(pin.exp3(self._rng.normal(0.0, self.rot_noise, 3)), R)
         return p, R
 
     def __repr__(self) -> str:

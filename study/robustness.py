@@ -45,6 +45,7 @@ import numpy as np
 import pandas as pd
 
 import methods
+from methods import linalg
 import models
 from methods.system import NOISE_FLOOR_K
 
@@ -143,7 +144,7 @@ def curvature_bound(arm: models.Arm, configs: list[np.ndarray]) -> float:
         for i in range(arm.dof):
             e = np.zeros(arm.dof)
             e[i] = h
-            M = max(M, float(np.linalg.norm(arm.fk(q + e) - 2 * g0 + arm.fk(q - e))) / h ** 2)
+            M = max(M, linalg.norm(arm.fk(q + e) - 2 * g0 + arm.fk(q - e)) / h ** 2)
     return M
 
 
@@ -192,7 +193,7 @@ def _solve_target(method: Any, make_system, nominal: models.Arm, true: models.Ar
         if res.converged:
             break
         q = restart_configuration(nominal, spec.seed, i, attempt + 1)
-    err = float(np.linalg.norm(true.fk(res.q) - target))
+    err = linalg.norm(true.fk(res.q) - target)
     ok = err < spec.accuracy_m and true.within_limits(res.q)
     return {"target": i, "status": str(res.status), "attempts": attempt + 1, "success": ok,
             "final_error_true_m": err, **tot.as_dict(), "wall_time_s": time.perf_counter() - t0}
@@ -214,7 +215,7 @@ def run_rows(spec: Spec, log=print) -> pd.DataFrame:
                             or ((sigma, error) in goal_cells and name in spec.goal_arms)]
             true = _true_arm(nominal, name, error, spec.model_seed)
             targets = [true.fk(qt) for _, qt in scen]
-            fk_err = float(np.median([np.linalg.norm(true.fk(qt) - nominal.fk(qt)) for _, qt in scen]))
+            fk_err = float(np.median([linalg.norm(true.fk(qt) - nominal.fk(qt)) for _, qt in scen]))
             tol, repeats = stop_rule(sigma, spec)
             for label, kind, params in jacobian_sources(sigma, M, spec.paper_probe):
                 if only_paper and label != "fd-paper":

@@ -41,6 +41,7 @@ import numpy as np
 import pandas as pd
 
 import methods
+from methods import linalg
 from methods.path import path_deviation
 
 from .config import ConfigError
@@ -87,7 +88,7 @@ class SuiteScenario:
 
     def line_length(self) -> float:
         arm = arm_named(self.arm)
-        return float(np.linalg.norm(np.array(self.target) - arm.fk(np.array(self.q0))))
+        return linalg.norm(np.array(self.target) - arm.fk(np.array(self.q0)))
 
 
 @lru_cache(maxsize=None)
@@ -139,7 +140,7 @@ def draw_scenario(arm: str, seed: int, band: tuple[float, float], max_draws: int
     for _ in range(int(max_draws)):
         q0, q1 = a.random_configuration(rng), a.random_configuration(rng)
         target = a.fk(q1)
-        L = float(np.linalg.norm(target - a.fk(q0)))
+        L = linalg.norm(target - a.fk(q0))
         if band[0] <= L <= band[1]:
             return q0, target
     raise SuiteError(f"suite.{arm}: the band [{band[0]:g}, {band[1]:g}] m of line lengths "
@@ -189,14 +190,14 @@ def run_one(sc: SuiteScenario, name: str, params: dict[str, Any], system: str,
     r_start = res.trace_r[0]
     dev, _ = path_deviation(lambda q: arm.fk(q, check=False), res.trace_q, r_start,
                             problem.target, samples=samples)
-    err = float(np.linalg.norm(problem.target - arm.fk(res.q, check=False)))
+    err = linalg.norm(problem.target - arm.fk(res.q, check=False))
     ok = res.converged and (sc.norm != "2" or err < sc.tol * (1 + 1e-9))
     if sc.enforce_limits:
         inside = np.all(res.q >= arm.lower - LIMIT_SLACK) and np.all(res.q <= arm.upper + LIMIT_SLACK)
         ok = ok and bool(inside)
     c = res.counts
     return {"arm": sc.arm, "split": sc.split, "scenario": sc.index, "seed": sc.seed,
-            "line_length_m": float(np.linalg.norm(problem.target - r_start)),
+            "line_length_m": linalg.norm(problem.target - r_start),
             "system": system, "method": name, "label": label_of(name, params),
             "status": str(res.status), "success": bool(ok),
             **{k: int(getattr(c, k)) for k in COUNT_FIELDS},

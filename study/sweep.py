@@ -48,6 +48,7 @@ import pandas as pd
 import pinocchio as pin
 
 import methods
+from methods import linalg
 import models
 
 from . import engine
@@ -167,8 +168,8 @@ def judge(arm: models.Arm, q: np.ndarray, target: np.ndarray, R_target: np.ndarr
     if q.shape != (arm.dof,) or not np.all(np.isfinite(q)):
         return Judgement(False, np.inf, np.inf, False, np.inf)
     T = arm.placement(q)
-    pos = float(np.linalg.norm(T.translation - target))
-    rot = float(np.linalg.norm(pin.log3(R_target @ T.rotation.T))) if R_target is not None else 0.0
+    pos = linalg.norm(T.translation - target)
+    rot = linalg.norm(pin.log3(linalg.matmul(R_target, T.rotation.T))) if R_target is not None else 0.0
     violation = float(max(0.0, np.max(arm.lower - q), np.max(q - arm.upper)))
     within = violation <= LIMIT_SLACK
     ok = pos < cfg.tol and within and (R_target is None or rot < cfg.rot_tol)
