@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import (Method, SingularJacobian, check_own_progress, own_progress, positive,
-                   solve_spd)
+from . import linalg
+from .base import Method, SingularJacobian, check_own_progress, own_progress, positive, spd_step
 from .errors import InvalidParameter
 from .problem import Problem
 from .registry import register
@@ -32,8 +32,7 @@ RULES = ("line", "goal", "line-clamped", "goal-clamped")
 def damped_step(G: np.ndarray, dr: np.ndarray, lam: float) -> np.ndarray:
     """dq = G' (G G' + lam I)^-1 dr, the damped least-squares step (lam [m^2] >= 0;
     lam = 0 is the paper's pseudo-inverse step, eq. 12-13)."""
-    m = G.shape[0]
-    return G.T @ solve_spd(G @ G.T + lam * np.eye(m), dr)
+    return spd_step(G, dr, lam)
 
 
 def clamped_step(G: np.ndarray, dr: np.ndarray, lam: float, lo: np.ndarray, hi: np.ndarray,
@@ -52,10 +51,10 @@ def clamped_step(G: np.ndarray, dr: np.ndarray, lam: float, lo: np.ndarray, hi: 
     dq = np.zeros(n)
     floor = 1e-12 * max(float(np.sum(G * G)), 1.0)  # fewer free joints than rows: keep definite
     for i in range(n):
-        rest = dr - G[:, ~free] @ dq[~free]
+        rest = dr - linalg.matvec(G[:, ~free], dq[~free])
         lam_i = lam if i == 0 else max(lam, floor)
         if z is not None:
-            rest = rest - G[:, free] @ z[free]
+            rest = rest - linalg.matvec(G[:, free], z[free])
         dq[free] = damped_step(G[:, free], rest, lam_i) + (0.0 if z is None else z[free])
         out = free & ((dq < lo) | (dq > hi))
         if not out.any():
@@ -184,7 +183,7 @@ class CorridorLine(Method):
         q, r = rec.q[-1], rec.r[-1]
         target, r_s = problem.target, r.copy()
         e0 = problem.error_norm(target - r)
-        L = float(np.linalg.norm(target - r_s))
+        L = linalg.norm(target - r_s)
         u = (target - r_s) / L if L > 0 else np.zeros(3)
         s_lo, s_hi = self.step_min * L, self.step_max * L
         s = self.step_first * L
@@ -205,8 +204,8 @@ class CorridorLine(Method):
             if self.diverged(problem, e, e0):
                 return Status.DIVERGED, f"error {e:.3g} exceeds the divergence bound"
             d = r - r_s
-            goal = to_goal or float(np.linalg.norm(f)) <= s
-            dr = f if goal else s * u - (d - (d @ u) * u)
+            goal = to_goal or linalg.norm(f) <= s
+            dr = f if goal else s * u - (d - linalg.dot(d, u) * u)
             lam = self.damping * float(np.sum(G * G)) / 3.0
             lo, hi = self._box(problem, system, q, rho)
             try:
@@ -234,7 +233,7 @@ class CorridorLine(Method):
                 return Status.STALLED, (f"step {k + 1} is cut to nothing by the joint limits "
                                         f"at error {e:.3g}")
             dq = q_new - q
-            r_pred, r_prev = r + G @ dq, r
+            r_pred, r_prev = r + linalg.matvec(G, dq), r
             q, r = q_new, system.observe(q_new)
             rec.step(q, r, rho)
             self._rules.append(("goal" if goal else "line") + ("-clamped" if clamped else ""))
@@ -243,12 +242,12 @@ class CorridorLine(Method):
                 return Status.CONVERGED, ""   # "after_step": the step from within tol landed within tol
             miss_v = r - r_pred
             if self.lateral and not goal:
-                miss_v = miss_v - (miss_v @ u) * u
-            miss = float(np.linalg.norm(miss_v))
+                miss_v = miss_v - linalg.dot(miss_v, u) * u
+            miss = linalg.norm(miss_v)
             size = float(np.max(np.abs(dq)))
             ratio = self.aim * self.corridor / miss if miss > 0 else np.inf
             factor = min(self.growth, max(0.5, ratio ** self.power))
-            used = min(1.0, float(np.linalg.norm(dr)) / s) if s > 0 else 1.0
+            used = min(1.0, linalg.norm(dr) / s) if s > 0 else 1.0
             if size >= rho * (1 - 1e-9):   # the trust region cut the step
                 used *= size / max(float(np.max(np.abs(dq_free))), 1e-300)
             s = min(max(s * used * factor, s_lo), s_hi)

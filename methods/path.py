@@ -11,6 +11,8 @@ from typing import Callable
 
 import numpy as np
 
+from . import linalg
+
 
 def line_distances(r: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Distances [m] of the points ``r`` (k x 3, or one point) from the infinite line through
@@ -18,11 +20,11 @@ def line_distances(r: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     r = np.atleast_2d(np.asarray(r, float))
     u = np.asarray(b, float) - np.asarray(a, float)
     w = r - a
-    n = float(np.linalg.norm(u))
+    n = linalg.norm(u)
     if n == 0.0:
         return np.linalg.norm(w, axis=1)
     u = u / n
-    return np.linalg.norm(w - np.outer(w @ u, u), axis=1)
+    return np.linalg.norm(w - np.outer(linalg.matvec(w, u), u), axis=1)
 
 
 def _sampled_max(fk: Callable[[np.ndarray], np.ndarray], Q: np.ndarray, a: np.ndarray,
