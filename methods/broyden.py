@@ -76,6 +76,21 @@ class BroydenSystem(UnknownSystem):
         self._G, self._q, self._r = G, q, r
         return G.copy()
 
+    def renew_jacobian(self, q: np.ndarray, r: np.ndarray | None = None) -> np.ndarray:
+        """A fresh estimate at q by finite differences (one Jacobian update and its probe
+        observations), whatever ``refresh`` says; later :meth:`jacobian` calls correct it by
+        secant updates from here (the refresh cycle is not restarted)."""
+        q = np.array(q, float)
+        self._calls += 1
+        if r is None:
+            r = self.observe(q)
+        r = np.array(r, float)
+        self.counts.jacobian_updates += 1
+        G = self._jacobian(q, r)
+        self.last_jacobian = "jacobian"
+        self._G, self._q, self._r = G, q, r
+        return G.copy()
+
     def pose_jacobian(self, q: np.ndarray) -> np.ndarray:
         """6 x n pose Jacobian estimate at q: finite differences (a Jacobian update) on the
         first and refresh calls, else a secant update from the last call's pose."""

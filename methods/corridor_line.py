@@ -68,29 +68,37 @@ def clamped_step(G: np.ndarray, dr: np.ndarray, lam: float, lo: np.ndarray, hi: 
 
 
 @register("corridor-line",
-          description="line-following closed-form step, held Jacobian with secant corrections")
+          description="line-following closed-form step capped at the target, held Jacobian "
+                      "with secant corrections")
 @dataclass
 class CorridorLine(Method):
     """Follow the start-target line with a held, secant-corrected Jacobian (no QP solver).
 
     With r_s = g(q_0), L = ||r_d - r_s||, u = (r_d - r_s) / L, the held Jacobian G and the
-    observed r_k = g(q_k), lateral offset w_k = P(r_k - r_s) (P = I - u u'), step k aims at
+    observed r_k = g(q_k), progress a_k = u.(r_k - r_s), lateral offset w_k = P(r_k - r_s)
+    (P = I - u u') and the margin c_k = min(m_(k-1), (L - a_k) / 2, clipped at 0) (m_(k-1):
+    the last step's miss, below), step k aims at
 
         dr_k = s_k u - w_k          ("line": the point s_k ahead on the line)
-        dr_k = r_d - r_k            ("goal": once ||r_d - r_k|| <= s_k)
+        dr_k = r_d - r_k - c_k u    ("goal": once a_k + s_k >= L - c_k or ||r_d - r_k|| <= s_k)
 
+    so no step aims past the target along the line: the line step is capped at the target
+    (corridor-qp's cap u.(r_d - r_k)), and the goal step stops short of it by the miss the
+    step may make.  The first goal step (the final approach) starts from a renewed G.
     dq_k = G'(G G' + lam I)^-1 dr_k with lam = damping * tr(G G') / 3 [m^2]; with joint limits
     enforced, joints leaving them are clamped and the others re-solved (:func:`clamped_step`,
     rule "...-clamped"); then dq_k is scaled by min(1, rho_k / ||dq_k||_inf) (the joint trust
     region).  r_{k+1} = g(q_k + dq_k) is observed; the miss m_k = ||r_{k+1} - (r_k + G dq_k)||
     [m] (``lateral``: only its part across the line, in "line" steps) decides STEP 2/3:
 
-    - STEP 3: m_k > corridor -> G is renewed at q_{k+1} (a Jacobian update);
+    - STEP 3: m_k > corridor, or m_k > ||G dq_k|| / 2 (the held G no longer predicts half the
+      move) -> G is renewed at q_{k+1}: a Jacobian update, always a real one
+      (:meth:`System.renew_jacobian`: computed on the known system, finite differences on the
+      unknown one, a fresh finite-difference estimate on the Broyden system);
     - STEP 2: else, with ``secant``, G <- G + (dr - G dq) dq' / dq'dq (Broyden's rank-one
       correction: no observation, no analytic evaluation; a secant update).  On the Broyden
       system the system's own estimate is asked at every step instead (the same rank-one
-      correction from the previous step, kept by the system, so that its STEP-3 "renewal"
-      does not start from an estimate many steps old);
+      correction from the previous step, kept by the system, counted as a secant update);
     - the controllable h: with c = clip((aim * corridor / m_k) ** power, 1/2, growth), the next
       line step is s_{k+1} = c * (the Cartesian step actually taken), in [step_min L,
       step_max L], and rho_{k+1} = c * ||dq_k||_inf in [rho_min, dq_max].  s_0 = step_first L;
@@ -112,8 +120,13 @@ class CorridorLine(Method):
     paper arm, known system, 1-5 m lines, study/suite.py), by hand over a grid of about 20
     settings of (corridor, step_first, step_max, aim, power, growth, lateral): among those with
     median joint updates <= 48 and median Jacobian updates <= 10, the one whose median and p90
-    path deviation stayed farthest below newton-adaptive's on that split (tuning split: 44 / 6
-    updates, 8.2 / 11.8 mm against newton-adaptive's 12.5 / 15.6 mm).  Reports quote the evaluation split.
+    path deviation stayed farthest below newton-adaptive's on that split.  The cap at the
+    target, the margin, the relative renewal test and the fresh final approach were added
+    later with the parameters kept; re-checked on the same tuning split (segment deviation,
+    known system): 43.5 / 6 updates, 7.9 / 9.8 mm against newton-adaptive's 12.5 / 15.6 mm;
+    Broyden system 100 % converged, 9.8 mm p90.  ``centering`` was tried on the real arms'
+    tuning split (0.3, 1, 3): it lowers the p90 deviation on panda but adds overshoot and
+    updates, so it stays 0.  Reports quote the evaluation split.
 
     corridor : allowed miss of the prediction before G is renewed [m], > 0.
     step_first, step_max, step_min : first, largest and smallest line step, fractions of L.
@@ -188,15 +201,16 @@ class CorridorLine(Method):
         u = (target - r_s) / L if L > 0 else np.zeros(3)
         s_lo, s_hi = self.step_min * L, self.step_max * L
         s = self.step_first * L
-        G = system.jacobian(q, r)                               # STEP 1
+        G = system.renew_jacobian(q, r)                         # STEP 1
         rec.mark_renewed(system.last_jacobian)
         # first trust region: a revolute joint's second-order term is about its lever arm
         # (the column norm of G) times dq^2; aim its miss at aim * corridor
         lever = float(np.sqrt(np.max(np.sum(G * G, axis=0))))
         rho = min(self.dq_max, math.sqrt(self.aim * self.corridor / max(lever, 1e-12)))
-        fresh, to_goal = True, False
+        fresh, to_goal, approach = True, False, False
         watch = own_progress(problem, self.progress_window, self.progress_ratio, e0, rec.t0)
         e_before = None
+        last_miss = self.aim * self.corridor
         for k in range(problem.max_iter):
             f = target - r
             e = problem.error_norm(f)
@@ -205,8 +219,18 @@ class CorridorLine(Method):
             if self.diverged(problem, e, e0):
                 return Status.DIVERGED, f"error {e:.3g} exceeds the divergence bound"
             d = r - r_s
-            goal = to_goal or float(np.linalg.norm(f)) <= s
-            dr = f if goal else s * u - (d - (d @ u) * u)
+            along = float(d @ u)
+            # the line point s ahead, capped short of the target by the miss the step may make
+            # (the last miss, at most half the way): a capped step is the goal step
+            margin = min(last_miss, 0.5 * max(L - along, 0.0))
+            goal = to_goal or along + s >= L - margin or float(np.linalg.norm(f)) <= s
+            dr = f - margin * u if goal else s * u - (d - along * u)
+            if goal and not approach:
+                approach = True
+                if not fresh:   # the final approach starts from a fresh G
+                    G = system.renew_jacobian(q, r)
+                    rec.mark_renewed(system.last_jacobian)
+                    fresh = True
             lam = self.damping * float(np.sum(G * G)) / 3.0
             lo, hi = self._box(problem, system, q, rho)
             try:
@@ -224,7 +248,7 @@ class CorridorLine(Method):
             q_new = self.clip(problem, system, q + dq)
             if not rec.moved(q, q_new) or float(np.max(np.abs(q_new - q))) < 1e-12:
                 if not fresh:            # a stale G may be what points into the limits
-                    G = system.jacobian(q, r)
+                    G = system.renew_jacobian(q, r)
                     rec.mark_renewed(system.last_jacobian)
                     fresh = True
                     continue
@@ -245,6 +269,7 @@ class CorridorLine(Method):
             if self.lateral and not goal:
                 miss_v = miss_v - (miss_v @ u) * u
             miss = float(np.linalg.norm(miss_v))
+            last_miss = float(np.linalg.norm(r - r_pred))
             size = float(np.max(np.abs(dq)))
             ratio = self.aim * self.corridor / miss if miss > 0 else np.inf
             factor = min(self.growth, max(0.5, ratio ** self.power))
@@ -253,8 +278,9 @@ class CorridorLine(Method):
                 used *= size / max(float(np.max(np.abs(dq_free))), 1e-300)
             s = min(max(s * used * factor, s_lo), s_hi)
             rho = min(max(size * factor, self.rho_min), self.dq_max)
-            if miss > self.corridor:                            # STEP 3
-                G = system.jacobian(q, r)
+            if miss > self.corridor or last_miss > 0.5 * float(np.linalg.norm(r_pred - r_prev)):
+                # STEP 3 (also a miss of half the predicted move: the held G no longer contracts)
+                G = system.renew_jacobian(q, r)
                 rec.mark_renewed(system.last_jacobian)
                 fresh = True
             else:                                               # STEP 2
@@ -274,7 +300,7 @@ class CorridorLine(Method):
                     watch = own_progress(problem, self.progress_window, self.progress_ratio,
                                          e_new, rec.t0)
                     if not fresh:   # (a G renewed at this q already is fresh)
-                        G = system.jacobian(q, r)
+                        G = system.renew_jacobian(q, r)
                         rec.mark_renewed(system.last_jacobian)
                         fresh = True
                     continue

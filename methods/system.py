@@ -107,6 +107,12 @@ class System:
     def _jacobian(self, q: np.ndarray, r: np.ndarray | None) -> np.ndarray:  # pragma: no cover
         raise NotImplementedError
 
+    def renew_jacobian(self, q: np.ndarray, r: np.ndarray | None = None) -> np.ndarray:
+        """A fresh dg/dq at q, never a held estimate corrected: :meth:`jacobian` here (computed
+        on the known system, finite differences on the unknown one); the Broyden system
+        re-estimates by finite differences.  Counted as one Jacobian update."""
+        return self.jacobian(q, r)
+
     def observe_pose(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """End-frame position [m] and rotation matrix at q (pose task); counts one observation."""
         self.counts.observations += 1

@@ -22,10 +22,13 @@ one that met the tolerance).  The norm and the iteration cap are the default con
 ``[scenario]`` ones.
 
 Every run is one row (:data:`RUN_COLUMNS`: arm, split, scenario, system, method label, status,
-counts, largest path deviation, final error, wall time); summaries are computed from the rows
-(:mod:`study.suite_report`).  Path deviation is :func:`methods.path.path_deviation` with a fixed
-``deviation_samples`` points per joint-space segment (end points included), so a suite of long
-traces stays affordable.  Success = status ``converged`` and, with limits enforced, the final q
+counts, path measures, final error, wall time); summaries are computed from the rows
+(:mod:`study.suite_report`).  The path measures are :func:`methods.path.path_metrics` with a
+fixed ``deviation_samples`` points per joint-space segment (end points included), so a suite of
+long traces stays affordable: ``deviation_m`` the largest distance from the closed start-target
+segment (the headline measure), ``line_deviation_m`` from the infinite line, ``overshoot_m``
+the largest progress beyond the target along the line, ``length_ratio`` path length / line
+length.  Success = status ``converged`` and, with limits enforced, the final q
 within the limits (1e-9 slack), judged here on the arm, not by the method.
 """
 
@@ -41,7 +44,7 @@ import numpy as np
 import pandas as pd
 
 import methods
-from methods.path import path_deviation
+from methods.path import arm_batch_fk, path_metrics
 
 from .config import ConfigError
 from .scenario import Scenario, arm_named
@@ -52,7 +55,8 @@ COUNT_FIELDS = ("joint_updates", "jacobian_updates", "secant_updates", "observat
                 "solver_calls", "solver_iterations")
 RUN_COLUMNS = (["arm", "split", "scenario", "seed", "line_length_m", "system", "method", "label",
                 "parameter", "value", "status", "success"] + list(COUNT_FIELDS)
-               + ["deviation_m", "final_error_m", "wall_time_s", "message"])
+               + ["deviation_m", "line_deviation_m", "overshoot_m", "length_ratio",
+                  "final_error_m", "wall_time_s", "message"])
 LIMIT_SLACK = 1e-9
 
 
@@ -187,8 +191,7 @@ def run_one(sc: SuiteScenario, name: str, params: dict[str, Any], system: str,
     res = methods.get(name, **params).solve(problem, methods.make_system(arm, system, **sys_params))
     wall = time.perf_counter() - t0
     r_start = res.trace_r[0]
-    dev, _ = path_deviation(lambda q: arm.fk(q, check=False), res.trace_q, r_start,
-                            problem.target, samples=samples)
+    pm = path_metrics(arm_batch_fk(arm), res.trace_q, r_start, problem.target, samples=samples)
     err = float(np.linalg.norm(problem.target - arm.fk(res.q, check=False)))
     ok = res.converged and (sc.norm != "2" or err < sc.tol * (1 + 1e-9))
     if sc.enforce_limits:
@@ -200,8 +203,9 @@ def run_one(sc: SuiteScenario, name: str, params: dict[str, Any], system: str,
             "system": system, "method": name, "label": label_of(name, params),
             "status": str(res.status), "success": bool(ok),
             **{k: int(getattr(c, k)) for k in COUNT_FIELDS},
-            "deviation_m": float(dev), "final_error_m": err, "wall_time_s": wall,
-            "message": res.message}
+            "deviation_m": pm.segment_deviation, "line_deviation_m": pm.line_deviation,
+            "overshoot_m": pm.overshoot, "length_ratio": pm.length_ratio, "final_error_m": err,
+            "wall_time_s": wall, "message": res.message}
 
 
 def method_specs(suite: dict[str, Any], params_of: dict[str, dict[str, Any]]

@@ -47,7 +47,9 @@ GROUP = ["arm", "split", "system", "label"]
 #: (runs.csv column, summary column stem, unit suffix)
 METRICS = [("joint_updates", "joint_updates", ""), ("jacobian_updates", "jacobian_updates", ""),
            ("secant_updates", "secant_updates", ""), ("observations", "observations", ""),
-           ("deviation_m", "deviation", "_m"), ("final_error_m", "final_error", "_m"),
+           ("deviation_m", "deviation", "_m"), ("line_deviation_m", "line_deviation", "_m"),
+           ("overshoot_m", "overshoot", "_m"), ("length_ratio", "length_ratio", ""),
+           ("final_error_m", "final_error", "_m"),
            ("wall_time_s", "time", "_s")]
 CI_METRICS = ("joint_updates", "jacobian_updates", "observations", "deviation_m")
 
