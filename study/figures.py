@@ -17,6 +17,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 import methods  # noqa: E402
+from methods.path import segment_distances  # noqa: E402
 from models import Arm  # noqa: E402
 
 from .style import LINE, START, TARGET, style  # noqa: E402
@@ -52,11 +53,14 @@ def _label_3d(ax) -> None:
 def line_deviation(r: np.ndarray, start: np.ndarray, target: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray]:
     """Progress s_k = (r_k - r_0) . u along the straight start-target line (u its unit
-    direction) [m] and distance d_k = ||(r_k - r_0) - s_k u|| from that line [m]."""
-    u = (target - start) / np.linalg.norm(target - start)
+    direction, L its length) [m] and distance d_k = ||(r_k - r_0) - clip(s_k, 0, L) u|| from the
+    closed start-target segment [m] (a point past the target is as far off as it ran past;
+    s_k > L shows the overshoot)."""
+    L = float(np.linalg.norm(target - start))
+    u = (target - start) / L
     w = r - start
     along = w @ u
-    return along, np.linalg.norm(w - np.outer(along, u), axis=1)
+    return along, segment_distances(r, start, target)
 
 
 #: two orbits closer than this everywhere [m] are drawn as one ("same as ..." in the legend)
@@ -106,7 +110,7 @@ def orbit_figure(arm: Arm, res: methods.IKResult, target: np.ndarray, title: str
     ax2.axhline(path_deviation * 1e3, color="k", ls=":", lw=1,
                 label=f"largest along the path: {path_deviation * 1e3:.2f} mm")
     ax2.set_xlabel("progress along the straight line [m]")
-    ax2.set_ylabel("distance from the straight line [mm]")
+    ax2.set_ylabel("distance from the start-target segment [mm]")
     ax2.set_ylim(bottom=0)
     ax2.legend(fontsize=8)
     ax2.grid(alpha=0.3)
@@ -185,7 +189,7 @@ def calibration_figure(grid: pd.DataFrame, chosen: tuple[float, float],
 def comparison_orbits_figure(arm: Arm, results: Iterable[methods.IKResult],
                              target: np.ndarray, path: Path) -> Path:
     """Left: every method's orbit (one system) in 3D over the straight line.  Right: each
-    orbit's distance from the straight line [mm, log scale] against progress along it [m],
+    orbit's distance from the start-target segment [mm, log scale] against progress along it [m],
     where millimetre differences between methods show.  Methods with exactly the same orbit
     as an earlier one say so in the legend."""
     results = list(results)
@@ -223,8 +227,8 @@ def comparison_orbits_figure(arm: Arm, results: Iterable[methods.IKResult],
     ax.legend(fontsize=7, loc="upper left")
     ax2.set_yscale("log")
     ax2.set_xlabel("progress along the straight line [m]")
-    ax2.set_ylabel(f"distance from the straight line [mm] (log; floor {floor:g} mm)")
-    ax2.set_title("deviation from the straight line, per method", fontsize=10)
+    ax2.set_ylabel(f"distance from the start-target segment [mm] (log; floor {floor:g} mm)")
+    ax2.set_title("deviation from the start-target segment, per method", fontsize=10)
     ax2.grid(alpha=0.3, which="both")
     ax2.legend(fontsize=7)
     kinds = sorted({r.system for r in results})
@@ -263,7 +267,7 @@ def pareto_figure(sweep: pd.DataFrame, path: Path) -> Path:
                 ringed = True
         ax.set_xscale("log")
         ax.set_yscale("log")
-        ax.set_xlabel("largest path deviation from the straight line [mm]")
+        ax.set_xlabel("largest path deviation from the start-target segment [mm]")
         ax.set_ylabel(col.replace("_", " ") + " [1]")
         ax.grid(True, which="both", alpha=0.3)
     axes[0].legend(fontsize=7)

@@ -53,8 +53,8 @@ SPLITS = ("tuning", "evaluation")
 SYSTEMS = ("known", "unknown", "broyden")
 COUNT_FIELDS = ("joint_updates", "jacobian_updates", "secant_updates", "observations",
                 "solver_calls", "solver_iterations")
-RUN_COLUMNS = (["arm", "split", "scenario", "seed", "line_length_m", "system", "method", "label",
-                "parameter", "value", "status", "success"] + list(COUNT_FIELDS)
+RUN_COLUMNS = (["arm", "split", "scenario", "seed", "line_length_m", "tol_m", "system", "method",
+                "label", "parameter", "value", "status", "success"] + list(COUNT_FIELDS)
                + ["deviation_m", "line_deviation_m", "overshoot_m", "length_ratio",
                   "final_error_m", "wall_time_s", "message"])
 LIMIT_SLACK = 1e-9
@@ -199,7 +199,7 @@ def run_one(sc: SuiteScenario, name: str, params: dict[str, Any], system: str,
         ok = ok and bool(inside)
     c = res.counts
     return {"arm": sc.arm, "split": sc.split, "scenario": sc.index, "seed": sc.seed,
-            "line_length_m": float(np.linalg.norm(problem.target - r_start)),
+            "line_length_m": float(np.linalg.norm(problem.target - r_start)), "tol_m": sc.tol,
             "system": system, "method": name, "label": label_of(name, params),
             "status": str(res.status), "success": bool(ok),
             **{k: int(getattr(c, k)) for k in COUNT_FIELDS},

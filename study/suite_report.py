@@ -38,6 +38,7 @@ import pandas as pd  # noqa: E402
 
 import methods  # noqa: E402
 
+from . import shifted  # noqa: E402
 from .report import write_table  # noqa: E402
 from .style import style  # noqa: E402
 from .suite import run_suite  # noqa: E402
@@ -204,9 +205,22 @@ def pareto_figure(points: pd.DataFrame, path: Path, split: str) -> Path:
 
 # ---------------------------------------------------------------------------- goal
 def goal_table(summary: pd.DataFrame, method: str, split: str = "evaluation",
-               reference: str = REFERENCE) -> pd.DataFrame:
-    """The goal for ``method`` (default parameters) on ``split``: one row per criterion
-    with the value, the bound and whether it is met."""
+               reference: str = REFERENCE, runs: pd.DataFrame | None = None,
+               shifted: pd.DataFrame | None = None) -> pd.DataFrame:
+    """The goal for ``method`` (default parameters) on ``split``, segment deviation: one row
+    per criterion with the value, the bound and whether it is met.
+
+    From the suite ``summary``: the paper arm's known-system criteria (success, median and p90
+    deviation against ``reference``, median joint <= 48 and Jacobian <= 10 updates), its
+    unknown-system median observations <= 100, its Broyden-system success >= 95 % and p90
+    deviation <= 2x the known system's, and each real arm of the suite (success >= 95 % and
+    >= the reference's, p90 deviation <= its).  From the suite ``runs``: converged runs of
+    ``method`` that overshoot the target by more than their tol (bound 0).  From the
+    ``shifted`` family table (:func:`study.shifted.shifted_table`), when given: on the paper
+    arm's families (known system) success >= the reference's and median deviation <= its; on
+    each real arm's ``band`` and ``long`` families the real-arm criteria; and its converged
+    runs that overshoot.
+    """
     s = summary[summary.split == split].set_index(["arm", "system", "label"])
     rows = []
 
@@ -219,23 +233,55 @@ def goal_table(summary: pd.DataFrame, method: str, split: str = "evaluation",
         except KeyError:
             return float("nan")
 
-    for col, what in (("success_rate", "paper known: success >= reference's"),):
-        v, b = get("paper", "known", method, col), get("paper", "known", reference, col)
-        add(what, v, b, v >= b)
-    for col, what in (("deviation_median_m", "paper known: median deviation <= reference's [m]"),
-                      ("deviation_p90_m", "paper known: p90 deviation <= reference's [m]")):
-        v, b = get("paper", "known", method, col), get("paper", "known", reference, col)
-        add(what, v, b, v <= b)
-    v = get("paper", "known", method, "joint_updates_median")
-    add("paper known: median joint updates <= 48", v, 48, v <= 48)
-    v = get("paper", "known", method, "jacobian_updates_median")
-    add("paper known: median Jacobian updates <= 10", v, 10, v <= 10)
-    v = get("paper", "unknown", method, "observations_median")
-    add("paper unknown: median observations <= 100", v, 100, v <= 100)
-    v = get("panda", "known", method, "success_rate")
-    add("panda known: success >= 0.95", v, 0.95, v >= 0.95)
-    b = get("panda", "known", reference, "success_rate")
-    add("panda known: success >= reference's", v, b, v >= b)
+    arms = sorted({a for a, _, _ in s.index})
+    if "paper" in arms:
+        v, b = get("paper", "known", method, "success_rate"), get("paper", "known", reference,
+                                                                   "success_rate")
+        add("paper known: success >= reference's", v, b, v >= b)
+        for col, what in (("deviation_median_m", "paper known: median deviation <= reference's [m]"),
+                          ("deviation_p90_m", "paper known: p90 deviation <= reference's [m]")):
+            v, b = get("paper", "known", method, col), get("paper", "known", reference, col)
+            add(what, v, b, v <= b)
+        v = get("paper", "known", method, "joint_updates_median")
+        add("paper known: median joint updates <= 48", v, 48, v <= 48)
+        v = get("paper", "known", method, "jacobian_updates_median")
+        add("paper known: median Jacobian updates <= 10", v, 10, v <= 10)
+        v = get("paper", "unknown", method, "observations_median")
+        add("paper unknown: median observations <= 100", v, 100, v <= 100)
+        v = get("paper", "broyden", method, "success_rate")
+        if v == v:
+            add("paper Broyden: success >= 0.95", v, 0.95, v >= 0.95)
+            v, b = (get("paper", "broyden", method, "deviation_p90_m"),
+                    2 * get("paper", "known", method, "deviation_p90_m"))
+            add("paper Broyden: p90 deviation <= 2x known's [m]", v, b, v <= b)
+
+    def real(arm: str, where: str, succ: float, ref_succ: float, p90: float, ref_p90: float) -> None:
+        add(f"{arm} {where}: success >= 0.95", succ, 0.95, succ >= 0.95)
+        add(f"{arm} {where}: success >= reference's", succ, ref_succ, succ >= ref_succ)
+        add(f"{arm} {where}: p90 deviation <= reference's [m]", p90, ref_p90, p90 <= ref_p90)
+
+    for arm in arms:
+        if arm != "paper":
+            real(arm, "known (suite band)", get(arm, "known", method, "success_rate"),
+                 get(arm, "known", reference, "success_rate"),
+                 get(arm, "known", method, "deviation_p90_m"),
+                 get(arm, "known", reference, "deviation_p90_m"))
+    if runs is not None and len(runs):
+        r = runs[(runs.split == split) & (runs.label == method) & runs.success.astype(bool)]
+        n = int((r.overshoot_m > r.tol_m).sum())
+        add(f"suite: converged runs past the target by more than tol (of {len(r)})", n, 0, n == 0)
+    if shifted is not None and len(shifted):
+        sh = shifted[(shifted.label == method)]
+        for r in sh[(sh.arm == "paper") & (sh.system == "known")].itertuples():
+            add(f"paper {r.family}: success >= reference's", r.success_rate, r.ref_success_rate,
+                r.success_rate >= r.ref_success_rate)
+            add(f"paper {r.family}: median deviation <= reference's [m]", r.deviation_median_m,
+                r.ref_deviation_median_m, r.deviation_median_m <= r.ref_deviation_median_m)
+        for r in sh[(sh.arm != "paper") & sh.family.isin(["band", "long"])].itertuples():
+            real(r.arm, f"{r.family} tol {r.tol_m:g}", r.success_rate, r.ref_success_rate,
+                 r.deviation_p90_m, r.ref_deviation_p90_m)
+        n = int(sh.converged_overshooting.sum())
+        add("shifted: converged runs past the target by more than tol", n, 0, n == 0)
     return pd.DataFrame(rows)
 
 
@@ -247,8 +293,14 @@ def _fmt(v: float, unit: str = "") -> str:
     return f"{v:g}"
 
 
+def past_target_counts(runs: pd.DataFrame, split: str = "evaluation") -> dict[tuple, int]:
+    """Per (arm, system, label): converged runs whose overshoot exceeds their tol."""
+    r = runs[(runs.split == split) & runs.success.astype(bool) & (runs.overshoot_m > runs.tol_m)]
+    return {k: int(v) for k, v in r.groupby(["arm", "system", "label"]).size().items()}
+
+
 def section(summary: pd.DataFrame, h2h: pd.DataFrame, goal: pd.DataFrame, suite: dict[str, Any],
-            method: str, folder: str = "suite") -> str:
+            method: str, folder: str = "suite", past_target: dict[tuple, int] | None = None) -> str:
     """The index section (Markdown) computed from the tables: evaluation split first."""
     ev = summary[summary.split == "evaluation"]
     n_eval, n_tune = suite["evaluation"], suite["tuning"]
@@ -265,15 +317,22 @@ def section(summary: pd.DataFrame, h2h: pd.DataFrame, goal: pd.DataFrame, suite:
              "summary). The larger evidence run: `python -m study.suite_report --config "
              "study/suite_large.toml --out reports/suite_large` (200 evaluation scenarios per arm).", ""]
     hdr = ("| arm | system | method | success | joint upd. (median) | Jacobian upd. (median) "
-           "| observations (median) | deviation median | deviation p90 |")
-    lines += [hdr, "|---|---|---|---:|---:|---:|---:|---:|---:|"]
+           "| observations (median) | deviation median | deviation p90 | overshoot p90 "
+           "| converged past target |")
+    lines += [hdr, "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    past = past_target if past_target is not None else {}
     for r in ev.sort_values(["arm", "system", "label"]).itertuples():
         lines.append(f"| {r.arm} | {r.system} | {r.label} | {_fmt(r.success_rate, '%')} "
                      f"[{_fmt(r.success_ci_low, '%')}, {_fmt(r.success_ci_high, '%')}] "
                      f"| {r.joint_updates_median:g} | {r.jacobian_updates_median:g} "
                      f"| {r.observations_median:g} | {_fmt(r.deviation_median_m, 'mm')} "
-                     f"| {_fmt(r.deviation_p90_m, 'mm')} |")
-    lines += ["", "Brackets: bootstrap 95 % interval of the success rate.", "",
+                     f"| {_fmt(r.deviation_p90_m, 'mm')} | {_fmt(r.overshoot_p90_m, 'mm')} "
+                     f"| {past.get((r.arm, r.system, r.label), 0)} |")
+    lines += ["", "Brackets: bootstrap 95 % interval of the success rate. Deviation: the largest "
+              "distance of the sampled end-point path from the closed start-target segment; "
+              "overshoot: its largest progress beyond the target along the line; the last "
+              "column counts converged runs past the target by more than their tol. The "
+              "distance from the infinite line is `line_deviation_*` in the summary.", "",
               "Where the defaults come from: `corridor-line`'s were picked by hand on the paper "
               "arm's tuning split (100 scenarios, seeds 1000-1099, known system; about 20 settings, "
               "the one with median joint updates <= 48 and Jacobian updates <= 10 whose median and p90 "
@@ -336,10 +395,21 @@ def write_suite(cfg: dict[str, Any], out: Path, log=None) -> tuple[list[Path], s
         written.append(pareto_figure(points, out / "pareto.png", "evaluation"))
         tables["suite_pareto"] = points
     method = suite["goal_method"]
-    goal = goal_table(summary, method)
+    fam = shifted.read_committed(cfg)
+    goal = goal_table(summary, method, runs=runs, shifted=fam)
     written += write_table(goal, out, "goal", f"The goal for {method}")
     tables["suite_goal"] = goal
-    text = section(summary, h2h, goal, suite, method, folder=out.name)
+    text = section(summary, h2h, goal, suite, method, folder=out.name,
+                   past_target=past_target_counts(runs))
+    committed = cfg["shifted"]["committed"]
+    if fam is not None:
+        link = str(Path(committed).with_suffix(".md"))
+        link = link[len("reports/"):] if link.startswith("reports/") else link
+        text += "\n" + shifted.section(fam, method, link)
+        tables["suite_shifted"] = fam
+    else:
+        text += ("\nShifted scenario families: not generated (`python -m study.shifted --config "
+                 f"study/shifted.toml --out {Path(committed).parent}`).\n")
     return written, text, tables
 
 
