@@ -76,15 +76,18 @@ class CorridorLine(Method):
 
     With r_s = g(q_0), L = ||r_d - r_s||, u = (r_d - r_s) / L, the held Jacobian G and the
     observed r_k = g(q_k), progress a_k = u.(r_k - r_s), lateral offset w_k = P(r_k - r_s)
-    (P = I - u u') and the margin c_k = min(m_(k-1), (L - a_k) / 2, clipped at 0) (m_(k-1):
-    the last step's miss, below), step k aims at
+    (P = I - u u'), the predicted miss of a step of length l, p(l) = m_(k-1) max(l / l_(k-1),
+    (l / l_(k-1))^2) (the last step's miss m, below, scaled from its predicted move
+    l_(k-1) = ||G dq_(k-1)|| linearly or quadratically, whichever is larger; before the first
+    step m = aim * corridor, l = s_0), step k aims at
 
         dr_k = s_k u - w_k          ("line": the point s_k ahead on the line)
-        dr_k = r_d - r_k - c_k u    ("goal": once a_k + s_k >= L - c_k or ||r_d - r_k|| <= s_k)
+        dr_k = r_d - r_k - c_k u    ("goal": once a_k + s_k + p(s_k) >= L or ||r_d - r_k|| <= s_k)
 
-    so no step aims past the target along the line: the line step is capped at the target
-    (corridor-qp's cap u.(r_d - r_k)), and the goal step stops short of it by the miss the
-    step may make.  The first goal step (the final approach) starts from a renewed G.
+    with c_k = min(p(||r_d - r_k||), max(L - a_k, 0) / 2): no step aims past the target along
+    the line (the line step is capped at the target, as corridor-qp caps its progress at
+    u.(r_d - r_k)), and the goal step stops short of it by the miss it may make.  The first
+    goal step (the final approach) starts from a renewed G.
     dq_k = G'(G G' + lam I)^-1 dr_k with lam = damping * tr(G G') / 3 [m^2]; with joint limits
     enforced, joints leaving them are clamped and the others re-solved (:func:`clamped_step`,
     rule "...-clamped"); then dq_k is scaled by min(1, rho_k / ||dq_k||_inf) (the joint trust
@@ -125,8 +128,11 @@ class CorridorLine(Method):
     later with the parameters kept; re-checked on the same tuning split (segment deviation,
     known system): 43.5 / 6 updates, 7.9 / 9.8 mm against newton-adaptive's 12.5 / 15.6 mm;
     Broyden system 100 % converged, 9.8 mm p90.  ``centering`` was tried on the real arms'
-    tuning split (0.3, 1, 3): it lowers the p90 deviation on panda but adds overshoot and
-    updates, so it stays 0.  Reports quote the evaluation split.
+    tuning split (seeds 1000-1059, tol 1e-4, 0.1-0.6 and 0.6-0.9 x reach; 0.3, 1, 2, 3): it
+    lowers the p90 deviation of long lines on panda, ur5 and kinova but raises it on the
+    ur5 band and raises every median, with success within one scenario; it stays 0.  A pull
+    to mid-range only after the line is given up (1 and 3) gained one scenario of 60 and
+    added overshoot; not kept.  Reports quote the evaluation split.
 
     corridor : allowed miss of the prediction before G is renewed [m], > 0.
     step_first, step_max, step_min : first, largest and smallest line step, fractions of L.
@@ -139,7 +145,8 @@ class CorridorLine(Method):
     secant : Broyden corrections of the held G between renewals.
     damping : lam relative to tr(G G') / 3, >= 0.
     centering : with joint limits enforced, a null-space motion z = centering * rho *
-        clip((q_mid - q) / half range, -1, 1) toward mid-range is added to every step, >= 0.
+        clip((q_mid - q) / half range, -1, 1) toward mid-range is added to every step before
+        the final approach, >= 0.
     progress_window, progress_ratio : the no-progress test (window >= 1, 0 < ratio <= 1).
     """
 
@@ -210,7 +217,14 @@ class CorridorLine(Method):
         fresh, to_goal, approach = True, False, False
         watch = own_progress(problem, self.progress_window, self.progress_ratio, e0, rec.t0)
         e_before = None
-        last_miss = self.aim * self.corridor
+        last_miss, last_move = self.aim * self.corridor, s   # the prior: a first step's aim
+
+        def predicted_miss(length: float) -> float:
+            """The last miss scaled to a step of ``length`` [m]: linearly (a Jacobian error)
+            or quadratically (curvature), whichever is larger."""
+            ratio = length / max(last_move, 1e-300)
+            return last_miss * max(ratio, ratio * ratio)
+
         for k in range(problem.max_iter):
             f = target - r
             e = problem.error_norm(f)
@@ -220,10 +234,13 @@ class CorridorLine(Method):
                 return Status.DIVERGED, f"error {e:.3g} exceeds the divergence bound"
             d = r - r_s
             along = float(d @ u)
-            # the line point s ahead, capped short of the target by the miss the step may make
-            # (the last miss, at most half the way): a capped step is the goal step
-            margin = min(last_miss, 0.5 * max(L - along, 0.0))
-            goal = to_goal or along + s >= L - margin or float(np.linalg.norm(f)) <= s
+            # the line point s ahead, capped short of the target by the miss the step may make:
+            # a capped step is the goal step, short of the target by that miss (at most half
+            # the way left along the line)
+            rest = max(L - along, 0.0)
+            goal = (to_goal or along + s + predicted_miss(s) >= L
+                    or float(np.linalg.norm(f)) <= s)
+            margin = min(predicted_miss(float(np.linalg.norm(f))), 0.5 * rest) if goal else 0.0
             dr = f - margin * u if goal else s * u - (d - along * u)
             if goal and not approach:
                 approach = True
@@ -235,9 +252,10 @@ class CorridorLine(Method):
             lo, hi = self._box(problem, system, q, rho)
             try:
                 z = None
-                if problem.enforce_limits and self.centering > 0:   # null-space pull to mid-range
+                pull = 0.0 if approach else self.centering   # not on the final approach
+                if problem.enforce_limits and pull > 0:   # null-space pull to mid-range
                     mid, half = (system.upper + system.lower) / 2, (system.upper - system.lower) / 2
-                    z = self.centering * rho * np.clip((mid - q) / np.maximum(half, 1e-12), -1, 1)
+                    z = pull * rho * np.clip((mid - q) / np.maximum(half, 1e-12), -1, 1)
                 dq_free, clamped = clamped_step(G, dr, lam, lo, hi, z)
             except SingularJacobian:
                 if fresh:
@@ -270,6 +288,7 @@ class CorridorLine(Method):
                 miss_v = miss_v - (miss_v @ u) * u
             miss = float(np.linalg.norm(miss_v))
             last_miss = float(np.linalg.norm(r - r_pred))
+            last_move = float(np.linalg.norm(r_pred - r_prev))
             size = float(np.max(np.abs(dq)))
             ratio = self.aim * self.corridor / miss if miss > 0 else np.inf
             factor = min(self.growth, max(0.5, ratio ** self.power))
@@ -278,7 +297,7 @@ class CorridorLine(Method):
                 used *= size / max(float(np.max(np.abs(dq_free))), 1e-300)
             s = min(max(s * used * factor, s_lo), s_hi)
             rho = min(max(size * factor, self.rho_min), self.dq_max)
-            if miss > self.corridor or last_miss > 0.5 * float(np.linalg.norm(r_pred - r_prev)):
+            if miss > self.corridor or last_miss > 0.5 * last_move:
                 # STEP 3 (also a miss of half the predicted move: the held G no longer contracts)
                 G = system.renew_jacobian(q, r)
                 rec.mark_renewed(system.last_jacobian)
