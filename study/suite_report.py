@@ -6,7 +6,9 @@ their counts and deviation are what the run cost and did):
 
 - ``success_rate`` and its bootstrap 95 % interval;
 - median and p90 (numpy's linear quantile) of joint, Jacobian and secant updates,
-  observations, largest path deviation [m], final error [m] and wall time per solve [s];
+  observations, the path measures of :func:`methods.path.path_metrics` (largest deviation from
+  the start-target segment and from the infinite line [m], overshoot beyond the target [m],
+  path length / line length), final error [m] and wall time per solve [s];
 - bootstrap 95 % intervals of the success rate and of the medians: ``bootstrap`` resamples of
   the scenarios with replacement, drawn by ``numpy.random.default_rng(bootstrap_seed)`` as
   one (bootstrap x scenarios) index matrix per group, the 2.5 and 97.5 percentiles of the
@@ -309,7 +311,8 @@ def section(summary: pd.DataFrame, h2h: pd.DataFrame, goal: pd.DataFrame, suite:
              f"per arm, seeds {suite['evaluation_seed']}..{suite['evaluation_seed'] + n_eval - 1}; "
              f"defaults may only be picked on the {n_tune}-scenario tuning split, seeds "
              f"{suite['tuning_seed']}..{suite['tuning_seed'] + n_tune - 1}). Medians and p90 are over "
-             "all scenarios, failures included; path deviation is sampled at "
+             "all scenarios, failures included; the path's deviation from the start-target "
+             "segment is sampled at "
              f"{suite['deviation_samples']} points per joint-space segment. "
              f"Tables: [summary]({folder}/summary.md), [head-to-head]({folder}/head_to_head.md), "
              f"[runs]({folder}/runs.csv). A small suite keeps `python -m study run` quick; medians "
@@ -336,7 +339,8 @@ def section(summary: pd.DataFrame, h2h: pd.DataFrame, goal: pd.DataFrame, suite:
               "Where the defaults come from: `corridor-line`'s were picked by hand on the paper "
               "arm's tuning split (100 scenarios, seeds 1000-1099, known system; about 20 settings, "
               "the one with median joint updates <= 48 and Jacobian updates <= 10 whose median and p90 "
-              "deviation stayed farthest below newton-adaptive's; its docstring says so). "
+              "deviation stayed farthest below newton-adaptive's; its cap at the target was added later "
+              "with the parameters kept and re-checked on the same split; its docstring says so). "
               "`corridor-qp`'s and `newton-adaptive`'s were chosen on the paper's own scenario "
               "(Table 2), not on a split: the evaluation split is fresh to all three.", ""]
     if len(goal):
