@@ -58,7 +58,8 @@ def _merge(base: dict[str, Any], override: dict[str, Any], where: str, source: s
     return out
 
 
-FREE_TABLES = {"comparison.params", "comparison.sweeps", "paper.constant", "paper.controllable"}
+FREE_TABLES = {"comparison.params", "comparison.sweeps", "paper.constant", "paper.controllable",
+               "robustness.budgets"}
 
 
 def load_config(path: str | Path | None = None) -> dict[str, Any]:

@@ -38,7 +38,7 @@ from .sweep_report import P95_MIN_TARGETS
 GOAL_JOINT, GOAL_JACOBIAN = 48, 5
 
 #: the slots of index.md, in page order
-SLOTS = ("title", "suite", "headline", "config", "interpretation", "paper_tables",
+SLOTS = ("title", "suite", "headline", "guide", "config", "interpretation", "paper_tables",
          "paper_figures", "calibration", "comparison", "robustness", "arms", "run_time")
 
 

@@ -1,8 +1,10 @@
 """A one-line progress report on stderr for the stages of ``python -m study run``.
 
-``[calibration] 120/1004 solves, 3.1 s`` is rewritten in place (at most 5 times a second) on
-a terminal; when stderr is not a terminal (a log file, a test) only the start and the end of
-each stage are written, one line each, so logs stay short.
+``[calibration] 120/1004 solves, 3.1 s, ETA 23 s`` is rewritten in place (at most 5 times a
+second) on a terminal; when stderr is not a terminal (a log file, a test) the start and the end
+of each stage are written, one line each, and in between one count line every
+:data:`LOG_EVERY_S` seconds, so logs stay short.  The ETA assumes the remaining units take as
+long as the done ones did on average: (elapsed / done) * (total - done).
 """
 
 from __future__ import annotations
@@ -10,6 +12,9 @@ from __future__ import annotations
 import sys
 import time
 from typing import TextIO
+
+#: seconds between two count lines in a log (stderr not a terminal)
+LOG_EVERY_S = 10.0
 
 
 class Progress:
@@ -26,13 +31,26 @@ class Progress:
             self.stream.write(f"[{stage}] {self.total} {unit} ...\n")
             self.stream.flush()
 
+    def line(self, now: float) -> str:
+        """``[stage] n/total unit, elapsed s, ETA s`` (no ETA before the first unit)."""
+        secs = now - self.t0
+        text = f"[{self.stage}] {self.n}/{self.total} {self.unit}, {secs:.1f} s"
+        if 0 < self.n < self.total:
+            text += f", ETA {secs / self.n * (self.total - self.n):.0f} s"
+        return text
+
     def step(self, k: int = 1) -> None:
         self.n += k
+        if not self.enabled:
+            return
         now = time.perf_counter()
         if self.live and (now - self.last > 0.2 or self.n >= self.total):
             self.last = now
-            self.stream.write(f"\r[{self.stage}] {self.n}/{self.total} {self.unit}, "
-                              f"{now - self.t0:.1f} s")
+            self.stream.write("\r" + self.line(now) + "\033[K")
+            self.stream.flush()
+        elif not self.live and now - max(self.last, self.t0) >= LOG_EVERY_S and self.n < self.total:
+            self.last = now
+            self.stream.write(self.line(now) + "\n")
             self.stream.flush()
 
     def close(self) -> None:

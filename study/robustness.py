@@ -31,11 +31,26 @@ averaged over the smallest ``repeats`` the noise floor allows (``tol >= 2 sigma 
 sqrt(repeats)``, see :class:`methods.system.PlantSystem`); every reading is counted.
 ``tol_fraction`` and the averaging band were chosen on the tuning split (``tuning_seed``);
 everything reported here is on the evaluation split (``seed``).
+
+Budgets: every method gets ``attempts`` attempts of ``max_iter`` joint updates, unless
+``[robustness.budgets]`` gives its family (the name before ``:``) its own ``{max_iter,
+attempts}``: a method whose steps are short by design (``corridor-line`` moves a fraction of
+the line per step and refines near the target) needs more updates per attempt than Newton-type
+steps do; the budget is part of the row (``max_iter``, ``attempts_allowed``).
+
+Intervals and verdicts: the success rate of a cell is k / n (k successes over n targets); its
+95 % interval is Wilson's score interval (:func:`wilson_interval`), columns ``success_low`` and
+``success_high``.  A verdict on a threshold is printed only where the interval lies on one
+side of it: "met" needs the lower end >= the threshold, "not met" the upper end below it;
+otherwise the cell is "undecided at n targets".  Where ``evidence`` names a committed larger
+run of this section (same config but the number of targets), the index's verdicts read it.
 """
 
 from __future__ import annotations
 
+import copy
 import math
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,12 +72,15 @@ from .sweep import MethodSpec
 #: one marker per Jacobian source (the method's colour comes from study.style)
 SOURCE_MARKERS = {"fd-paper": "v", "fd-1e-3": "^", "fd-forward-opt": "s", "fd-central-opt": "D",
                   "broyden": "P", "nominal": "o"}
+#: the two-sided 95 % normal quantile of the Wilson interval
+Z95 = 1.959963984540054
 ROUNDING_M = 1e-15       # stands for sigma when sigma = 0 (rounding error of g)
 CURVATURE_STEP = 1e-3    # h of the second difference that measures M [rad]
 SUMMARY_COLUMNS = [
     "arm", "system", "jacobian", "method", "noise_m", "model_error", "length_sigma_m",
     "offset_sigma_deg", "model_error_fk_m", "curvature_bound_m", "probe_rad", "scheme", "tol_m",
-    "repeats", "targets", "success_rate", "observations_median", "observations_vs_exact",
+    "repeats", "max_iter", "attempts_allowed", "targets", "successes", "success_rate",
+    "success_low", "success_high", "observations_median", "observations_vs_exact",
     "jacobian_updates_median", "secant_updates_median", "joint_updates_median",
     "final_error_true_median_m", "final_error_true_p95_m",
 ]
@@ -90,6 +108,8 @@ class Spec:
     goal_arms: tuple[str, ...]
     paper_break_noise_m: tuple[float, ...]
     paper_probe: float
+    budgets: tuple[tuple[str, int, int], ...] = ()   # (method family, max_iter, attempts)
+    evidence: str = ""
 
     @classmethod
     def from_config(cls, cfg: dict[str, Any]) -> "Spec":
@@ -104,6 +124,7 @@ class Spec:
             tuple(r["methods"]), tuple(r["goal_methods"]), tuple(r["goal_arms"]),
             tuple(float(x) for x in r["paper_break_noise_m"]),
             float(cfg["unknown"]["probe"]),
+            _budgets(r.get("budgets", {})), str(r.get("evidence", "")),
         )
         if spec.seed == spec.tuning_seed:
             raise ConfigError("robustness: seed (evaluation) and tuning_seed must differ")
@@ -113,6 +134,14 @@ class Spec:
             MethodSpec.parse(m).make()   # fail early on a bad method name or parameter
         return spec
 
+    def budget(self, method: str) -> tuple[int, int]:
+        """(max_iter, attempts) of ``method`` (a spec): its family's budget, else the default."""
+        family = method.partition(":")[0]
+        for name, max_iter, attempts in self.budgets:
+            if name == family:
+                return max_iter, attempts
+        return self.max_iter, self.attempts
+
     def cells(self) -> list[tuple[float, tuple[float, float]]]:
         """(sigma, model error): the noise line at the goal's model error, the model-error
         line at the goal's noise, the exact plant, and the paper scheme's break line."""
@@ -120,6 +149,52 @@ class Spec:
         cells += [(s, self.goal_model_error) for s in self.noise_m]
         cells += [(self.goal_noise_m, e) for e in self.model_errors]
         return list(dict.fromkeys(cells))
+
+
+def _budgets(table: Any) -> tuple[tuple[str, int, int], ...]:
+    """``[robustness.budgets]``: ``FAMILY = {max_iter = N, attempts = K}`` per method family."""
+    if not isinstance(table, dict):
+        raise ConfigError(f"robustness.budgets must be a table, got {table!r}")
+    out = []
+    for name, b in table.items():
+        methods.entry(name)   # an unknown family -> a named error listing the valid ones
+        if not isinstance(b, dict) or set(b) != {"max_iter", "attempts"}:
+            raise ConfigError(f"robustness.budgets.{name} must be a table with exactly max_iter "
+                              f"and attempts, got {b!r}")
+        for key in ("max_iter", "attempts"):
+            v = b[key]
+            if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 100_000:
+                raise ConfigError(f"robustness.budgets.{name}.{key} must be an integer in "
+                                  f"[1, 100000], got {v!r}")
+        out.append((str(name), int(b["max_iter"]), int(b["attempts"])))
+    return tuple(out)
+
+
+def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson's score interval of a binomial rate k / n:
+
+        (p + z^2 / 2n -+ z sqrt(p (1 - p) / n + z^2 / 4n^2)) / (1 + z^2 / n),  p = k / n
+
+    (z = 1.96: 95 %).  Unlike p -+ z sqrt(p (1 - p) / n) it does not collapse to a point at
+    k = 0 or k = n: 10 / 10 gives [0.722, 1], 50 / 50 gives [0.929, 1]."""
+    if n < 1 or not 0 <= successes <= n:
+        raise ValueError(f"wilson_interval: need 0 <= successes <= n and n >= 1, got {successes}, {n}")
+    p = successes / n
+    den = 1.0 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    # at k = 0 (k = n) the lower (upper) end is exactly 0 (1); rounding must not move it
+    return (0.0 if successes == 0 else max(0.0, mid - half),
+            1.0 if successes == n else min(1.0, mid + half))
+
+
+def decide(low: float, high: float, threshold: float) -> str:
+    """"met" (the interval is at or above ``threshold``), "not met" (below it) or "undecided"."""
+    if low >= threshold:
+        return "met"
+    if high < threshold:
+        return "not met"
+    return "undecided"
 
 
 def draw_scenarios(arm: models.Arm, count: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -180,12 +255,14 @@ def _true_arm(nominal: models.Arm, name: str, error: tuple[float, float], seed: 
 
 
 def _solve_target(method: Any, make_system, nominal: models.Arm, true: models.Arm,
-                  q0: np.ndarray, target: np.ndarray, i: int, spec: Spec, tol: float) -> dict:
+                  q0: np.ndarray, target: np.ndarray, i: int, spec: Spec, tol: float,
+                  budget: tuple[int, int]) -> dict:
     system = make_system(i)
     q, tot = q0, methods.Counts()
+    max_iter, attempts = budget
     t0 = time.perf_counter()
-    for attempt in range(spec.attempts):
-        problem = methods.Problem(q, target, tol=tol, max_iter=spec.max_iter, enforce_limits=True)
+    for attempt in range(attempts):
+        problem = methods.Problem(q, target, tol=tol, max_iter=max_iter, enforce_limits=True)
         res = method.solve(problem, system)
         for k, v in res.counts.as_dict().items():
             setattr(tot, k, getattr(tot, k) + v)
@@ -198,52 +275,78 @@ def _solve_target(method: Any, make_system, nominal: models.Arm, true: models.Ar
             "final_error_true_m": err, **tot.as_dict(), "wall_time_s": time.perf_counter() - t0}
 
 
-def run_rows(spec: Spec, log=print) -> pd.DataFrame:
-    """One row per (arm, cell, Jacobian source, method, target)."""
-    rows = []
+def _plan(spec: Spec) -> list[tuple[str, float, tuple[float, float], bool, int, list[str]]]:
+    """(arm, sigma, model error, paper-break cell, index of the Jacobian source, methods) of
+    every block of targets :func:`run_rows` solves, in its order."""
+    plan = []
+    sources = [label for label, _, _ in jacobian_sources(0.0, 1.0, spec.paper_probe)]
+    kinds = {label: kind for label, kind, _ in jacobian_sources(0.0, 1.0, spec.paper_probe)}
+    goal_cells = {(0.0, (0.0, 0.0)), (spec.goal_noise_m, spec.goal_model_error)}
     for name in spec.arms:
-        nominal = models.load_arm(name)
-        scen = draw_scenarios(nominal, spec.targets, spec.seed)
-        M = curvature_bound(nominal, [qt for _, qt in scen])
         cells = spec.cells() + [(s, spec.goal_model_error) for s in spec.paper_break_noise_m]
-        goal_cells = {(0.0, (0.0, 0.0)), (spec.goal_noise_m, spec.goal_model_error)}
         for c, (sigma, error) in enumerate(cells):
             only_paper = c >= len(spec.cells())
             cell_methods = [m for m in spec.methods + spec.goal_methods
                             if m in spec.methods
                             or ((sigma, error) in goal_cells and name in spec.goal_arms)]
-            true = _true_arm(nominal, name, error, spec.model_seed)
-            targets = [true.fk(qt) for _, qt in scen]
-            fk_err = float(np.median([np.linalg.norm(true.fk(qt) - nominal.fk(qt)) for _, qt in scen]))
-            tol, repeats = stop_rule(sigma, spec)
-            for label, kind, params in jacobian_sources(sigma, M, spec.paper_probe):
+            for j, label in enumerate(sources):
                 if only_paper and label != "fd-paper":
                     continue
+                kind = kinds[label]
+                run = [m for m in cell_methods
+                       if not (only_paper and m != spec.methods[0])
+                       and (kind in methods.entry(MethodSpec.parse(m).name).systems
+                            or kind == "nominal")]
+                if run:
+                    plan.append((name, sigma, error, only_paper, j, run))
+    return plan
 
-                def make_system(i, kind=kind, params=params):
-                    kw = dict(params, noise=sigma, seed=[spec.seed, 2, i], repeats=repeats)
-                    model = {"model": nominal} if kind == "nominal" else {}
-                    return methods.make_system(true, kind, **model, **kw)
 
-                for mlabel in cell_methods:
-                    mspec = MethodSpec.parse(mlabel)
-                    if only_paper and mlabel != spec.methods[0]:
-                        continue
-                    if kind not in methods.entry(mspec.name).systems and kind != "nominal":
-                        continue
-                    method = mspec.make()
-                    for i, (q0, _) in enumerate(scen):
-                        row = _solve_target(method, make_system, nominal, true, q0, targets[i], i,
-                                            spec, tol)
-                        rows.append({
-                            "arm": name, "system": kind, "jacobian": label, "method": mlabel,
-                            "noise_m": sigma, "length_sigma_m": error[0],
-                            "offset_sigma_deg": error[1],
-                            "model_error": f"{error[0] * 1e3:g} mm / {error[1]:g} deg",
-                            "model_error_fk_m": fk_err, "probe_rad": params.get("probe", np.nan),
-                            "scheme": params.get("scheme", ""), "tol_m": tol, "repeats": repeats,
-                            "curvature_bound_m": M, "paper_break_line": only_paper, **row,
-                        })
+def run_rows(spec: Spec, log=print, progress: Any = None) -> pd.DataFrame:
+    """One row per (arm, cell, Jacobian source, method, target); ``progress.step()`` after
+    each target (a :class:`study.progress.Progress`, optional)."""
+    rows = []
+    arms: dict[str, tuple] = {}
+    trues: dict[tuple, tuple] = {}
+    for name, sigma, error, only_paper, j, run in _plan(spec):
+        if name not in arms:
+            nominal = models.load_arm(name)
+            scen = draw_scenarios(nominal, spec.targets, spec.seed)
+            arms[name] = (nominal, scen, curvature_bound(nominal, [qt for _, qt in scen]))
+        nominal, scen, M = arms[name]
+        if (name, error) not in trues:
+            true = _true_arm(nominal, name, error, spec.model_seed)
+            targets = [true.fk(qt) for _, qt in scen]
+            fk_err = float(np.median([np.linalg.norm(true.fk(qt) - nominal.fk(qt))
+                                      for _, qt in scen]))
+            trues[name, error] = (true, targets, fk_err)
+        true, targets, fk_err = trues[name, error]
+        tol, repeats = stop_rule(sigma, spec)
+        label, kind, params = jacobian_sources(sigma, M, spec.paper_probe)[j]
+
+        def make_system(i, kind=kind, params=params, true=true, sigma=sigma, repeats=repeats):
+            kw = dict(params, noise=sigma, seed=[spec.seed, 2, i], repeats=repeats)
+            model = {"model": nominal} if kind == "nominal" else {}
+            return methods.make_system(true, kind, **model, **kw)
+
+        for mlabel in run:
+            method = MethodSpec.parse(mlabel).make()
+            budget = spec.budget(mlabel)
+            for i, (q0, _) in enumerate(scen):
+                row = _solve_target(method, make_system, nominal, true, q0, targets[i], i,
+                                    spec, tol, budget)
+                rows.append({
+                    "arm": name, "system": kind, "jacobian": label, "method": mlabel,
+                    "noise_m": sigma, "length_sigma_m": error[0],
+                    "offset_sigma_deg": error[1],
+                    "model_error": f"{error[0] * 1e3:g} mm / {error[1]:g} deg",
+                    "model_error_fk_m": fk_err, "probe_rad": params.get("probe", np.nan),
+                    "scheme": params.get("scheme", ""), "tol_m": tol, "repeats": repeats,
+                    "max_iter": budget[0], "attempts_allowed": budget[1],
+                    "curvature_bound_m": M, "paper_break_line": only_paper, **row,
+                })
+                if progress is not None:
+                    progress.step()
     return pd.DataFrame(rows)
 
 
@@ -251,9 +354,10 @@ def summarize(rows: pd.DataFrame) -> pd.DataFrame:
     """The summary per (arm, system, Jacobian source, method, noise, model error), from the rows."""
     keys = ["arm", "system", "jacobian", "method", "noise_m", "model_error", "length_sigma_m",
             "offset_sigma_deg", "model_error_fk_m", "curvature_bound_m", "probe_rad", "scheme",
-            "tol_m", "repeats"]
+            "tol_m", "repeats", "max_iter", "attempts_allowed"]
     g = rows.groupby(keys, sort=False, dropna=False)
-    out = g.agg(targets=("target", "size"), success_rate=("success", "mean"),
+    out = g.agg(targets=("target", "size"), successes=("success", "sum"),
+                success_rate=("success", "mean"),
                 observations_median=("observations", "median"),
                 jacobian_updates_median=("jacobian_updates", "median"),
                 secant_updates_median=("secant_updates", "median"),
@@ -261,6 +365,10 @@ def summarize(rows: pd.DataFrame) -> pd.DataFrame:
                 final_error_true_median_m=("final_error_true_m", "median"),
                 final_error_true_p95_m=("final_error_true_m", lambda x: float(np.percentile(x, 95))),
                 ).reset_index()
+    out["successes"] = out.successes.astype(int)
+    ci = [wilson_interval(int(k), int(n)) for k, n in zip(out.successes, out.targets)]
+    out["success_low"] = [lo for lo, _ in ci]
+    out["success_high"] = [hi for _, hi in ci]
     exact = out[(out.noise_m == 0) & (out.length_sigma_m == 0) & (out.offset_sigma_deg == 0)]
     ref = {(r.arm, r.jacobian, r.method): r.observations_median for r in exact.itertuples()}
     out["observations_vs_exact"] = [
@@ -320,8 +428,19 @@ def _mm(x: float) -> str:
     return f"{x * 1e3:g} mm"
 
 
+def _rate(r: Any) -> str:
+    """``95 % (19/20) [75 %, 99 %]``: a cell's success with its count and Wilson interval."""
+    return (f"{r.success_rate:.0%} ({int(r.successes)}/{int(r.targets)}) "
+            f"[{r.success_low:.0%}, {r.success_high:.0%}]")
+
+
+#: the goal's success threshold and its bound on observations relative to the exact plant
+GOAL_SUCCESS, GOAL_OBSERVATIONS = 0.95, 2.0
+
+
 def verdict(summary: pd.DataFrame, spec: Spec) -> str:
-    """A short verdict computed from the summary."""
+    """A short verdict computed from the summary; a claim on a success rate is made only where
+    its Wilson interval supports it (:func:`decide`)."""
     lines = []
     s = summary
     goal_e = spec.goal_model_error
@@ -329,37 +448,52 @@ def verdict(summary: pd.DataFrame, spec: Spec) -> str:
     for arm in spec.arms:
         a = s[s.arm == arm]
         g = a[at_goal_err[a.index] & (a.noise_m == spec.goal_noise_m)]
-        ok = g[(g.success_rate >= 0.95) & (g.observations_vs_exact <= 2.0)].sort_values(
-            "observations_median")
+        n = int(g.targets.max()) if len(g) else spec.targets
+        cheap = g[g.observations_vs_exact <= GOAL_OBSERVATIONS]
+        met = cheap[cheap.success_low >= GOAL_SUCCESS].sort_values("observations_median")
+        open_ = cheap[cheap.success_high >= GOAL_SUCCESS]
         head = (f"- **{arm}**, sigma = {_mm(spec.goal_noise_m)}, model error "
-                f"{_mm(goal_e[0])} / {goal_e[1]:g} deg")
-        if len(ok):
-            b = ok.iloc[0]
-            lines.append(f"{head}: goal met by `{b.method}` on `{b.jacobian}`: "
-                         f"{b.success_rate:.0%} within {_mm(spec.accuracy_m)} (true error median "
+                f"{_mm(goal_e[0])} / {goal_e[1]:g} deg, goal success >= {GOAL_SUCCESS:.0%} with "
+                f"<= {GOAL_OBSERVATIONS:g}x the exact plant's observations ({n} targets, Wilson 95 % "
+                "intervals)")
+        if len(met):
+            b = met.iloc[0]
+            lines.append(f"{head}: goal met by `{b.method}` on `{b.jacobian}`: {_rate(b)} within "
+                         f"{_mm(spec.accuracy_m)} (true error median "
                          f"{b.final_error_true_median_m * 1e3:.2f} mm), median "
                          f"{b.observations_median:g} observations = {b.observations_vs_exact:.2f}x "
-                         f"the exact plant's ({len(ok)} of {len(g)} combinations meet it).")
+                         f"the exact plant's ({len(met)} of {len(g)} combinations meet it).")
+        elif len(open_):
+            b = open_.sort_values(["success_rate", "observations_median"],
+                                  ascending=[False, True]).iloc[0]
+            lines.append(f"{head}: undecided at {n} targets: {len(open_)} of {len(g)} combinations "
+                         f"have an interval reaching {GOAL_SUCCESS:.0%}, none lies above it; best "
+                         f"`{b.method}` on `{b.jacobian}`: {_rate(b)}, "
+                         f"{b.observations_vs_exact:.2f}x the exact plant's observations.")
         elif len(g):
             b = g.sort_values(["success_rate", "observations_median"], ascending=[False, True]).iloc[0]
-            lines.append(f"{head}: goal NOT met; best `{b.method}` on `{b.jacobian}`: "
-                         f"{b.success_rate:.0%}, {b.observations_vs_exact:.2f}x the exact plant's "
-                         "observations.")
+            lines.append(f"{head}: goal NOT met (every interval within the observation bound lies "
+                         f"below {GOAL_SUCCESS:.0%}); best `{b.method}` on `{b.jacobian}`: {_rate(b)}, "
+                         f"{b.observations_vs_exact:.2f}x the exact plant's observations.")
         paper = a[at_goal_err[a.index] & (a.jacobian == "fd-paper") & (a.method == spec.methods[0])]
         paper = paper.sort_values("noise_m")
         if len(paper):
-            s0 = paper.success_rate.iloc[0]
-            broken = paper[paper.success_rate < 0.5 * s0]
-            fine = paper[(paper.success_rate >= 0.9 * s0) & (paper.noise_m > 0)]
-            last = f"{fine.noise_m.max():.3g} m" if len(fine) else "none"
-            where = (f"its success falls below half its exact-plant success ({s0:.0%}) at sigma = "
-                     f"{broken.noise_m.iloc[0]:.3g} m (largest sigma keeping 90 % of it: {last})"
-                     if len(broken) else "it keeps at least half its exact-plant success on this grid")
-            parts = ", ".join(f"{r.noise_m:.3g} m: {r.success_rate:.0%}" for r in paper.itertuples())
+            p0 = paper.iloc[0]
+            half = 0.5 * p0.success_low
+            broken = paper[paper.success_high < half]
+            if len(broken):
+                where = (f"its success is below half its exact-plant success ({_rate(p0)}; interval "
+                         f"entirely below half its lower end) from sigma = "
+                         f"{broken.noise_m.iloc[0]:.3g} m on")
+            else:
+                where = ("no sigma of this grid puts its success interval below half its "
+                         f"exact-plant success ({_rate(p0)})")
+            parts = ", ".join(f"{r.noise_m:.3g} m: {r.successes}/{r.targets}"
+                              for r in paper.itertuples())
             d = spec.paper_probe
             lines.append(f"  The paper's scheme (`{spec.methods[0]}`, forward differences, probe "
                          f"{d:g} rad): {where}; the probe turns sigma into a Jacobian error of "
-                         f"about 2 sigma / d = {2 / d:.3g} sigma per entry.  Success by sigma: "
+                         f"about 2 sigma / d = {2 / d:.3g} sigma per entry.  Successes by sigma: "
                          f"{parts}.")
         for sigma in sorted(x for x in spec.noise_m if x > 0):
             c = a[at_goal_err[a.index] & (a.noise_m == sigma)]
@@ -368,64 +502,164 @@ def verdict(summary: pd.DataFrame, spec: Spec) -> str:
                 ["success_rate", "observations_median"], ascending=[False, True])
             if len(p) and len(alt):
                 p, b = p.iloc[0], alt.iloc[0]
-                lines.append(f"  At sigma = {_mm(sigma)}: paper scheme {p.success_rate:.0%} "
+                if b.success_low > p.success_high:
+                    diff = (f"higher, the intervals disjoint: +"
+                            f"{(b.success_rate - p.success_rate) * 100:.0f} points")
+                elif p.success_low > b.success_high:
+                    diff = "lower, the intervals disjoint"
+                else:
+                    diff = f"not distinguishable from it at {int(b.targets)} targets"
+                lines.append(f"  At sigma = {_mm(sigma)}: paper scheme {_rate(p)} "
                              f"(median {p.observations_median:g} observations), best alternative "
-                             f"`{b.method}` on `{b.jacobian}` {b.success_rate:.0%} (+"
-                             f"{(b.success_rate - p.success_rate) * 100:.0f} points) with "
+                             f"`{b.method}` on `{b.jacobian}` {_rate(b)} ({diff}) with "
                              f"{b.observations_median:g} "
                              f"({p.observations_median / b.observations_median:.1f}x fewer).")
     return "\n".join(lines) + "\n"
 
 
-def section(summary: pd.DataFrame, spec: Spec, rel: str = "robustness") -> str:
-    """The index section: the verdict, the figure and a compact table at the goal point."""
+def section(summary: pd.DataFrame, spec: Spec, rel: str = "robustness",
+            evidence: dict[str, Any] | None = None) -> str:
+    """The index section: the verdict, the figure and a compact table at the goal point.
+
+    ``evidence`` (:func:`load_evidence`): a committed larger run of the same config; when it is
+    usable its verdict is the section's, and this run's small table follows as a check."""
     e = spec.goal_model_error
     goal = summary[(summary.noise_m == spec.goal_noise_m) & (summary.length_sigma_m == e[0])
                    & (summary.offset_sigma_deg == e[1])]
-    cols = ["arm", "method", "jacobian", "success_rate", "observations_median",
-            "observations_vs_exact", "final_error_true_median_m"]
-    return "\n".join([
+    cols = ["arm", "method", "jacobian", "max_iter", "attempts_allowed", "success_rate",
+            "success_low", "success_high", "observations_median", "observations_vs_exact",
+            "final_error_true_median_m"]
+    budgets = "; ".join(f"`{name}` {m} joint updates x {k} attempts" for name, m, k in spec.budgets)
+    head = [
         "## Robustness: noisy sensor, slightly wrong model\n",
-        f"{spec.targets} targets per arm (evaluation seed {spec.seed}; stop-rule constants chosen "
-        f"on tuning seed {spec.tuning_seed}), success = true noise-free error < "
+        f"{spec.targets} targets per arm in this run (evaluation seed {spec.seed}; stop-rule "
+        f"constants chosen on tuning seed {spec.tuning_seed}), success = true noise-free error < "
         f"{_mm(spec.accuracy_m)}, stop threshold {spec.tol_fraction:g} x that with readings near "
-        f"the target averaged (each counted), up to {spec.attempts} attempts of "
-        f"{spec.max_iter} joint updates, joint limits enforced.  The true arm is the nominal "
+        f"the target averaged (each counted), joint limits enforced.  Budget: up to "
+        f"{spec.attempts} attempts of {spec.max_iter} joint updates"
+        + (f", except {budgets} (their steps are a fraction of the line each)" if budgets else "")
+        + ".  The true arm is the nominal "
         f"URDF with seeded joint-origin displacements and joint-zero offsets (model seed "
         f"{spec.model_seed}).  `observations_vs_exact` divides by the same method and Jacobian "
-        "source on the exact plant (sigma = 0, no model error).  Probes: d = 2 sqrt(sigma / M) "
+        "source on the exact plant (sigma = 0, no model error).  Success intervals: Wilson 95 % "
+        "score intervals of k successes in n targets; a verdict is stated only where the "
+        "interval lies on one side of its threshold.  Probes: d = 2 sqrt(sigma / M) "
         "(forward) and (3 sigma / M)^(1/3) (central) with M, the largest ||d^2 g / dq_i^2|| on "
         "the nominal model, = " + ", ".join(
             f"{m:.3g} m/rad^2 ({a})" for a, m in
-            summary.groupby("arm", sort=False).curvature_bound_m.first().items()) + ".\n",
-        verdict(summary, spec),
+            summary.groupby("arm", sort=False).curvature_bound_m.first().items()) + ".\n"]
+    if evidence and evidence.get("summary") is not None:
+        es = evidence["spec"]
+        head += [f"**Verdicts from the committed larger run** [{evidence['rel']}/summary.md]"
+                 f"({evidence['rel']}/summary.md) ({es.targets} targets per arm, the same config "
+                 f"otherwise, code version `{evidence['code_version']}`; regenerate: "
+                 f"`{EVIDENCE_COMMAND}`):\n", verdict(evidence["summary"], es),
+                 f"This run ({spec.targets} targets per arm), as a check:\n",
+                 verdict(summary, spec)]
+    else:
+        if evidence:
+            head.append(f"No usable larger run ({evidence['why']}); the verdicts are this run's "
+                        f"{spec.targets} targets per arm.\n")
+        head.append(verdict(summary, spec))
+    return "\n".join(head + [
         f"![robustness]({rel}/accuracy_vs_observations.png)\n",
-        f"At sigma = {_mm(spec.goal_noise_m)}, model error {_mm(e[0])} / {e[1]:g} deg:\n",
+        f"At sigma = {_mm(spec.goal_noise_m)}, model error {_mm(e[0])} / {e[1]:g} deg (this run):\n",
         markdown_table(goal[cols]),
         f"All cells: [{rel}/summary.md]({rel}/summary.md), rows: `{rel}/runs.csv`.\n",
     ])
 
 
-def run_robustness(cfg: dict[str, Any], out: Path, log=print) -> dict[str, Any]:
-    """Run the section and write ``out`` (runs.csv, summary.csv/md, the figure, verdict.md)."""
+#: how the committed larger run is made (``[robustness] evidence`` names its folder)
+EVIDENCE_COMMAND = ("python -m study.robustness --config study/robustness_large.toml "
+                    "--into reports/robustness_large")
+#: keys of ``[robustness]`` a larger run may differ in and still stand for this config
+EVIDENCE_FREE_KEYS = ("targets", "evidence", "enabled")
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
+
+
+def _spec_record(cfg: dict[str, Any]) -> dict[str, Any]:
+    """What a run of this section depends on: its config section, the probe and the code."""
+    from .engine import code_version
+
+    r = {k: v for k, v in cfg["robustness"].items() if k not in EVIDENCE_FREE_KEYS}
+    return {"robustness": r, "probe": cfg["unknown"]["probe"], "code_version": code_version(),
+            "targets": cfg["robustness"]["targets"]}
+
+
+def load_evidence(cfg: dict[str, Any], out: Path) -> dict[str, Any] | None:
+    """The larger run named by ``[robustness] evidence`` (a folder relative to the project),
+    if it was made by this code with this config but its number of targets: ``{"summary",
+    "spec", "rel", "code_version"}``; ``{"summary": None, "why": ...}`` when it is missing or
+    stale; None when no evidence is configured."""
+    import json
+
+    name = str(cfg["robustness"].get("evidence", ""))
+    if not name:
+        return None
+    folder = PROJECT_ROOT / name
+    record, summary_csv = folder / "spec.json", folder / "summary.csv"
+    if not (record.is_file() and summary_csv.is_file()):
+        return {"summary": None, "why": f"`{name}` has no spec.json and summary.csv; make it with "
+                                         f"`{EVIDENCE_COMMAND}`"}
+    made = json.loads(record.read_text())
+    now = _spec_record(cfg)
+    if made.get("code_version") != now["code_version"]:
+        return {"summary": None, "why": f"`{name}` was made by code version "
+                                         f"`{made.get('code_version')}`, this run is "
+                                         f"`{now['code_version']}`; rerun `{EVIDENCE_COMMAND}`"}
+    if (made.get("robustness"), made.get("probe")) != (now["robustness"], now["probe"]):
+        diff = sorted(k for k in set(made.get("robustness", {})) | set(now["robustness"])
+                      if made.get("robustness", {}).get(k) != now["robustness"].get(k))
+        return {"summary": None, "why": f"`{name}` was made with another [robustness] config "
+                                         f"(keys {diff or ['unknown.probe']}); rerun "
+                                         f"`{EVIDENCE_COMMAND}`"}
+    big = copy.deepcopy(cfg)
+    big["robustness"]["targets"] = int(made["targets"])
+    try:
+        rel = os.path.relpath(folder, out.resolve())
+    except ValueError:   # another drive: link by absolute path
+        rel = str(folder)
+    return {"summary": pd.read_csv(summary_csv), "spec": Spec.from_config(big),
+            "rel": Path(rel).as_posix(), "code_version": made["code_version"]}
+
+
+def run_robustness(cfg: dict[str, Any], out: Path, log=print, progress: Any = None
+                   ) -> dict[str, Any]:
+    """Run the section and write ``out`` (runs.csv, summary.csv/md, the figure, spec.json:
+    the config section and code version it was made with)."""
+    import json
+
     spec = Spec.from_config(cfg)
     out.mkdir(parents=True, exist_ok=True)
-    rows = run_rows(spec, log)
+    rows = run_rows(spec, log, progress)
     summary = summarize(rows)
     written = [out / "runs.csv"]
     rows.to_csv(written[0], index=False, float_format="%.10g")
     written += write_table(summary, out, "summary", "Robustness: every cell",
                            note=verdict(summary, spec))
     written.append(accuracy_figure(summary, spec, out / "accuracy_vs_observations.png"))
+    (out / "spec.json").write_text(json.dumps(_spec_record(cfg), indent=1, sort_keys=True) + "\n")
+    written.append(out / "spec.json")
     return {"spec": spec, "rows": rows, "summary": summary, "written": written}
 
 
-def stage(cfg: dict[str, Any], out: Path, tables: dict, written: list, timings: dict) -> None:
+def solve_count(spec: Spec) -> int:
+    """How many target solves :func:`run_rows` makes (the progress line's total)."""
+    return sum(len(plan[5]) for plan in _plan(spec)) * spec.targets
+
+
+def stage(cfg: dict[str, Any], out: Path, tables: dict, written: list, timings: dict,
+          progress: bool = False) -> None:
     """The study stage: run when ``[robustness] enabled``, results into ``tables``."""
+    from .progress import Progress
+
     if not cfg["robustness"]["enabled"]:
         return
     t = time.perf_counter()
-    res = run_robustness(cfg, out / "robustness")
+    bar = Progress("robustness", solve_count(Spec.from_config(cfg)), "solves", enabled=progress)
+    res = run_robustness(cfg, out / "robustness", progress=bar)
+    bar.close()
+    res["evidence"] = load_evidence(cfg, out)
     tables["robustness"] = res
     written += res["written"]
     timings["robustness"] = time.perf_counter() - t
@@ -434,7 +668,7 @@ def stage(cfg: dict[str, Any], out: Path, tables: dict, written: list, timings: 
 def index_section(tables: dict[str, Any]) -> str:
     """The index's robustness section ('' when the stage did not run)."""
     res = tables.get("robustness")
-    return section(res["summary"], res["spec"]) if res else ""
+    return section(res["summary"], res["spec"], evidence=res.get("evidence")) if res else ""
 
 
 def _index_slot(ctx: IndexContext) -> str:
@@ -445,7 +679,7 @@ register_section("robustness", _index_slot)
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m study.robustness [--config FILE] [--out DIR]``: this section alone."""
+    """``python -m study.robustness [--config FILE] [--out DIR | --into DIR]``: this section alone."""
     import argparse
 
     from .config import load_config
@@ -453,16 +687,24 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m study.robustness", description=main.__doc__)
     p.add_argument("--config", help="TOML file overriding study/default.toml")
     p.add_argument("--out", default="reports", help="output folder (writes OUT/robustness/)")
+    p.add_argument("--into", metavar="DIR",
+                   help="write into DIR itself instead of OUT/robustness/ (the larger run: "
+                        "--config study/robustness_large.toml --into reports/robustness_large)")
     args = p.parse_args(argv)
+    folder = Path(args.into) if args.into else Path(args.out) / "robustness"
     try:
         cfg = load_config(args.config)
         t = time.perf_counter()
-        res = run_robustness(cfg, Path(args.out) / "robustness")
+        from .progress import Progress
+
+        bar = Progress("robustness", solve_count(Spec.from_config(cfg)), "solves")
+        res = run_robustness(cfg, folder, progress=bar)
+        bar.close()
     except (ConfigError, methods.MethodError, models.ModelError) as exc:
         print(f"error: {exc}")
         return 2
     print(verdict(res["summary"], res["spec"]))
-    print(f"wrote {Path(args.out) / 'robustness'} in {time.perf_counter() - t:.1f} s")
+    print(f"wrote {folder} in {time.perf_counter() - t:.1f} s")
     return 0
 
 

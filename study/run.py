@@ -5,7 +5,10 @@ table1/table2/table3 (CSV + Markdown), fig4-fig7 (the paper's Figures 4-7), conv
 the calibration tables and map (paper scenario only), comparison.csv/md with its orbit and
 Pareto figures, a small random-target sweep per real arm under arms/ARM/, index.md linking
 all of it (assembled by :mod:`study.index` from the stages that ran) and MANIFEST.txt.
-Progress goes to stderr, one line per stage.
+Progress goes to stderr: every stage counts its work (a line at its start and its end in a
+log, a live count with the time so far and an ETA on a terminal).  When the per-arm sweeps
+name a compiled kernel method, a child process compiles the kernel at the start
+(:mod:`study.warmup`), overlapping the stages before the sweeps; the sweeps wait for it.
 """
 
 from __future__ import annotations
@@ -21,7 +24,8 @@ from typing import Any
 import methods
 import models
 
-from . import calibration, comparison, figures, robustness, suite_report
+from . import calibration, comparison, figures, robustness, suite_report, warmup
+from . import guide  # noqa: F401  (registers index.md's "Which formulation when")
 from .config import ConfigError, load_config
 from .index import IndexContext, controllable_params, write_index
 from .paper import (
@@ -125,6 +129,7 @@ def run_study(cfg: dict[str, Any], out: Path, only: list[str] | None = None,
     timings: dict[str, float] = {}
     tables: dict[str, Any] = {}
     written: list[Path] = [write_config(out, cfg)]
+    compiling = warmup.start(cfg["arms"]["methods"]) if arms else warmup.Warmup(None, 0.0)
 
     def stage(name: str, total: int, unit: str = "solves") -> Progress:
         return Progress(name, total, unit, enabled=progress)
@@ -198,12 +203,22 @@ def run_study(cfg: dict[str, Any], out: Path, only: list[str] | None = None,
     timings["comparison"] = time.perf_counter() - t
 
     t = time.perf_counter()  # scenario suites: every headline over the evaluation split
-    files, tables["suite_section"], suite_tables = suite_report.write_suite(cfg, out / "suite")
+    bar = stage("scenario suites", suite_report.run_count(cfg), "runs")
+    files, tables["suite_section"], suite_tables = suite_report.write_suite(
+        cfg, out / "suite", progress=lambda _i: bar.step())
+    bar.close()
     written += files
     tables.update(suite_tables)
     timings["scenario suites"] = time.perf_counter() - t
 
     if arms:
+        if compiling.proc is not None:
+            t = time.perf_counter()
+            wait = stage("kernel compile", 1, "processes")
+            compiling.wait()
+            wait.step()
+            wait.close()
+            timings["kernel compile (overlapped, waited)"] = time.perf_counter() - t
         t = time.perf_counter()
         bar = stage("real-arm sweeps", len(cfg["arms"]["names"]), "arms")
         tables["arms"] = run_arm_sweeps(cfg["arms"], out / "arms", bar)
@@ -211,7 +226,7 @@ def run_study(cfg: dict[str, Any], out: Path, only: list[str] | None = None,
         bar.close()
         timings["arm sweeps"] = time.perf_counter() - t
 
-    robustness.stage(cfg, out, tables, written, timings)
+    robustness.stage(cfg, out, tables, written, timings, progress=progress)
 
     default_cfg = load_config(None)
     if source is None:

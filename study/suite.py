@@ -256,22 +256,31 @@ def pareto_jobs(cfg: dict[str, Any], split: str = "evaluation") -> list:
     return jobs
 
 
+def run_count(cfg: dict[str, Any], splits: Iterable[str] = ("evaluation", "paper"),
+              pareto: bool = True) -> int:
+    """How many runs :func:`run_suite` makes (a progress line's total)."""
+    n = len(suite_jobs(cfg, splits))
+    return n + (len(pareto_jobs(cfg)) if pareto and cfg["suite"].get("pareto", True) else 0)
+
+
 def run_suite(cfg: dict[str, Any], splits: Iterable[str] = ("evaluation", "paper"),
-              pareto: bool = True, log: Callable[[str], None] | None = None
+              pareto: bool = True, log: Callable[[str], None] | None = None,
+              progress: Callable[[int], None] | None = None
               ) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """(runs, pareto runs) of the configured suite; both frames have :data:`RUN_COLUMNS`."""
+    """(runs, pareto runs) of the configured suite; both frames have :data:`RUN_COLUMNS`.
+    ``progress(i)`` is called after every run (main runs, then the Pareto runs)."""
     suite = cfg["suite"]
     for name in suite["methods"]:
         methods.entry(name)
     unknown, samples = dict(cfg["unknown"]), int(suite["deviation_samples"])
     t = time.perf_counter()
-    runs = run_runs(suite_jobs(cfg, splits), unknown, samples)
+    runs = run_runs(suite_jobs(cfg, splits), unknown, samples, progress)
     if log:
         log(f"  suite: {len(runs)} runs in {time.perf_counter() - t:.1f} s")
     par = pd.DataFrame(columns=RUN_COLUMNS)
     if pareto and suite.get("pareto", True):
         t = time.perf_counter()
-        par = run_runs(pareto_jobs(cfg), unknown, samples)
+        par = run_runs(pareto_jobs(cfg), unknown, samples, progress)
         if log:
             log(f"  suite Pareto sweeps: {len(par)} runs in {time.perf_counter() - t:.1f} s")
     return runs, par

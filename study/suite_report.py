@@ -40,6 +40,7 @@ import methods  # noqa: E402
 
 from .report import write_table  # noqa: E402
 from .style import style  # noqa: E402
+from .suite import run_count as suite_run_count  # noqa: E402
 from .suite import run_suite  # noqa: E402
 
 REFERENCE = "newton-adaptive"
@@ -311,12 +312,19 @@ def section(summary: pd.DataFrame, h2h: pd.DataFrame, goal: pd.DataFrame, suite:
 
 
 # ---------------------------------------------------------------------------- writing
-def write_suite(cfg: dict[str, Any], out: Path, log=None) -> tuple[list[Path], str, dict]:
+def run_count(cfg: dict[str, Any]) -> int:
+    """How many runs :func:`write_suite` makes (its progress line's total)."""
+    return suite_run_count(cfg)
+
+
+def write_suite(cfg: dict[str, Any], out: Path, log=None, progress=None
+                ) -> tuple[list[Path], str, dict]:
     """Run the configured suite, write ``out`` (runs, summary, head-to-head, Pareto table and
-    figure); returns (files written, the index section text, the tables by name)."""
+    figure); returns (files written, the index section text, the tables by name).
+    ``progress(i)``: called after every run (:func:`study.suite.run_suite`)."""
     suite = cfg["suite"]
     out.mkdir(parents=True, exist_ok=True)
-    runs, par = run_suite(cfg, log=log)
+    runs, par = run_suite(cfg, log=log, progress=progress)
     written = []
     runs.to_csv(out / "runs.csv", index=False)
     written.append(out / "runs.csv")

@@ -115,3 +115,116 @@ def test_draw_scenarios_within_limits():
     for q0, qt in scen:
         assert panda.within_limits(q0) and panda.within_limits(qt)
     np.testing.assert_array_equal(scen[2][1], robustness.draw_scenarios(panda, 3, 1)[2][1])
+
+
+def _wilson_by_hand(k: int, n: int) -> tuple[float, float]:
+    """The Wilson score interval from its definition: the p with |k/n - p| = z sqrt(p (1-p) / n),
+    the two roots of (1 + z^2/n) p^2 - (2 k/n + z^2/n) p + (k/n)^2 = 0."""
+    z = 1.959963984540054
+    ph = k / n
+    a, b, c = 1 + z * z / n, -(2 * ph + z * z / n), ph * ph
+    disc = math.sqrt(max(b * b - 4 * a * c, 0.0))
+    return (-b - disc) / (2 * a), (-b + disc) / (2 * a)
+
+
+def test_wilson_interval_is_the_score_interval():
+    for k, n in [(0, 10), (10, 10), (9, 10), (19, 40), (50, 50), (97, 100), (1, 3)]:
+        lo, hi = robustness.wilson_interval(k, n)
+        ref = _wilson_by_hand(k, n)
+        assert lo == pytest.approx(ref[0], abs=1e-12) and hi == pytest.approx(ref[1], abs=1e-12)
+        assert lo <= k / n <= hi
+    assert robustness.wilson_interval(10, 10)[1] == 1.0 and robustness.wilson_interval(0, 10)[0] == 0.0
+    # the issue's figure: 10 / 10 reaches down to 72 %, 100 / 100 stays above 95 %
+    assert 0.72 < robustness.wilson_interval(10, 10)[0] < 0.73
+    assert robustness.wilson_interval(100, 100)[0] > 0.95
+    with pytest.raises(ValueError):
+        robustness.wilson_interval(3, 2)
+
+
+def test_every_interval_in_the_summary_is_recomputed_from_its_rows(small_run):
+    """The summary's count, rate and interval per cell, recomputed from runs.csv alone."""
+    rows = pd.read_csv([p for p in small_run["written"] if p.name == "runs.csv"][0])
+    summary = pd.read_csv([p for p in small_run["written"] if p.name == "summary.csv"][0])
+    keys = ["arm", "jacobian", "method", "noise_m", "length_sigma_m", "offset_sigma_deg"]
+    assert not summary.duplicated(keys).any()
+    for r in summary.itertuples():
+        sel = rows
+        for k in keys:
+            sel = sel[sel[k] == getattr(r, k)]
+        k, n = int(sel.success.sum()), len(sel)
+        assert (r.successes, r.targets) == (k, n)
+        lo, hi = _wilson_by_hand(k, n)
+        assert r.success_low == pytest.approx(lo, abs=1e-9)
+        assert r.success_high == pytest.approx(hi, abs=1e-9)
+        assert r.success_rate == pytest.approx(k / n)
+    assert len(summary) and summary.targets.sum() == len(rows)
+
+
+def test_budgets_apply_per_method_family(small_cfg):
+    cfg = copy.deepcopy(small_cfg)
+    cfg["robustness"]["budgets"] = {"corridor-line": {"max_iter": 7, "attempts": 2}}
+    spec = robustness.Spec.from_config(cfg)
+    assert spec.budget("corridor-line:corridor=0.02") == (7, 2)
+    assert spec.budget("lm") == (spec.max_iter, spec.attempts)
+    cfg["robustness"]["goal_methods"] = ["corridor-line"]
+    cfg["robustness"]["noise_mm"], cfg["robustness"]["model_errors_mm_deg"] = [0.0], []
+    cfg["robustness"]["paper_break_noise_m"] = []
+    rows = robustness.run_rows(robustness.Spec.from_config(cfg))
+    cl = rows[rows.method == "corridor-line"]
+    assert len(cl) and (cl.max_iter == 7).all() and (cl.attempts_allowed == 2).all()
+    assert (cl.attempts <= 2).all() and (cl.joint_updates <= 14).all()
+    for bad in ({"corridor-line": {"max_iter": 0, "attempts": 1}},
+                {"corridor-line": {"max_iter": 5}}, {"no-such-method": {"max_iter": 5, "attempts": 1}}):
+        cfg["robustness"]["budgets"] = bad
+        with pytest.raises((ConfigError, methods.UnknownMethod)):
+            robustness.Spec.from_config(cfg)
+
+
+def _cell(k: int, n: int, obs_ratio: float = 1.0, **kw) -> dict:
+    lo, hi = robustness.wilson_interval(k, n)
+    return dict(arm="panda", system="unknown", jacobian="fd-forward-opt", method="lm",
+                noise_m=5e-4, model_error="1 mm / 0.2 deg", length_sigma_m=1e-3,
+                offset_sigma_deg=0.2, targets=n, successes=k, success_rate=k / n,
+                success_low=lo, success_high=hi, observations_median=50.0,
+                observations_vs_exact=obs_ratio, final_error_true_median_m=5e-4, **kw)
+
+
+def test_verdict_speaks_only_where_the_interval_supports_it(small_cfg):
+    spec = robustness.Spec.from_config(small_cfg)
+    met = robustness.verdict(pd.DataFrame([_cell(100, 100)]), spec)
+    assert "goal met" in met
+    undecided = robustness.verdict(pd.DataFrame([_cell(10, 10)]), spec)   # [72 %, 100 %]
+    assert "undecided at 10 targets" in undecided and "goal met" not in undecided
+    assert "NOT met" not in robustness.verdict(pd.DataFrame([_cell(9, 10)]), spec)
+    assert "NOT met" in robustness.verdict(pd.DataFrame([_cell(60, 100)]), spec)
+    assert robustness.decide(0.96, 1.0, 0.95) == "met"
+    assert robustness.decide(0.7, 0.94, 0.95) == "not met"
+    assert robustness.decide(0.9, 1.0, 0.95) == "undecided"
+
+
+def test_evidence_is_used_only_when_made_by_this_code_and_config(small_cfg, small_run, tmp_path,
+                                                                  monkeypatch):
+    cfg = copy.deepcopy(small_cfg)
+    cfg["robustness"]["evidence"] = "large"
+    monkeypatch.setattr(robustness, "PROJECT_ROOT", tmp_path)
+    assert robustness.load_evidence(cfg, tmp_path)["summary"] is None     # missing
+    big = tmp_path / "large"
+    big.mkdir()
+    small_run["summary"].to_csv(big / "summary.csv", index=False)
+    record = robustness._spec_record(cfg)
+    import json
+
+    (big / "spec.json").write_text(json.dumps(dict(record, targets=3)))
+    ev = robustness.load_evidence(cfg, tmp_path / "out")
+    assert ev["summary"] is not None and ev["spec"].targets == 3 and ev["rel"] == "../large"
+    sec = robustness.section(small_run["summary"], small_run["spec"], evidence=ev)
+    assert "committed larger run" in sec
+    (big / "spec.json").write_text(json.dumps(dict(record, code_version="0+other")))
+    assert "code version" in robustness.load_evidence(cfg, tmp_path)["why"]
+    other = dict(record, robustness=dict(record["robustness"], accuracy_m=2e-3))
+    (big / "spec.json").write_text(json.dumps(other))
+    why = robustness.load_evidence(cfg, tmp_path)["why"]
+    assert "accuracy_m" in why
+    sec = robustness.section(small_run["summary"], small_run["spec"],
+                             evidence=robustness.load_evidence(cfg, tmp_path))
+    assert "No usable larger run" in sec
