@@ -22,10 +22,13 @@ class Progress:
     at the end.  ``enabled=False`` writes nothing."""
 
     def __init__(self, stage: str, total: int, unit: str = "solves", enabled: bool = True,
-                 stream: TextIO | None = None):
+                 stream: TextIO | None = None, live: bool | None = None):
+        """``live``: rewrite one line in place (default: when the stream is a terminal);
+        False writes lines, as into a log (a second process sharing the terminal)."""
         self.stage, self.total, self.unit, self.enabled = stage, max(int(total), 1), unit, enabled
         self.stream = stream if stream is not None else sys.stderr
-        self.live = enabled and hasattr(self.stream, "isatty") and self.stream.isatty()
+        tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.live = enabled and tty and live is not False
         self.n, self.t0, self.last = 0, time.perf_counter(), 0.0
         if enabled and not self.live:
             self.stream.write(f"[{stage}] {self.total} {unit} ...\n")

@@ -648,23 +648,6 @@ def solve_count(spec: Spec) -> int:
     return sum(len(plan[5]) for plan in _plan(spec)) * spec.targets
 
 
-def stage(cfg: dict[str, Any], out: Path, tables: dict, written: list, timings: dict,
-          progress: bool = False) -> None:
-    """The study stage: run when ``[robustness] enabled``, results into ``tables``."""
-    from .progress import Progress
-
-    if not cfg["robustness"]["enabled"]:
-        return
-    t = time.perf_counter()
-    bar = Progress("robustness", solve_count(Spec.from_config(cfg)), "solves", enabled=progress)
-    res = run_robustness(cfg, out / "robustness", progress=bar)
-    bar.close()
-    res["evidence"] = load_evidence(cfg, out)
-    tables["robustness"] = res
-    written += res["written"]
-    timings["robustness"] = time.perf_counter() - t
-
-
 def index_section(tables: dict[str, Any]) -> str:
     """The index's robustness section ('' when the stage did not run)."""
     res = tables.get("robustness")

@@ -6,9 +6,13 @@ the calibration tables and map (paper scenario only), comparison.csv/md with its
 Pareto figures, a small random-target sweep per real arm under arms/ARM/, index.md linking
 all of it (assembled by :mod:`study.index` from the stages that ran) and MANIFEST.txt.
 Progress goes to stderr: every stage counts its work (a line at its start and its end in a
-log, a live count with the time so far and an ETA on a terminal).  When the per-arm sweeps
-name a compiled kernel method, a child process compiles the kernel at the start
-(:mod:`study.warmup`), overlapping the stages before the sweeps; the sweeps wait for it.
+log, a live count with the time so far and an ETA on a terminal).
+
+Two processes (:mod:`study.helper`): a helper takes, in order, the kernel compile (when the
+per-arm sweeps name a compiled method, :mod:`study.warmup`), the calibration sweeps and the
+robustness section, while this process runs the paper runs, the comparison and the suites;
+a task the helper has not started when its result is needed runs here.  The per-arm sweeps,
+which time solves, run last with the helper idle.  ``--serial`` runs everything here.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ from .index import IndexContext, controllable_params, write_index
 from .paper import (
     PAPER_TABLE2, PAPER_TABLE3, count_table, figure_table, is_paper_scenario, run_paper,
 )
+from .helper import Helper, Task
 from .progress import Progress
 from .provenance import write_config
 from .report import remove_previous_outputs, write_manifest, write_table
@@ -58,6 +63,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="skip the per-arm random-target sweeps (default: run them)")
     p.add_argument("--quiet", action="store_true",
                    help="no progress lines on stderr (default: progress per stage)")
+    p.add_argument("--serial", action="store_true",
+                   help="every stage in this process (default: a helper process takes the "
+                        "kernel compile, the calibration and the robustness section)")
 
 
 def apply_method_specs(cfg: dict[str, Any], specs: list[str]) -> dict[str, Any]:
@@ -104,17 +112,54 @@ def run_arm_sweeps(spec: dict[str, Any], out: Path, progress: Progress | None = 
     return results
 
 
+def calibration_task(cfg: dict[str, Any], progress: bool = False, here: bool = True
+                     ) -> dict[str, Any]:
+    """The five calibration tables (a :mod:`study.helper` task)."""
+    sc = Scenario.from_config(cfg)
+    bar = Progress("calibration", calibration.solve_count(cfg), "solves", enabled=progress,
+                   live=None if here else False)
+    tables = {"calibration_stop_rule": calibration.stop_rule_table(sc, cfg, bar),
+              "calibration_probe": calibration.probe_table(sc, cfg, bar),
+              "calibration_grid": calibration.table2_grid(sc, cfg, bar),
+              "calibration_sensitivity": calibration.sensitivity_table(sc, cfg, bar),
+              "calibration_readings": calibration.readings_table(sc, cfg, bar)}
+    bar.close()
+    return tables
+
+
+def robustness_task(cfg: dict[str, Any], out: str, progress: bool = False, here: bool = True
+                    ) -> dict[str, Any]:
+    """The robustness section into ``out/robustness`` (a :mod:`study.helper` task)."""
+    bar = Progress("robustness", robustness.solve_count(robustness.Spec.from_config(cfg)),
+                   "solves", enabled=progress, live=None if here else False)
+    res = robustness.run_robustness(cfg, Path(out) / "robustness", progress=bar)
+    bar.close()
+    return res
+
+
+def _where(name: str, where: str) -> str:
+    return name + (" (helper process, overlapped)" if where == "helper" else "")
+
+
 def run_study(cfg: dict[str, Any], out: Path, only: list[str] | None = None,
               calibrate: bool = True, arms: bool = True, log=print, progress: bool = False,
-              source: str | None = None) -> dict[str, Any]:
+              source: str | None = None, helper: bool = False) -> dict[str, Any]:
     """Run everything and write ``out``; returns the tables (pandas) by name.
 
     ``only``: method specs for the comparison (``name`` or ``name:param=value...``).
     The calibration (fitting the paper's open parameters to its Tables 1-2) runs only on
     the paper's scenario.  ``progress``: one line per stage on stderr.  Files a previous run
     listed in ``out/MANIFEST.txt`` are removed first, and this run's files are listed there
-    at the end, beside ``config.toml``, the resolved config.
+    at the end, beside ``config.toml``, the resolved config.  ``helper``: the compile,
+    calibration and robustness in a second process (module docstring); the same numbers.
     """
+    with Helper(enabled=helper) as second:
+        return _run_study(cfg, out, only, calibrate, arms, log, progress, source, second)
+
+
+def _run_study(cfg: dict[str, Any], out: Path, only: list[str] | None, calibrate: bool,
+               arms: bool, log, progress: bool, source: str | None, second: Helper
+               ) -> dict[str, Any]:
     if only:
         cfg = apply_method_specs(cfg, only)
     sc = Scenario.from_config(cfg)
@@ -129,7 +174,13 @@ def run_study(cfg: dict[str, Any], out: Path, only: list[str] | None = None,
     timings: dict[str, float] = {}
     tables: dict[str, Any] = {}
     written: list[Path] = [write_config(out, cfg)]
-    compiling = warmup.start(cfg["arms"]["methods"]) if arms else warmup.Warmup(None, 0.0)
+    tasks: dict[str, Task] = {}
+    if arms and warmup.needed(cfg["arms"]["methods"]):
+        tasks["kernel compile"] = second.submit(warmup.compile_task, progress=progress)
+    if calibrate:
+        tasks["calibration sweeps"] = second.submit(calibration_task, cfg, progress=progress)
+    if cfg["robustness"]["enabled"]:
+        tasks["robustness"] = second.submit(robustness_task, cfg, str(out), progress=progress)
 
     def stage(name: str, total: int, unit: str = "solves") -> Progress:
         return Progress(name, total, unit, enabled=progress)
@@ -165,23 +216,6 @@ def run_study(cfg: dict[str, Any], out: Path, only: list[str] | None = None,
     bar.close()
     timings["paper runs and figures"] = time.perf_counter() - t
 
-    if calibrate:
-        t = time.perf_counter()
-        bar = stage("calibration", calibration.solve_count(cfg))
-        tables["calibration_stop_rule"] = calibration.stop_rule_table(sc, cfg, bar)
-        tables["calibration_probe"] = calibration.probe_table(sc, cfg, bar)
-        tables["calibration_grid"] = calibration.table2_grid(sc, cfg, bar)
-        tables["calibration_sensitivity"] = calibration.sensitivity_table(sc, cfg, bar)
-        tables["calibration_readings"] = calibration.readings_table(sc, cfg, bar)
-        for key in ("stop_rule", "probe", "grid", "sensitivity", "readings"):
-            written += write_table(tables[f"calibration_{key}"], out, f"calibration_{key}")
-        p = controllable_params(cfg)
-        written.append(figures.calibration_figure(
-            tables["calibration_grid"], (p["h_increment"], p["orbit_tol"]),
-            PAPER_TABLE2["known"], out / "calibration.png"))
-        bar.close()
-        timings["calibration sweeps"] = time.perf_counter() - t
-
     t = time.perf_counter()
     bar = stage("comparison", len(names), "methods")
     comp, results = comparison.run_comparison(sc, cfg, names)
@@ -211,22 +245,33 @@ def run_study(cfg: dict[str, Any], out: Path, only: list[str] | None = None,
     tables.update(suite_tables)
     timings["scenario suites"] = time.perf_counter() - t
 
+    # the helper's tasks, last queued first: one it has not started runs here meanwhile
+    done = {name: task.result() for name, task in reversed(list(tasks.items()))}
+    for name, (_, secs, where) in done.items():
+        timings[_where(name, where)] = secs
+    if "calibration sweeps" in done:
+        t = time.perf_counter()
+        tables.update(done["calibration sweeps"][0])
+        for key in ("stop_rule", "probe", "grid", "sensitivity", "readings"):
+            written += write_table(tables[f"calibration_{key}"], out, f"calibration_{key}")
+        p = controllable_params(cfg)
+        written.append(figures.calibration_figure(
+            tables["calibration_grid"], (p["h_increment"], p["orbit_tol"]),
+            PAPER_TABLE2["known"], out / "calibration.png"))
+        timings["calibration tables and map"] = time.perf_counter() - t
+    if "robustness" in done:
+        res = done["robustness"][0]
+        res["evidence"] = robustness.load_evidence(cfg, out)
+        tables["robustness"] = res
+        written += res["written"]
+
     if arms:
-        if compiling.proc is not None:
-            t = time.perf_counter()
-            wait = stage("kernel compile", 1, "processes")
-            compiling.wait()
-            wait.step()
-            wait.close()
-            timings["kernel compile (overlapped, waited)"] = time.perf_counter() - t
         t = time.perf_counter()
         bar = stage("real-arm sweeps", len(cfg["arms"]["names"]), "arms")
         tables["arms"] = run_arm_sweeps(cfg["arms"], out / "arms", bar)
         written += [f for folder in tables["arms"].values() for f in folder.iterdir()]
         bar.close()
         timings["arm sweeps"] = time.perf_counter() - t
-
-    robustness.stage(cfg, out, tables, written, timings, progress=progress)
 
     default_cfg = load_config(None)
     if source is None:
@@ -252,7 +297,8 @@ def main(args: argparse.Namespace) -> int:
         if only:
             source += f" with `--methods {args.methods}`"
         tables = run_study(cfg, out, only, calibrate=not args.no_calibration,
-                           arms=not args.no_arms, progress=not args.quiet, source=source)
+                           arms=not args.no_arms, progress=not args.quiet, source=source,
+                           helper=not args.serial)
     except (ConfigError, methods.MethodError, models.ModelError, SweepError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
