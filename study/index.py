@@ -642,6 +642,18 @@ def _arms_overall(ctx: IndexContext) -> tuple[str, list[str]]:
     return text, verdicts
 
 
+def _default_note(specs: list[str]) -> str:
+    """What the row of :func:`methods.solve`'s default method is, when the sweeps ran it."""
+    from methods.solve import DEFAULT_METHOD
+
+    if DEFAULT_METHOD not in specs:
+        return (f"  `methods.solve`'s default, `{DEFAULT_METHOD}`, is not in this run's list "
+                "(`[arms] methods`).")
+    return (f"  `{DEFAULT_METHOD}` is what `methods.solve` runs by default (compiled, numba): here "
+            "it is called through the registry with the sweep's restarts, as every row is; "
+            "`methods.solve`'s one-call fast path, which the bench times, is faster still.")
+
+
 def arms_section(ctx: IndexContext) -> str | None:
     if "arms" not in ctx.tables:
         return None
@@ -657,7 +669,7 @@ def arms_section(ctx: IndexContext) -> str | None:
                 "solve, so the tables show the median and the slowest solve."
                 if spec["targets"] < P95_MIN_TARGETS else "")
              + "  Larger sweeps: `python -m study sweep`; the median-time ratio to ik_LM: "
-             "`python -m study bench`.", ""]
+             "`python -m study bench`." + _default_note(spec["methods"]), ""]
     overall, verdicts = _arms_overall(ctx)
     for (arm, folder), verdict in zip(folders.items(), verdicts):
         rel = folder.relative_to(ctx.out)

@@ -571,7 +571,7 @@ def section(summary: pd.DataFrame, spec: Spec, rel: str = "robustness",
 
 #: how the committed larger run is made (``[robustness] evidence`` names its folder)
 EVIDENCE_COMMAND = ("python -m study.robustness --config study/robustness_large.toml "
-                    "--into reports/robustness_large")
+                    "--into reports/robustness_large --jobs 2")
 #: keys of ``[robustness]`` a larger run may differ in and still stand for this config
 EVIDENCE_FREE_KEYS = ("targets", "evidence", "enabled")
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
@@ -623,15 +623,41 @@ def load_evidence(cfg: dict[str, Any], out: Path) -> dict[str, Any] | None:
             "rel": Path(rel).as_posix(), "code_version": made["code_version"]}
 
 
-def run_robustness(cfg: dict[str, Any], out: Path, log=print, progress: Any = None
-                   ) -> dict[str, Any]:
+def _arm_rows(spec: Spec) -> pd.DataFrame:
+    return run_rows(spec, log=None)
+
+
+def run_rows_parallel(spec: Spec, jobs: int, progress: Any = None) -> pd.DataFrame:
+    """:func:`run_rows` with the arms spread over ``jobs`` processes (spawned); the rows are
+    those of the serial run (each arm's rows depend on that arm alone), in its order."""
+    import dataclasses
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    if jobs <= 1 or len(spec.arms) <= 1:
+        return run_rows(spec, None, progress)
+    parts = [dataclasses.replace(spec, arms=(a,)) for a in spec.arms]
+    with ProcessPoolExecutor(max_workers=min(jobs, len(parts)),
+                             mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = [pool.submit(_arm_rows, p) for p in parts]
+        frames = []
+        for part, f in zip(parts, futures):
+            frames.append(f.result())
+            if progress is not None:
+                progress.step(solve_count(part))
+    return pd.concat(frames, ignore_index=True)
+
+
+def run_robustness(cfg: dict[str, Any], out: Path, log=print, progress: Any = None,
+                   jobs: int = 1) -> dict[str, Any]:
     """Run the section and write ``out`` (runs.csv, summary.csv/md, the figure, spec.json:
-    the config section and code version it was made with)."""
+    the config section and code version it was made with); ``jobs`` > 1 spreads the arms
+    over that many processes (:func:`run_rows_parallel`)."""
     import json
 
     spec = Spec.from_config(cfg)
     out.mkdir(parents=True, exist_ok=True)
-    rows = run_rows(spec, log, progress)
+    rows = run_rows_parallel(spec, jobs, progress)
     summary = summarize(rows)
     written = [out / "runs.csv"]
     rows.to_csv(written[0], index=False, float_format="%.10g")
@@ -673,6 +699,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--into", metavar="DIR",
                    help="write into DIR itself instead of OUT/robustness/ (the larger run: "
                         "--config study/robustness_large.toml --into reports/robustness_large)")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="processes, one arm each (default 1; the rows are the same)")
     args = p.parse_args(argv)
     folder = Path(args.into) if args.into else Path(args.out) / "robustness"
     try:
@@ -681,7 +709,7 @@ def main(argv: list[str] | None = None) -> int:
         from .progress import Progress
 
         bar = Progress("robustness", solve_count(Spec.from_config(cfg)), "solves")
-        res = run_robustness(cfg, folder, progress=bar)
+        res = run_robustness(cfg, folder, progress=bar, jobs=args.jobs)
         bar.close()
     except (ConfigError, methods.MethodError, models.ModelError) as exc:
         print(f"error: {exc}")

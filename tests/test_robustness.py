@@ -228,3 +228,15 @@ def test_evidence_is_used_only_when_made_by_this_code_and_config(small_cfg, smal
     sec = robustness.section(small_run["summary"], small_run["spec"],
                              evidence=robustness.load_evidence(cfg, tmp_path))
     assert "No usable larger run" in sec
+
+
+def test_arms_in_parallel_give_the_serial_rows():
+    cfg = copy.deepcopy(load_config())
+    cfg["robustness"].update(arms=["panda", "paper"], targets=2, noise_mm=[0.5],
+                             model_errors_mm_deg=[], paper_break_noise_m=[], goal_methods=[])
+    spec = robustness.Spec.from_config(cfg)
+    serial = robustness.run_rows(spec)
+    parallel = robustness.run_rows_parallel(spec, jobs=2)
+    cols = [c for c in serial.columns if c != "wall_time_s"]
+    pd.testing.assert_frame_equal(parallel[cols], serial[cols])
+    assert list(parallel.arm.unique()) == ["panda", "paper"]
