@@ -638,7 +638,8 @@ def _arms_overall(ctx: IndexContext) -> tuple[str, list[str]]:
         ratios = [r for _, r in ours]
         text += ("  The fastest of ikreform's own methods among the best-solving: "
                  + "; ".join(f"`{m}` on {k} arm(s)" for m, k in own.items())
-                 + f", at {min(ratios):.2f}–{max(ratios):.2f}× the fastest method's median time.")
+                 + (" (the fastest method there)." if max(ratios) <= 1.0 else
+                    f", at {min(ratios):.2f}–{max(ratios):.2f}× the fastest method's median time."))
     return text, verdicts
 
 

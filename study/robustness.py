@@ -384,6 +384,7 @@ def accuracy_figure(summary: pd.DataFrame, spec: Spec, path: Path) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import NullLocator
 
     s = summary[(summary.length_sigma_m == spec.goal_model_error[0])
                 & (summary.offset_sigma_deg == spec.goal_model_error[1])
@@ -398,11 +399,13 @@ def accuracy_figure(summary: pd.DataFrame, spec: Spec, path: Path) -> Path:
                 ax.scatter(r.observations_median, max(r.final_error_true_median_m, 1e-9),
                            color=style(r.method)["color"],
                            marker=SOURCE_MARKERS.get(r.jacobian, "x"), s=40,
-                           alpha=1.0 if r.success_rate >= 0.95 else 0.35,
+                           alpha=1.0 if r.success_low >= GOAL_SUCCESS else 0.35,
                            label=f"{r.method} / {r.jacobian}")
             ax.axhline(spec.accuracy_m, color="0.5", lw=0.8, ls="--")
             ax.set_xscale("log")
             ax.set_yscale("log")
+            for axis in (ax.xaxis, ax.yaxis):   # minor log ticks cost most of the drawing
+                axis.set_minor_locator(NullLocator())
             ax.set_title(f"{arm}, sigma = {sigma * 1e3:g} mm", fontsize=9)
             if a == len(arms) - 1:
                 ax.set_xlabel("observations, median per target [count]")
@@ -417,8 +420,11 @@ def accuracy_figure(summary: pd.DataFrame, spec: Spec, path: Path) -> Path:
                    frameon=False)
     e = spec.goal_model_error
     fig.suptitle(f"Accuracy against observations, model error {e[0] * 1e3:g} mm / {e[1]:g} deg "
-                 f"(faded: success < 95 %; dashed: {spec.accuracy_m * 1e3:g} mm)", fontsize=10)
-    fig.tight_layout(rect=(0, 0.12, 1, 0.95))
+                 f"(faded: success >= {GOAL_SUCCESS:.0%} not shown by its Wilson interval at "
+                 f"{int(summary.targets.max())} targets; dashed: {spec.accuracy_m * 1e3:g} mm)", fontsize=10)
+    # fixed margins: tight_layout measured every tick label of every panel (seconds per call)
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.12 + 0.5 / (3.3 * len(arms)), top=0.9,
+                        wspace=0.08, hspace=0.25)
     fig.savefig(path, dpi=110, metadata={"Software": None})
     plt.close(fig)
     return path
