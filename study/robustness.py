@@ -110,6 +110,7 @@ class Spec:
     paper_probe: float
     budgets: tuple[tuple[str, int, int], ...] = ()   # (method family, max_iter, attempts)
     evidence: str = ""
+    goal_methods_every_arm: tuple[str, ...] = ()     # goal cells of every arm
 
     @classmethod
     def from_config(cls, cfg: dict[str, Any]) -> "Spec":
@@ -125,12 +126,13 @@ class Spec:
             tuple(float(x) for x in r["paper_break_noise_m"]),
             float(cfg["unknown"]["probe"]),
             _budgets(r.get("budgets", {})), str(r.get("evidence", "")),
+            tuple(r.get("goal_methods_every_arm", ())),
         )
         if spec.seed == spec.tuning_seed:
             raise ConfigError("robustness: seed (evaluation) and tuning_seed must differ")
         if not spec.methods:
             raise ConfigError("robustness: methods must name at least one method")
-        for m in spec.methods + spec.goal_methods:
+        for m in spec.methods + spec.goal_methods + spec.goal_methods_every_arm:
             MethodSpec.parse(m).make()   # fail early on a bad method name or parameter
         return spec
 
@@ -286,9 +288,11 @@ def _plan(spec: Spec) -> list[tuple[str, float, tuple[float, float], bool, int, 
         cells = spec.cells() + [(s, spec.goal_model_error) for s in spec.paper_break_noise_m]
         for c, (sigma, error) in enumerate(cells):
             only_paper = c >= len(spec.cells())
-            cell_methods = [m for m in spec.methods + spec.goal_methods
+            every = spec.methods + spec.goal_methods + spec.goal_methods_every_arm
+            cell_methods = [m for m in dict.fromkeys(every)
                             if m in spec.methods
-                            or ((sigma, error) in goal_cells and name in spec.goal_arms)]
+                            or ((sigma, error) in goal_cells
+                                and (name in spec.goal_arms or m in spec.goal_methods_every_arm))]
             for j, label in enumerate(sources):
                 if only_paper and label != "fd-paper":
                     continue

@@ -46,6 +46,7 @@ noise_mm = [0.0, 0.5]
 model_errors_mm_deg = [[1.0, 0.2]]
 paper_break_noise_m = []
 goal_methods = []
+goal_methods_every_arm = []
 """
 
 
@@ -56,7 +57,7 @@ def small_stages(cfg: dict) -> dict:
     cfg["suite"]["arm"]["paper"]["systems"] = ["known", "unknown"]
     cfg["robustness"].update(arms=["panda"], targets=1, noise_mm=[0.0, 0.5],
                              model_errors_mm_deg=[[1.0, 0.2]], paper_break_noise_m=[],
-                             goal_methods=[])
+                             goal_methods=[], goal_methods_every_arm=[])
     return cfg
 
 

@@ -44,6 +44,9 @@ def test_summary_columns_and_files(small_run):
     assert set(goal[goal.method == "lm"].jacobian) == set(robustness.SOURCE_MARKERS)
     qp = s[s.method.str.startswith("corridor-qp")]
     assert set(zip(qp.noise_m, qp.length_sigma_m)) == {(0.0, 0.0), (5e-4, 1e-3)}
+    line = s[s.method.str.startswith("corridor-line")]   # goal_methods_every_arm: the same cells
+    assert set(zip(line.noise_m, line.length_sigma_m)) == {(0.0, 0.0), (5e-4, 1e-3)}
+    assert (line.max_iter == 500).all() and (qp.max_iter == 50).all()
 
 
 def test_rows_are_reproducible(small_cfg, small_run):
@@ -233,7 +236,8 @@ def test_evidence_is_used_only_when_made_by_this_code_and_config(small_cfg, smal
 def test_arms_in_parallel_give_the_serial_rows():
     cfg = copy.deepcopy(load_config())
     cfg["robustness"].update(arms=["panda", "paper"], targets=2, noise_mm=[0.5],
-                             model_errors_mm_deg=[], paper_break_noise_m=[], goal_methods=[])
+                             model_errors_mm_deg=[], paper_break_noise_m=[], goal_methods=[],
+                             goal_methods_every_arm=[])
     spec = robustness.Spec.from_config(cfg)
     serial = robustness.run_rows(spec)
     parallel = robustness.run_rows_parallel(spec, jobs=2)
