@@ -117,14 +117,14 @@ def noisy_line(ctx: IndexContext) -> str | None:
         if len(ok):
             b = ok.sort_values("observations_median").iloc[0]
             parts.append(f"{arm}: `{b.method}` on `{b.jacobian}`, {b.successes}/{b.targets} "
-                         f"[{b.success_low:.0%}, {b.success_high:.0%}], median "
+                         f"[{b.success_low:.1%}, {b.success_high:.1%}], median "
                          f"{b.observations_median:g} observations")
         else:
             b = a.sort_values(["success_low", "observations_median"],
                               ascending=[False, True]).iloc[0]
             parts.append(f"{arm}: no combination proven ({int(b.targets)} targets); best "
                          f"`{b.method}` on `{b.jacobian}`, {b.successes}/{b.targets} "
-                         f"[{b.success_low:.0%}, {b.success_high:.0%}]")
+                         f"[{b.success_low:.1%}, {b.success_high:.1%}]")
     if not parts:
         return None
     return (f"- **Noisy plant, slightly wrong model** (sigma = {spec.goal_noise_m * 1e3:g} mm, "

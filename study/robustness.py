@@ -439,9 +439,9 @@ def _mm(x: float) -> str:
 
 
 def _rate(r: Any) -> str:
-    """``95 % (19/20) [75 %, 99 %]``: a cell's success with its count and Wilson interval."""
+    """``95% (19/20) [76.4%, 99.1%]``: a cell's success with its count and Wilson interval."""
     return (f"{r.success_rate:.0%} ({int(r.successes)}/{int(r.targets)}) "
-            f"[{r.success_low:.0%}, {r.success_high:.0%}]")
+            f"[{r.success_low:.1%}, {r.success_high:.1%}]")   # 94.6 % must not print as 95 %
 
 
 #: the goal's success threshold and its bound on observations relative to the exact plant
