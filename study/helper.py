@@ -26,6 +26,19 @@ from typing import Any, Callable
 SERIAL_ENV = "IKREFORM_SERIAL"
 
 
+def _die_with_parent() -> None:
+    """In the helper: end when the main process ends (Linux ``PR_SET_PDEATHSIG``), so a run
+    killed mid-way leaves no compile or sweep running; elsewhere nothing (the helper then ends
+    when it next talks to the gone parent)."""
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def _timed(fn: Callable[..., Any], args: tuple, kwargs: dict) -> tuple[Any, float]:
     t = time.perf_counter()
     value = fn(*args, **kwargs)
@@ -73,7 +86,8 @@ class Helper:
         with self.lock:
             if self.pool is None:
                 self.pool = ProcessPoolExecutor(max_workers=1,
-                                                mp_context=multiprocessing.get_context("spawn"))
+                                                mp_context=multiprocessing.get_context("spawn"),
+                                                initializer=_die_with_parent)
             self.pending.append(task)
             self._next()
         return task
