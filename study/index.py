@@ -38,7 +38,7 @@ from .sweep_report import P95_MIN_TARGETS
 GOAL_JOINT, GOAL_JACOBIAN = 48, 5
 
 #: the slots of index.md, in page order
-SLOTS = ("title", "suite", "headline", "config", "interpretation", "paper_tables",
+SLOTS = ("title", "suite", "headline", "guide", "config", "interpretation", "paper_tables",
          "paper_figures", "calibration", "comparison", "robustness", "arms", "run_time")
 
 
@@ -638,8 +638,21 @@ def _arms_overall(ctx: IndexContext) -> tuple[str, list[str]]:
         ratios = [r for _, r in ours]
         text += ("  The fastest of ikreform's own methods among the best-solving: "
                  + "; ".join(f"`{m}` on {k} arm(s)" for m, k in own.items())
-                 + f", at {min(ratios):.2f}–{max(ratios):.2f}× the fastest method's median time.")
+                 + (" (the fastest method there)." if max(ratios) <= 1.0 else
+                    f", at {min(ratios):.2f}–{max(ratios):.2f}× the fastest method's median time."))
     return text, verdicts
+
+
+def _default_note(specs: list[str]) -> str:
+    """What the row of :func:`methods.solve`'s default method is, when the sweeps ran it."""
+    from methods.solve import DEFAULT_METHOD
+
+    if DEFAULT_METHOD not in specs:
+        return (f"  `methods.solve`'s default, `{DEFAULT_METHOD}`, is not in this run's list "
+                "(`[arms] methods`).")
+    return (f"  `{DEFAULT_METHOD}` is what `methods.solve` runs by default (compiled, numba): here "
+            "it is called through the registry with the sweep's restarts, as every row is; "
+            "`methods.solve`'s one-call fast path, which the bench times, is faster still.")
 
 
 def arms_section(ctx: IndexContext) -> str | None:
@@ -657,7 +670,7 @@ def arms_section(ctx: IndexContext) -> str | None:
                 "solve, so the tables show the median and the slowest solve."
                 if spec["targets"] < P95_MIN_TARGETS else "")
              + "  Larger sweeps: `python -m study sweep`; the median-time ratio to ik_LM: "
-             "`python -m study bench`.", ""]
+             "`python -m study bench`." + _default_note(spec["methods"]), ""]
     overall, verdicts = _arms_overall(ctx)
     for (arm, folder), verdict in zip(folders.items(), verdicts):
         rel = folder.relative_to(ctx.out)
