@@ -1,6 +1,9 @@
-"""The compiled functions (numba ``njit``, ``cache=True``): FK, Jacobian, step, whole solve.
+"""The compiled functions (numba ``njit``, cached): FK, Jacobian, step, whole solve.
 
-Imported only when numba is available (see :mod:`methods.kernel`).  Every function takes the
+Imported only when numba is available, through :func:`methods.kernel.cache.load` (which
+chooses the cache directory and says when :func:`run` compiles).  One entry point is compiled
+at import (:func:`run`, one signature); :func:`fk_and_jacobian` and :func:`one_step` (for
+tests) compile at their first call.  Every function takes the
 chain arrays of :class:`methods.kernel.chain.Chain` (``Chain.arrays()``) as its last
 arguments: one compiled code serves every arm.  Units: q [rad] (or [m] for prismatic joints),
 positions [m], rotation errors [rad].
@@ -10,6 +13,10 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+from .cache import prepare
+
+_CACHE = prepare()   # where the machine code is cached (see methods.kernel.cache)
 
 # statuses, in the order of methods.kernel.methods.STATUSES; BAD_START: q0 non-finite or
 # outside the limits (the caller raises, naming the joint); REFUTED: the loop stopped as
@@ -24,7 +31,7 @@ PAUSED = 9
 #: TRACE_ROWS - 1 is overwritten by every later iterate); the counts stay exact
 TRACE_ROWS = 10_000
 #: floats of the resume state at the end of the scratch (see :func:`_solve`)
-STATE = 8
+STATE = 9
 #: slack of the final check's limit test [rad or m] (as methods.solve.LIMIT_SLACK)
 LIMIT_SLACK = 1e-9
 # step rules
@@ -38,7 +45,7 @@ _M2 = np.uint64(0x94D049BB133111EB)
 _S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=_CACHE, inline="always", error_model="numpy")
 def uniform(seed, m):
     """The m-th uniform number in [0, 1) of stream ``seed``: splitmix64 of seed + (m+1) gamma,
     top 53 bits (counter-based, so the Python twin in :mod:`methods.kernel.starts` draws the
@@ -50,7 +57,7 @@ def uniform(seed, m):
     return float(z >> _S11) * (1.0 / 9007199254740992.0)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=_CACHE, inline="always", error_model="numpy")
 def draw_start(seed, k, lo, hi, q):
     """Start k of stream ``seed``: q_i = lo_i + (hi_i - lo_i) u_{k n + i}."""
     n = q.shape[0]
@@ -58,7 +65,7 @@ def draw_start(seed, k, lo, hi, q):
         q[i] = lo[i] + (hi[i] - lo[i]) * uniform(seed, k * n + i)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=_CACHE, inline="always", error_model="numpy")
 def forward(q, org, zax, R_out, p_out, jf, ji, endT):
     """End-frame placement (R_out, p_out) at user coordinates q, and for every chain joint its
     world origin ``org[j]`` and world axis ``zax[j]`` (for the Jacobian).  ``jf``, ``ji``,
@@ -143,7 +150,7 @@ def forward(q, org, zax, R_out, p_out, jf, ji, endT):
         R_out[2, c] = r20 * b0 + r21 * b1 + r22 * b2
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=_CACHE, inline="always", error_model="numpy")
 def jacobian(org, zax, p_end, rows, jf, ji, G):
     """Geometric Jacobian of the end frame, world-aligned (Pinocchio's LOCAL_WORLD_ALIGNED):
     column i sums mult_j [z_j x (p_end - o_j); z_j] (revolute) or mult_j [z_j; 0] (prismatic)
@@ -167,7 +174,7 @@ def jacobian(org, zax, p_end, rows, jf, ji, G):
             G[2, c] += m * z2
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=_CACHE, inline="always", error_model="numpy")
 def log3(R, out):
     """The rotation vector w with exp([w]x) = R (SO(3) log), |w| in [0, pi].
 
@@ -203,7 +210,7 @@ def log3(R, out):
         out[0], out[1], out[2] = th * a0, th * a1, th * a2
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=_CACHE, inline="always", error_model="numpy")
 def _norm(f, m, norm):
     """||f[:m]||: norm 0 = 2-norm, 1 = inf-norm, 2 = 1-norm."""
     s = 0.0
@@ -220,7 +227,7 @@ def _norm(f, m, norm):
     return s
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=_CACHE, inline="always", error_model="numpy")
 def error(target_p, target_R, pose, norm, p, R, f, T):
     """f = [p_d - p; log(R_d R^T)] (the rotation rows only when ``pose``); returns
     (||p_d - p|| in the problem's norm, ||log(R_d R^T)||_2)."""
@@ -237,7 +244,7 @@ def error(target_p, target_R, pose, norm, p, R, f, T):
     return e, np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=_CACHE, inline="always", error_model="numpy")
 def step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
     """dq = alpha G^T (G G^T + lambda I)^-1 f with lambda = w E + w_n (Sugihara), w E (Chan),
     0 (Newton's pseudo-inverse step, alpha = h), E = f'f / 2; the m x m system by Cholesky.
@@ -295,7 +302,7 @@ def step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
     return True
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=_CACHE, inline="always", error_model="numpy")
 def workspace_size(n, k, window):
     """Length of the float scratch :func:`_solve`'s work arrays are cut from (see
     :func:`_carve`): bounded by the no-progress ``window`` (a ring of window + 1 errors),
@@ -303,13 +310,13 @@ def workspace_size(n, k, window):
     return 3 * (9 + 2 * k + 1) + 6 * n + 36 + 12 + 3 * n + window + 1 + STATE
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=_CACHE, inline="always", error_model="numpy")
 def trace_rows(max_iter):
     """Rows of the trace: max_iter + 1, at most TRACE_ROWS."""
     return min(max_iter + 1, TRACE_ROWS)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=_CACHE, inline="always", error_model="numpy")
 def _carve(ws, n, k):
     """The work arrays as views of the scratch ws: W3 (the 3-column ones: R_d, joint origins,
     joint axes, R, T and p, by row slices, which cost nothing), G (6 x n), A (6 x 6) and v1
@@ -325,7 +332,7 @@ def _carve(ws, n, k):
     return W3, G, A, ws[o:]
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=_CACHE, inline="always", error_model="numpy")
 def _solve(q0, lower, upper, draw_lo, draw_hi, target, fpar, ipar, seed, ws, out, trace, budget,
            resume, jf, ji, endT):
     """The whole solve: attempt 0 from q0, attempt k >= 1 from start k of stream ``seed``
@@ -341,29 +348,37 @@ def _solve(q0, lower, upper, draw_lo, draw_hi, target, fpar, ipar, seed, ws, out
     pose) over the last ``stall_k`` joint updates is not below ``stall_rho`` times the
     smallest before them (``stall_k`` = 0: never; a ring of stall_k + 1 errors).
 
+    One loop over the iterates of all attempts, each pass (1) starting an attempt where one
+    is due, (2) evaluating the forward kinematics and error at q (an attempt's start, or the q
+    a step reached), (3) deciding: stop the attempt, or step.  :func:`forward` and
+    :func:`error` have one call site each, so their code is inlined once (the compile time).
+
     lower, upper: the limits; draw_lo, draw_hi: the box starts are drawn in; target = [p_d (3),
     R_d row-major (9)]; ws: scratch of :func:`workspace_size` floats (nothing is allocated);
     fpar = [tol, rot_tol, w, w_n, alpha, stall_rho]; ipar = [pose, norm, after_step, max_iter,
-    restarts, seed, limits, rule, stall_k, clamp].  Writes out = [q (n), attempts, joint updates,
-    Jacobian updates, observations, trace length, final ||f_p||, final ||f_w||] and the last
-    attempt's iterates to trace = [q (n), p (3), Jacobian computed (1), h (1)] per row (at most
-    :func:`trace_rows` rows: past that the last row holds the latest iterate); returns the last
-    attempt's status (BAD_START, nothing run, for a bad q0).
+    restarts, (unused), limits, rule, stall_k, clamp].  Writes out = [q (n), attempts, joint
+    updates, Jacobian updates, observations, trace length, final ||f_p||, final ||f_w||, the
+    loop's status] and the last attempt's iterates to trace = [q (n), p (3), Jacobian computed
+    (1), h (1)] per row (at most :func:`trace_rows` rows: past that the last row holds the
+    latest iterate); returns the last attempt's status (BAD_START, nothing run, for a bad q0).
 
-    budget > 0: after that many joint updates in this call the loop stops with PAUSED (its
-    state in ws, out and trace); a call with ``resume`` true and the same arrays goes on from
-    there, the same numbers as one call (the caller reads a clock between calls).
+    budget > 0: once this call has evaluated that many iterates (forward kinematics: attempt
+    starts and joint updates alike, so a run of attempts that end at their start pauses too)
+    the loop stops with PAUSED before the next evaluation, its state in ws, out and trace; a
+    call with ``resume`` true and the same arrays goes on from there, the same numbers as one
+    call (the caller reads a clock and lets Python handle signals between calls).
     """
     n = q0.shape[0]
     k6 = ji.shape[0]
     pose = ipar[0] != 0
     norm, after_step, max_iter, restarts = ipar[1], ipar[2] != 0, ipar[3], ipar[4]
     limits, rule, stall_k = ipar[6] != 0, ipar[7], ipar[8]
-    clamp = limits and ipar.shape[0] > 9 and ipar[9] != 0
+    clamp = limits and ipar[9] != 0
     tol, rot_tol, w, w_n, alpha, stall_rho = fpar[0], fpar[1], fpar[2], fpar[3], fpar[4], fpar[5]
     for i in range(n):
         if not np.isfinite(q0[i]) or (limits and (q0[i] < lower[i] - 1e-12 or q0[i] > upper[i] + 1e-12)):
             out[n] = 0.0
+            out[n + 7] = BAD_START
             return BAD_START
     W3, G6, A, v1 = _carve(ws, n, k6)
     target_R = W3[0:3]
@@ -389,65 +404,75 @@ def _solve(q0, lower, upper, draw_lo, draw_hi, target, fpar, ipar, seed, ws, out
             target_R[i, c] = target[3 + 3 * i + c]
     if not pose:
         rot_tol = np.inf
-    status = MAX_ITER
-    e = ew = e0 = 0.0
-    min_before = np.inf
-    prev_done = False
+    # phase: 0 start an attempt, 1 evaluate the q a step reached, 2 decide at an evaluated q
     if resume:
         attempts, updates, jacs, obs, length = (int(out[n]), int(out[n + 1]), int(out[n + 2]),
                                                 int(out[n + 3]), int(out[n + 4]))
-        attempt, it0 = int(state[0]), int(state[1])
+        attempt, it, phase, status = int(state[0]), int(state[1]), int(state[7]), int(state[8])
         e, ew, e0, min_before, prev_done = state[2], state[3], state[4], state[5], state[6] != 0.0
     else:
         for i in range(6):
             f[i] = 0.0
-        updates = jacs = obs = 0
-        attempts = 0
-        length = 0
-        attempt, it0 = 0, 0
+        updates = jacs = obs = attempts = length = 0
+        attempt, it, phase, status = 0, 0, 0, MAX_ITER
+        e = ew = e0 = 0.0
+        min_before = np.inf
+        prev_done = False
     used = 0
     paused = False
-    while attempt <= restarts:
-        if resume:
-            resume = False
-        else:
-            attempts += 1
-            if attempt == 0:
-                for i in range(n):
-                    q[i] = q0[i]
-            else:
-                draw_start(seed, attempt, draw_lo, draw_hi, q)
-            forward(q, org, zax, R, p, jf, ji, endT)
-            obs += 1
-            e, ew = error(target_p, target_R, pose, norm, p, R, f, T)
-            e0 = e
-            errs[0] = np.sqrt(e * e + ew * ew)
-            length = 1
-            for i in range(n):
-                trace[0, i] = q[i]
-            trace[0, n], trace[0, n + 1], trace[0, n + 2] = p[0], p[1], p[2]
-            trace[0, n + 3] = 0.0
-            trace[0, n + 4] = np.nan
-            min_before = np.inf
-            prev_done = False
-            it0 = 0
-        status = MAX_ITER
-        for it in range(it0, max_iter):
-            done = e < tol and ew < rot_tol
-            if done and (not after_step or it == 0 or prev_done):   # Problem.met
-                status = CONVERGED
+    while True:
+        if phase != 2:
+            if budget > 0 and used >= budget:   # pause before the next evaluation
+                state[0], state[1], state[7], state[8] = attempt, it, phase, status
+                state[2], state[3], state[4], state[5] = e, ew, e0, min_before
+                state[6] = 1.0 if prev_done else 0.0
+                paused = True
                 break
-            if not np.isfinite(e) or not np.isfinite(ew) or e > DIVERGENCE_FACTOR * max(e0, tol):
-                status = DIVERGED
-                break
-            if stall_k > 0 and it >= stall_k and not done:
-                min_before = min(min_before, errs[(it - stall_k) % ring])
-                win = np.inf
-                for u in range(it - stall_k + 1, it + 1):
-                    win = min(win, errs[u % ring])
-                if win >= stall_rho * min_before:
-                    status = NO_PROGRESS
+            if phase == 0:
+                if attempt > restarts:
                     break
+                attempts += 1
+                if attempt == 0:
+                    for i in range(n):
+                        q[i] = q0[i]
+                else:
+                    draw_start(seed, attempt, draw_lo, draw_hi, q)
+                it = 0
+                length = 0
+                min_before = np.inf
+                prev_done = False
+            forward(q, org, zax, R, p, jf, ji, endT)   # the one call site
+            obs += 1
+            used += 1
+            e, ew = error(target_p, target_R, pose, norm, p, R, f, T)   # the one call site
+            row = length if length < cap else cap - 1   # a full trace: the last row moves on
+            for i in range(n):
+                trace[row, i] = q[i]
+            trace[row, n], trace[row, n + 1], trace[row, n + 2] = p[0], p[1], p[2]
+            trace[row, n + 3] = 0.0
+            trace[row, n + 4] = np.nan if phase == 0 else alpha
+            length = row + 1
+            errs[it % ring] = np.sqrt(e * e + ew * ew)
+            if phase == 0:
+                e0 = e
+            phase = 2
+        # decide at iterate `it` of attempt `attempt`
+        done = e < tol and ew < rot_tol
+        status = -1
+        if it >= max_iter:   # the cap: converged if this iterate meets the stop rule
+            status = CONVERGED if done and (not after_step or prev_done) else MAX_ITER
+        elif done and (not after_step or it == 0 or prev_done):   # Problem.met
+            status = CONVERGED
+        elif not np.isfinite(e) or not np.isfinite(ew) or e > DIVERGENCE_FACTOR * max(e0, tol):
+            status = DIVERGED
+        elif stall_k > 0 and it >= stall_k and not done:
+            min_before = min(min_before, errs[(it - stall_k) % ring])
+            win = np.inf
+            for u in range(it - stall_k + 1, it + 1):
+                win = min(win, errs[u % ring])
+            if win >= stall_rho * min_before:
+                status = NO_PROGRESS
+        if status < 0:
             jacobian(org, zax, p, rows, jf, ji, G)
             jacs += 1
             trace[length - 1, n + 3] = 1.0
@@ -471,89 +496,76 @@ def _solve(q0, lower, upper, draw_lo, draw_hi, target, fpar, ipar, seed, ws, out
                     break
             if singular:   # after_step: no step from a point within tol, but it meets tol
                 status = CONVERGED if done else SINGULAR
+            else:
+                moved = False
+                for i in range(n):
+                    v = q[i] + dq[i]
+                    if limits:
+                        v = min(max(v, lower[i]), upper[i])
+                    qn[i] = v
+                    moved = moved or v != q[i]
+                if not moved:
+                    status = CONVERGED if done else STALLED
+                else:
+                    for i in range(n):
+                        q[i] = qn[i]
+                    updates += 1
+                    prev_done = done
+                    it += 1
+                    phase = 1
+        if status >= 0:   # the attempt ends
+            if status == CONVERGED:
                 break
-            moved = False
-            for i in range(n):
-                v = q[i] + dq[i]
-                if limits:
-                    v = min(max(v, lower[i]), upper[i])
-                qn[i] = v
-                moved = moved or v != q[i]
-            if not moved:
-                status = CONVERGED if done else STALLED
-                break
-            for i in range(n):
-                q[i] = qn[i]
-            updates += 1
-            forward(q, org, zax, R, p, jf, ji, endT)
-            obs += 1
-            row = length if length < cap else cap - 1   # a full trace: the last row moves on
-            for i in range(n):
-                trace[row, i] = q[i]
-            trace[row, n], trace[row, n + 1], trace[row, n + 2] = p[0], p[1], p[2]
-            trace[row, n + 3] = 0.0
-            trace[row, n + 4] = alpha
-            length = row + 1
-            e, ew = error(target_p, target_R, pose, norm, p, R, f, T)
-            errs[(it + 1) % ring] = np.sqrt(e * e + ew * ew)
-            prev_done = done
-            used += 1
-            if budget > 0 and used >= budget and it + 1 < max_iter:
-                state[0], state[1] = attempt, it + 1
-                state[2], state[3], state[4], state[5] = e, ew, e0, min_before
-                state[6] = 1.0 if prev_done else 0.0
-                paused = True
-                break
-        if paused:
-            break
-        if (status == MAX_ITER and e < tol and ew < rot_tol
-                and (not after_step or prev_done)):
-            status = CONVERGED
-        if status == CONVERGED:
-            break
-        attempt += 1
+            attempt += 1
+            phase = 0
     for i in range(n):
         out[i] = q[i]
     out[n], out[n + 1], out[n + 2], out[n + 3], out[n + 4] = attempts, updates, jacs, obs, length
     out[n + 5], out[n + 6] = e, ew
-    return PAUSED if paused else status
+    if paused:
+        status = PAUSED
+    out[n + 7] = status
+    return status
 
 
-@njit(cache=True, error_model="numpy")
-def solve(q0, box, target, fpar, ipar, out, trace, ws, budget, resume, jf, ji, endT):
-    """The whole solve (see :func:`_solve`, inlined here and in :func:`run`); the seed is
-    ipar[5]; ws: :func:`workspace_size` floats, kept between the calls of a paused solve."""
-    return _solve(q0, box[0], box[1], box[2], box[3], target, fpar, ipar, ipar[5], ws, out, trace,
-                  budget, resume, jf, ji, endT)
+#: floats of run's ``out`` after q: attempts, joint updates, Jacobian updates, observations,
+#: trace length, the two final errors, the loop's status
+OUT = 8
 
 
 def buffer_size(n, k, max_iter, window):
     """Length of :func:`run`'s ``buf`` for n coordinates, k chain joints, max_iter and the
     no-progress window: bounded whatever max_iter is."""
-    return n + 7 + trace_rows(max_iter) * (n + 5) + workspace_size(n, k, window) + 12 + n
+    return (n + OUT + trace_rows.py_func(max_iter) * (n + 5) + workspace_size.py_func(n, k, window)
+            + 12 + n)
 
 
 #: the one signature :func:`run` is compiled for: other array types (another dtype, a
 #: non-contiguous or read-only array) raise TypeError instead of compiling again
-RUN_SIGNATURE = "int64(float64[::1], float64[::1], int64, float64[::1], int64[::1], float64[::1])"
+RUN_SIGNATURE = ("int64(float64[::1], float64[::1], int64, float64[::1], int64[::1], float64[::1], "
+                 "int64, boolean)")
 
 
-@njit(RUN_SIGNATURE, cache=True, error_model="numpy")
-def run(q0, target, seed, S, I, buf):
-    """One call of the public fast path (:func:`methods.solve`): :func:`_solve`, then the
-    final check of the q it returns.  Five array arguments instead of ten (numba's dispatch
-    costs ~0.06 us per argument), the settings and the chain packed once per (arm, settings)
-    by :meth:`methods.kernel.methods.ArmKernel.static`:
+@njit(RUN_SIGNATURE, cache=_CACHE, error_model="numpy")
+def run(q0, target, seed, S, I, buf, budget, resume):
+    """The one compiled entry of a solve (:func:`methods.solve`, the kernel methods):
+    :func:`_solve`, then the final check of the q it returns.  The settings and the chain
+    packed once per (arm, settings) by :meth:`methods.kernel.methods.ArmKernel.static`:
 
     S (float) = [lower, upper, draw_lo, draw_hi (4 n) | fpar (6) | jf (17 k) | endT (12)],
     I (int64) = [n, k | ipar (10) | ji (3 k)];
     q0: n coordinates, or an empty array for start 0 of stream ``seed`` (:func:`draw_start`);
     target: p_d (3 entries, position task) or [p_d, R_d row-major] (12, pose task);
-    buf (written, length :func:`buffer_size`; the fast path takes it from a pool, see
-    :func:`methods.kernel.methods.take_buffer`): [out (n + 7) | trace
-    (:func:`trace_rows` x (n + 5)) | scratch] -- out and trace as :func:`_solve` writes them
-    (out[n + 5], out[n + 6] are then the final check's errors), the scratch for its work
-    arrays, the packed target and the drawn start (nothing is allocated inside).
+    buf (written, length :func:`buffer_size`): [out (n + OUT) | trace (:func:`trace_rows` x
+    (n + 5)) | scratch] -- out and trace as :func:`_solve` writes them (out[n + 5], out[n + 6]
+    are then the final check's errors, out[n + 7] the loop's own status), the scratch for
+    its work arrays, the packed target and the drawn start (nothing is allocated inside, and
+    nothing outside ``buf`` is written: calls on different buffers never share state).
+
+    budget > 0: :func:`_solve` pauses after that many evaluations and this returns PAUSED;
+    called again with ``resume`` (the same q0, target, seed and buf) it goes on, the same
+    numbers as one call.  The caller runs every solve in slices this way, so that Python
+    handles signals (Ctrl-C) and reads the clock between them.
 
     Final check (the loop's own status is not trusted): on the errors of the forward
     kinematics at the returned q (the loop evaluates them after every change of q, 2-norm),
@@ -561,8 +573,8 @@ def run(q0, target, seed, S, I, buf):
     q <= upper + 1e-9.  Returns CONVERGED when it passes; REFUTED when the loop claimed
     convergence and it does not; else the loop's status.  (Recomputing the forward kinematics
     once more for the check cost 0.5-0.8 us of a ~9 us call on a cold cache: the code inlined
-    a third time; the numbers would be the same.)  BAD_TARGET (nothing
-    run) for a non-finite target, or a rotation with max |R^T R - I| > 1e-6 or det R <= 0.
+    a second time; the numbers would be the same.)  BAD_TARGET (nothing run) for a
+    non-finite target, or a rotation with max |R^T R - I| > 1e-6 or det R <= 0.
     """
     n, k = I[0], I[1]
     lower, upper, draw_lo, draw_hi = S[:n], S[n:2 * n], S[2 * n:3 * n], S[3 * n:4 * n]
@@ -576,65 +588,64 @@ def run(q0, target, seed, S, I, buf):
     max_iter = ipar[3]
     size = workspace_size(n, k, ipar[8])
     rows = trace_rows(max_iter)
-    ws = buf[n + 7 + rows * (n + 5):]
+    ws = buf[n + OUT + rows * (n + 5):]
     if ws.shape[0] < size + 12 + n:
         return BAD_TARGET
     tgt = ws[size:size + 12]
-    if pose:
-        if target.shape[0] != 12:
-            return BAD_TARGET
-        for i in range(12):
-            tgt[i] = target[i]
-        for i in range(3):
-            for j in range(3):
-                d = 0.0
-                for c in range(3):
-                    d += tgt[3 + 3 * c + i] * tgt[3 + 3 * c + j]
-                if not abs(d - (1.0 if i == j else 0.0)) <= 1e-6:
-                    return BAD_TARGET
-        r = tgt[3:]
-        det = (r[0] * (r[4] * r[8] - r[5] * r[7]) - r[1] * (r[3] * r[8] - r[5] * r[6])
-               + r[2] * (r[3] * r[7] - r[4] * r[6]))
-        if not det > 0.0:
-            return BAD_TARGET
-    else:
-        if target.shape[0] != 3:
-            return BAD_TARGET
-        for i in range(3):
-            tgt[i] = target[i]
-        for i in range(3, 12):
-            tgt[i] = 0.0
-        tgt[3] = tgt[7] = tgt[11] = 1.0
-    if not (np.isfinite(tgt[0]) and np.isfinite(tgt[1]) and np.isfinite(tgt[2])):
-        return BAD_TARGET
-    out = buf[:n + 7]
-    trace = buf[n + 7:n + 7 + rows * (n + 5)].reshape((rows, n + 5))
     if q0.shape[0] != n and q0.shape[0] != 0:
         return BAD_START
-    if q0.shape[0] == 0:
-        start = ws[size + 12:size + 12 + n]
-        draw_start(seed, 0, draw_lo, draw_hi, start)
-    else:
-        start = q0
-    code = _solve(start, lower, upper, draw_lo, draw_hi, tgt, fpar, ipar, seed, ws, out, trace, 0,
-                  False, jf, ji, endT)
-    if code == BAD_START:
+    start = q0 if q0.shape[0] != 0 else ws[size + 12:size + 12 + n]
+    if not resume:
+        if pose:
+            if target.shape[0] != 12:
+                return BAD_TARGET
+            for i in range(12):
+                tgt[i] = target[i]
+            for i in range(3):
+                for j in range(3):
+                    d = 0.0
+                    for c in range(3):
+                        d += tgt[3 + 3 * c + i] * tgt[3 + 3 * c + j]
+                    if not abs(d - (1.0 if i == j else 0.0)) <= 1e-6:
+                        return BAD_TARGET
+            r = tgt[3:]
+            det = (r[0] * (r[4] * r[8] - r[5] * r[7]) - r[1] * (r[3] * r[8] - r[5] * r[6])
+                   + r[2] * (r[3] * r[7] - r[4] * r[6]))
+            if not det > 0.0:
+                return BAD_TARGET
+        else:
+            if target.shape[0] != 3:
+                return BAD_TARGET
+            for i in range(3):
+                tgt[i] = target[i]
+            for i in range(3, 12):
+                tgt[i] = 0.0
+            tgt[3] = tgt[7] = tgt[11] = 1.0
+        if not (np.isfinite(tgt[0]) and np.isfinite(tgt[1]) and np.isfinite(tgt[2])):
+            return BAD_TARGET
+        if q0.shape[0] == 0:
+            draw_start(seed, 0, draw_lo, draw_hi, start)
+    out = buf[:n + OUT]
+    trace = buf[n + OUT:n + OUT + rows * (n + 5)].reshape((rows, n + 5))
+    code = _solve(start, lower, upper, draw_lo, draw_hi, tgt, fpar, ipar, seed, ws, out, trace,
+                  budget, resume, jf, ji, endT)
+    if code == BAD_START or code == PAUSED:
         return code
     # the final check, on the q written to out
     q = out[:n]
-    e, ew = out[n + 5], out[n + 6]   # the errors of FK at the returned q (2-norm: norm 0)
+    e, ew = out[n + 5], out[n + 6]   # the errors of FK at the returned q
     ok = e < fpar[0] and (not pose or ew < fpar[1])
     if ok and ipar[6] != 0:
         for i in range(n):
             if not (lower[i] - LIMIT_SLACK <= q[i] <= upper[i] + LIMIT_SLACK):
                 ok = False
-    out[n + 5], out[n + 6] = e, ew
     if ok:
         return CONVERGED
     return REFUTED if code == CONVERGED else code
 
 
-@njit(cache=True, error_model="numpy")
+
+@njit(cache=_CACHE, error_model="numpy")
 def fk_and_jacobian(q, G, R_out, p_out, jf, ji, endT):
     """End placement and the 6 x n world-aligned frame Jacobian at q (for tests and callers)."""
     k = ji.shape[0]
@@ -644,7 +655,7 @@ def fk_and_jacobian(q, G, R_out, p_out, jf, ji, endT):
     jacobian(org, zax, p_out, 6, jf, ji, G)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=_CACHE, error_model="numpy")
 def one_step(q, target_p, target_R, pose, rule, w, w_n, alpha, dq, jf, ji, endT):
     """The step :func:`solve` takes from q (unclipped), into dq; False if singular."""
     n = q.shape[0]

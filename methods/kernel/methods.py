@@ -1,5 +1,5 @@
 """``kernel-lm`` and ``kernel-newton``: the every-step-Jacobian rules of :mod:`methods.lm` and
-:mod:`methods.newton_const`, run whole inside one compiled call (:func:`._jit.solve`).
+:mod:`methods.newton_const`, run whole inside one compiled call (:func:`._jit.run`).
 
 Rule (same as the Python methods, same floating-point step to 1e-12, tested):
 q_{k+1} = clip(q_k + alpha G^T (G G^T + lambda_k I)^-1 f_k), G = dg/dq (3 x n, position task)
@@ -87,10 +87,20 @@ STATUS_MESSAGES = ("", "no convergence in {max_iter} joint updates", "G G^T + la
                    "less than 1/ratio over the last window of joint updates")
 SUGIHARA, CHAN, NEWTON = 0, 1, 2
 BAD_START, REFUTED, BAD_TARGET, PAUSED = 6, 7, 8, 9
-#: joint updates per compiled call when a time limit is set: the first call makes 1 (as
-#: :class:`methods.base.Progress`, which reads the clock after update 1), each next one 8x
-#: more up to SLICE_MAX (about a millisecond), the clock read between calls
+#: evaluations (forward kinematics: attempt starts and joint updates) per compiled call: every
+#: solve runs in slices of at most SLICE_MAX (a few milliseconds), returning to Python between
+#: them, which handles a pending signal there (Ctrl-C ends any solve within a slice).  With a
+#: time limit the first slice makes 1 (as :class:`methods.base.Progress`, which reads the
+#: clock after update 1), each next one 8x more up to SLICE_MAX, the clock read between them
 SLICE_MAX = 4096
+#: the caps of a solve's budget (a named error past them, instead of hours or a MemoryError):
+#: attempts after the first, joint updates per attempt, the no-progress window (its ring of
+#: window + 1 errors is allocated per solve; a window beyond the trace's rows is meaningless)
+MAX_RESTARTS = 10 ** 9
+MAX_ITER = 10 ** 9
+MAX_WINDOW = 10_000
+#: floats of a compiled solve's ``out`` after q (as ``_jit.OUT``)
+OUT = 8
 NORM_CODES = {"2": 0, "inf": 1, "1": 2}
 STALL_WINDOW, STALL_RATIO = 5, 10 ** -0.5
 #: the pose task's window: 5 cut panda pose success on the tuning split (294/300 vs 298/300
@@ -108,7 +118,7 @@ def _c(x: Any) -> np.ndarray:
 
 
 class KernelRun(NamedTuple):
-    """What one compiled solve returns (see :func:`methods.kernel._jit.solve`)."""
+    """What one compiled solve returns (see :func:`methods.kernel._jit.run`)."""
 
     status: Status
     q: np.ndarray
@@ -125,12 +135,16 @@ class KernelRun(NamedTuple):
 
 
 class ArmKernel:
-    """The compiled solve bound to one arm's :class:`Chain` (build with :func:`kernel_for`)."""
+    """The compiled solve bound to one arm's :class:`Chain` (build with :func:`kernel_for`).
+
+    Thread-safe: nothing is written to the object after construction; every call packs its
+    target and takes its output buffer afresh, and passes the seed as an argument, so calls
+    from several threads on one ArmKernel give the numbers of the same calls made serially."""
 
     def __init__(self, arm: Arm):
-        from . import _jit  # compiled (or loaded from numba's cache) at first call
+        from .cache import load
 
-        self._jit = _jit
+        self._jit = _jit = load()   # compiled (or loaded from numba's cache) at first use
         self.arm = arm
         self.chain: Chain = build_chain(arm)
         self.arrays = self.chain.arrays()
@@ -138,83 +152,90 @@ class ArmKernel:
         self.draw_lo, self.draw_hi = draw_box(self.lower, self.upper)
         self.box = np.ascontiguousarray(np.stack([self.lower, self.upper, self.draw_lo, self.draw_hi]))
         self._eye = np.eye(3)
-        self._solve = _jit.solve
-        # reused inputs (not thread-safe: one ArmKernel per thread; Dask workers are processes)
-        self._target = np.zeros(12)
-        self._target[3:] = np.eye(3).reshape(9)
+        self._run = _jit.run
         self.n = self.chain.dof
+        self.k = int(self.chain.jtype.shape[0])
 
     def pack(self, *, tol: float, rot_tol: float, max_iter: int, restarts: int, limits: bool,
              rule: int, w: float, w_n: float, alpha: float, pose: bool,
              stall_window: int = STALL_WINDOW, stall_ratio: float = STALL_RATIO, norm: int = 0,
              after_step: bool = False, clamp: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """The settings packed as the compiled solve takes them (``fpar``, ``ipar``); a caller
-        that solves many targets with the same settings packs once."""
+        that solves many targets with the same settings packs once.  Raises
+        :class:`InvalidProblem` for a budget beyond the caps (``MAX_RESTARTS``,
+        ``MAX_ITER``, ``MAX_WINDOW``)."""
+        check_budget(restarts=restarts, max_iter=max_iter, stall_window=stall_window)
         return (np.array([tol, rot_tol if pose else math.inf, w, w_n, alpha, stall_ratio], float),
                 np.array([pose, norm, after_step, max_iter, restarts, 0, limits, rule, stall_window,
                           clamp], np.int64))
 
-    def static(self, packed: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        """The arrays :func:`._jit.run` takes (``S`` float, ``I`` int64): the arm's limits and
-        draw box, the packed settings and the chain, concatenated once per settings."""
+    def static(self, packed: tuple[np.ndarray, np.ndarray],
+               box: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The arrays :func:`._jit.run` takes (``S`` float, ``I`` int64): the limits and draw
+        box (``box``: 4 x n, default the arm's), the packed settings and the chain."""
         fpar, ipar = packed
         jf, ji, endT = self.arrays
-        S = np.concatenate([self.box.reshape(-1), fpar, jf.reshape(-1), endT])
+        box = self.box if box is None else box
+        S = np.concatenate([box.reshape(-1), fpar, jf.reshape(-1), endT])
         I = np.concatenate([np.array([self.n, ji.shape[0]], np.int64), ipar, ji.reshape(-1)])
         return np.ascontiguousarray(S, float), np.ascontiguousarray(I, np.int64)
+
+    def buffer(self, max_iter: int, window: int) -> np.ndarray:
+        """A new output buffer for :func:`._jit.run` (see :func:`._jit.buffer_size`)."""
+        return np.empty(self._jit.buffer_size(self.n, self.k, max_iter, window))
 
     def call(self, q0: np.ndarray, target: np.ndarray, rotation: np.ndarray | None,
              packed: tuple[np.ndarray, np.ndarray], seed: int,
              box: np.ndarray | None = None,
              time_limit: float | None = None) -> tuple[int, np.ndarray, np.ndarray]:
-        """One compiled solve: (status code, out, trace) as :func:`._jit.solve` writes them.
-        ``q0``: a fresh float array (the kernel checks it is finite and, with limits, within
-        them: :class:`InvalidProblem` otherwise); ``box``: [lower; upper; draw box] (default
-        the arm's).  ``time_limit`` [s]: the solve runs in slices of joint updates (see
-        ``SLICE_MAX``) and ends with code PAUSED (status ``time_limit``) once the clock read
-        after a slice passes it; None: one call."""
+        """One compiled solve: (the loop's own status code, out, trace) as :func:`._jit.run`
+        writes them (out = [q, attempts, joint updates, Jacobian updates, observations, trace
+        length, errors, status]).  ``q0``: n floats (the kernel checks it is finite and,
+        with limits, within them: :class:`InvalidProblem` otherwise); ``box``: [lower; upper;
+        draw box] (default the arm's).  The solve runs in slices (:func:`run_sliced`), so
+        Ctrl-C ends it within a slice; ``time_limit`` [s]: it ends with code PAUSED (status
+        ``time_limit``) once the clock read after a slice passes it."""
         fpar, ipar = packed
-        tgt = self._target
+        n = self.n
+        S, I = self.static(packed, box)
+        tgt = np.empty(12 if rotation is not None else 3)   # a fresh target: thread-safe
         tgt[:3] = target
         if rotation is not None:
-            tgt[3:] = rotation.reshape(9)
-        ipar[5] = seed
-        n = self.n
-        jit = self._jit
-        out = np.empty(n + 7)
-        trace = np.empty((jit.trace_rows(int(ipar[3])), n + 5))
-        ws = np.empty(jit.workspace_size(n, self.chain.jtype.shape[0], int(ipar[8])))
+            tgt[3:] = np.asarray(rotation, float).reshape(9)
+        buf = self.buffer(int(ipar[3]), int(ipar[8]))
+        code = run_sliced(self._run, _c(q0), tgt, int(seed), S, I, buf, time_limit)
         box = self.box if box is None else box
-        if time_limit is None:
-            code = self._solve(q0, box, tgt, fpar, ipar, out, trace, ws, 0, False, *self.arrays)
-        else:   # slices of joint updates, the clock read between them
-            deadline = time.perf_counter() + time_limit
-            budget, resume = 1, False
-            while True:
-                code = self._solve(q0, box, tgt, fpar, ipar, out, trace, ws, budget, resume,
-                                   *self.arrays)
-                if code != PAUSED or time.perf_counter() >= deadline:
-                    break
-                budget, resume = min(8 * budget, SLICE_MAX), True
         if code == BAD_START:
             raise InvalidProblem(self.bad_start(q0, box[0], box[1], bool(ipar[6])))
-        return code, out, trace
+        if code == BAD_TARGET:
+            raise InvalidProblem("target must be 3 finite coordinates [m] and the rotation a 3 x 3 "
+                                 f"rotation matrix, got {np.asarray(target).tolist()} and "
+                                 f"{None if rotation is None else np.asarray(rotation).tolist()}")
+        rows = self._jit.trace_rows.py_func(int(ipar[3]))
+        o = n + self._jit.OUT
+        out = buf[:o]
+        trace = buf[o:o + rows * (n + 5)].reshape(rows, n + 5)
+        return (PAUSED if code == PAUSED else int(out[n + 7])), out, trace
 
     def result(self, name: str, code: int, out: np.ndarray, trace: np.ndarray, wall: float,
                params: dict[str, Any], max_iter: int) -> IKResult:
         """The :class:`IKResult` of :meth:`call`'s output (reduced trace: the last attempt,
         at most ``_jit.TRACE_ROWS`` rows)."""
         n = self.n
-        attempts, updates, jacs, obs, L, e, _ = out[n:].tolist()
+        attempts, updates, jacs, obs, L, e = out[n:n + 6].tolist()
         attempts = int(attempts)
         tr = trace[:int(L)]
-        message = STATUS_MESSAGES[code].format(max_iter=max_iter) if code else ""
+        if code == PAUSED:
+            status, message = Status.TIME_LIMIT, "time limit reached"
+        else:
+            status = STATUSES[code]
+            message = STATUS_MESSAGES[code].format(max_iter=max_iter) if code else ""
         if attempts > 1:
             message = f"{attempts} attempts ({attempts - 1} restarts); last: {message or 'converged'}"
         counts = (Counts(int(updates), int(jacs), int(obs), restarts=attempts - 1)  # type: ignore[call-arg]
                   if _HAS_RESTARTS_COUNT else Counts(int(updates), int(jacs), int(obs)))
         return IKResult(
-            method=name, system="known", status=STATUSES[code], q=out[:n], r=tr[-1, n:n + 3],
+            method=name, system="known", status=status, q=out[:n], r=tr[-1, n:n + 3],
             error=e, counts=counts, trace_q=tr[:, :n], trace_r=tr[:, n:n + 3], trace_h=tr[:, n + 4],
             trace_renewed=tr[:, n + 3] > 0, wall_time_s=wall, message=message, params=params,
         )
@@ -239,7 +260,7 @@ class ArmKernel:
                                      None if rotation is None else np.asarray(rotation, float),
                                      packed, seed, box, time_limit)
         n = self.n
-        attempts, updates, jacs, obs, L, e, ew = out[n:].tolist()
+        attempts, updates, jacs, obs, L, e, ew = out[n:n + 7].tolist()
         tr = trace[:int(L)]
         status = Status.TIME_LIMIT if code == PAUSED else STATUSES[code]
         return KernelRun(status, out[:n], int(attempts), int(updates), int(jacs), int(obs),
@@ -297,7 +318,8 @@ class KernelResult(IKResult):
         fast, buf = self.__dict__["_f"][:2]
         n = fast.n
         L = int(buf[n + 4])
-        return buf[n + 7:n + 7 + L * (n + 5)].reshape(L, n + 5)
+        o = n + OUT
+        return buf[o:o + L * (n + 5)].reshape(L, n + 5)
 
     def _compute(self, name: str) -> Any:
         fast, buf, code, wall = self.__dict__["_f"]
@@ -381,10 +403,9 @@ class FastKernel:
 
     def __init__(self, method: "KernelMethod", arm: Arm, *, tol: float, rot_tol: float,
                  max_iter: int, restarts: int, limits: bool, pose: bool):
-        from . import _jit
-
         self.arm, self.pose, self.name = arm, pose, method.name
         self.kernel = kernel_for(arm)
+        _jit = self.kernel._jit
         code, w, w_n, alpha = method.rule()
         packed = self.kernel.pack(tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts,
                                   limits=limits, rule=code, w=w, w_n=w_n, alpha=alpha, pose=pose,
@@ -392,8 +413,7 @@ class FastKernel:
                                   clamp=bool(method.clamp))
         self.S, self.I = self.kernel.static(packed)
         self.n = self.kernel.n
-        self.size = _jit.buffer_size(self.n, self.kernel.chain.jtype.shape[0], max_iter,
-                                     method.window(pose))
+        self.size = _jit.buffer_size(self.n, self.kernel.k, max_iter, method.window(pose))
         self.max_iter = max_iter
         self.limits = (self.kernel.lower, self.kernel.upper)
         self.params = method.params()
@@ -411,10 +431,17 @@ class FastKernel:
         It calls :func:`._jit.run`'s compiled entry point directly (:func:`compiled_entry`),
         so the array types numba's dispatcher would check are checked here first: ``q0`` and
         the target must be 1-D, C-contiguous, native float64 ndarrays (anything else goes to
-        the full path, which converts or refuses it)."""
+        the full path, which converts or refuses it).
+
+        Thread-safe: the closure's constants are only read; the target (pose) is packed into a
+        new array, the output buffer is one nothing else holds (:func:`take_buffer`) and the
+        seed an argument, so calls from several threads give the numbers of the same calls
+        made serially.  The solve runs in slices of ``SLICE_MAX`` evaluations (one call for
+        all but the longest solves), Python handling signals between them: Ctrl-C ends it."""
         run, S, I, size, empty, pose = self._entry, self.S, self.I, self.size, self._empty, self.pose
         fast, pool = self, self.pool
         take, clock, concat, ndarray = take_buffer, time.perf_counter, np.concatenate, np.ndarray
+        slice_, paused = SLICE_MAX, PAUSED
 
         def call(target: np.ndarray, rotation: Any, q0: Any, seed: int) -> KernelResult | None:
             if pose:
@@ -431,7 +458,9 @@ class FastKernel:
             buf = take(pool, size)
             try:   # shapes, finiteness and limits are checked inside (a huge seed: OverflowError)
                 t0 = clock()
-                code = run(q0, target, seed, S, I, buf)
+                code = run(q0, target, seed, S, I, buf, slice_, False)
+                while code == paused:   # Python handles a pending Ctrl-C here
+                    code = run(q0, target, seed, S, I, buf, slice_, True)
                 wall = clock() - t0
             except (TypeError, ValueError, OverflowError):
                 return None
@@ -446,6 +475,38 @@ class FastKernel:
     def __call__(self, target: np.ndarray, rotation: Any, q0: Any, seed: int) -> KernelResult | None:
         """One solve; ``target`` an ndarray, ``seed`` an int >= 0 (the caller checks these)."""
         return self.call(target, rotation, q0, seed)
+
+
+def run_sliced(run: Any, q0: np.ndarray, target: np.ndarray, seed: int, S: np.ndarray, I: np.ndarray,
+               buf: np.ndarray, time_limit: float | None = None) -> int:
+    """:func:`._jit.run` in slices of joint updates (see ``SLICE_MAX``): Python handles
+    signals between slices (Ctrl-C raises KeyboardInterrupt there), and with ``time_limit``
+    [s] the clock is read between them (slices of 1, 8, 64, ... evaluations), returning
+    PAUSED once it has passed.  The numbers are those of one call."""
+    if time_limit is None:
+        code = run(q0, target, seed, S, I, buf, SLICE_MAX, False)
+        while code == PAUSED:
+            code = run(q0, target, seed, S, I, buf, SLICE_MAX, True)
+        return code
+    deadline = time.perf_counter() + time_limit
+    budget = 1
+    code = run(q0, target, seed, S, I, buf, budget, False)
+    while code == PAUSED and time.perf_counter() < deadline:
+        budget = min(8 * budget, SLICE_MAX)
+        code = run(q0, target, seed, S, I, buf, budget, True)
+    return code
+
+
+def check_budget(*, restarts: int, max_iter: int, stall_window: int,
+                 error: type[Exception] = InvalidProblem) -> None:
+    """Raise ``error`` naming the parameter when a budget is not an integer within its cap
+    (0 <= restarts <= MAX_RESTARTS, 1 <= max_iter <= MAX_ITER, 0 <= stall_window <=
+    MAX_WINDOW)."""
+    for name, v, least, most in (("restarts", restarts, 0, MAX_RESTARTS),
+                                 ("max_iter", max_iter, 1, MAX_ITER),
+                                 ("stall_window", stall_window, 0, MAX_WINDOW)):
+        if not (isinstance(v, (int, np.integer)) and not isinstance(v, bool) and least <= v <= most):
+            raise error(f"{name} must be an integer in [{least}, {most:_}], got {v!r}")
 
 
 def new_pool(size: int, slots: int = 2) -> list[np.ndarray]:
@@ -544,6 +605,13 @@ class KernelMethod(Method):
             v = getattr(self, name)
             if not (isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 0):
                 raise InvalidParameter(f"parameter {name} must be an integer >= 0, got {v!r}")
+        if self.seed > 2 ** 63 - 1:
+            raise InvalidParameter(f"parameter seed must be an integer in [0, 2**63 - 1], got {self.seed!r}")
+        for name, most in (("restarts", MAX_RESTARTS), ("stall_window", MAX_WINDOW),
+                           ("pose_stall_window", MAX_WINDOW)):
+            if getattr(self, name) > most:
+                raise InvalidParameter(f"parameter {name} must be an integer in [0, {most:_}], "
+                                       f"got {getattr(self, name)!r}")
         positive("stall_ratio", self.stall_ratio, at_most=1.0)
         if not isinstance(self.clamp, (bool, np.bool_)):
             raise InvalidParameter(f"parameter clamp must be true or false, got {self.clamp!r}")
