@@ -30,7 +30,7 @@ PAUSED = 9
 #: the most rows a trace keeps: iterates 0 .. TRACE_ROWS - 2 and the last one (the row
 #: TRACE_ROWS - 1 is overwritten by every later iterate); the counts stay exact
 TRACE_ROWS = 10_000
-#: floats of the resume state at the end of the scratch (see :func:`_solve`)
+#: floats of the resume state at the end of the scratch (see :func:`run`)
 STATE = 9
 #: slack of the final check's limit test [rad or m] (as methods.solve.LIMIT_SLACK)
 LIMIT_SLACK = 1e-9
@@ -45,7 +45,7 @@ _M2 = np.uint64(0x94D049BB133111EB)
 _S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
 
 
-@njit(cache=_CACHE, inline="always", error_model="numpy")
+@njit(cache=_CACHE, error_model="numpy")
 def uniform(seed, m):
     """The m-th uniform number in [0, 1) of stream ``seed``: splitmix64 of seed + (m+1) gamma,
     top 53 bits (counter-based, so the Python twin in :mod:`methods.kernel.starts` draws the
@@ -57,7 +57,7 @@ def uniform(seed, m):
     return float(z >> _S11) * (1.0 / 9007199254740992.0)
 
 
-@njit(cache=_CACHE, inline="always", error_model="numpy")
+@njit(cache=_CACHE, error_model="numpy")
 def draw_start(seed, k, lo, hi, q):
     """Start k of stream ``seed``: q_i = lo_i + (hi_i - lo_i) u_{k n + i}."""
     n = q.shape[0]
@@ -302,15 +302,15 @@ def step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
     return True
 
 
-@njit(cache=_CACHE, inline="always", error_model="numpy")
+@njit(cache=_CACHE, error_model="numpy")
 def workspace_size(n, k, window):
-    """Length of the float scratch :func:`_solve`'s work arrays are cut from (see
+    """Length of the float scratch the solve's work arrays are cut from (see
     :func:`_carve`): bounded by the no-progress ``window`` (a ring of window + 1 errors),
     whatever max_iter is."""
     return 3 * (9 + 2 * k + 1) + 6 * n + 36 + 12 + 3 * n + window + 1 + STATE
 
 
-@njit(cache=_CACHE, inline="always", error_model="numpy")
+@njit(cache=_CACHE, error_model="numpy")
 def trace_rows(max_iter):
     """Rows of the trace: max_iter + 1, at most TRACE_ROWS."""
     return min(max_iter + 1, TRACE_ROWS)
@@ -332,10 +332,41 @@ def _carve(ws, n, k):
     return W3, G, A, ws[o:]
 
 
-@njit(cache=_CACHE, inline="always", error_model="numpy")
-def _solve(q0, lower, upper, draw_lo, draw_hi, target, fpar, ipar, seed, ws, out, trace, budget,
-           resume, jf, ji, endT):
-    """The whole solve: attempt 0 from q0, attempt k >= 1 from start k of stream ``seed``
+#: floats of run's ``out`` after q: attempts, joint updates, Jacobian updates, observations,
+#: trace length, the two final errors, the loop's status
+OUT = 8
+
+
+def buffer_size(n, k, max_iter, window):
+    """Length of :func:`run`'s ``buf`` for n coordinates, k chain joints, max_iter and the
+    no-progress window: bounded whatever max_iter is."""
+    return (n + OUT + trace_rows.py_func(max_iter) * (n + 5) + workspace_size.py_func(n, k, window)
+            + 12 + n)
+
+
+#: the one signature :func:`run` is compiled for: other array types (another dtype, a
+#: non-contiguous or read-only array) raise TypeError instead of compiling again
+RUN_SIGNATURE = ("int64(float64[::1], float64[::1], int64, float64[::1], int64[::1], float64[::1], "
+                 "int64, boolean)")
+
+
+@njit(RUN_SIGNATURE, cache=_CACHE, error_model="numpy")
+def run(q0, target, seed, S, I, buf, budget, resume):
+    """The one compiled entry of a solve (:func:`methods.solve`, the kernel methods): the
+    whole solve, then the final check of the q it returns.
+
+    Arguments.  The settings and the chain packed once per (arm, settings) by
+    :meth:`methods.kernel.methods.ArmKernel.static`: S (float) = [lower, upper, draw_lo,
+    draw_hi (4 n) | fpar (6) | jf (17 k) | endT (12)], I (int64) = [n, k | ipar (10) | ji
+    (3 k)], fpar = [tol, rot_tol, w, w_n, alpha, stall_rho], ipar = [pose, norm, after_step,
+    max_iter, restarts, (unused), limits, rule, stall_k, clamp]; q0: n coordinates, or an
+    empty array for start 0 of stream ``seed`` (:func:`draw_start`); target: p_d (3 entries,
+    position task) or [p_d, R_d row-major] (12, pose task); buf (written, length
+    :func:`buffer_size`): [out (n + OUT) | trace (:func:`trace_rows` x (n + 5)) | scratch].
+    Nothing is allocated inside and nothing outside ``buf`` is written: calls on different
+    buffers never share state (threads).
+
+    The solve: attempt 0 from the start, attempt k >= 1 from start k of stream ``seed``
     (:func:`draw_start` within the draw box), until one converges or ``restarts`` more
     attempts have failed.  Each attempt is the every-step-Jacobian loop of
     :class:`methods.base.JacobianEveryStep`: the stop rule of :meth:`methods.Problem.met`
@@ -346,37 +377,99 @@ def _solve(q0, lower, upper, draw_lo, draw_hi, target, fpar, ipar, seed, ws, out
     from a point within tol ends converged there, as in the Python loop); it also ends with
     no-progress when the smallest progress error (||f|| position, hypot(||f_p||, ||f_w||)
     pose) over the last ``stall_k`` joint updates is not below ``stall_rho`` times the
-    smallest before them (``stall_k`` = 0: never; a ring of stall_k + 1 errors).
+    smallest before them (``stall_k`` = 0: never; a ring of stall_k + 1 errors).  One loop
+    over the iterates of all attempts, each pass (1) starting an attempt where one is due,
+    (2) evaluating the forward kinematics and error at q (an attempt's start, or the q a step
+    reached), (3) deciding: stop the attempt, or step.
 
-    One loop over the iterates of all attempts, each pass (1) starting an attempt where one
-    is due, (2) evaluating the forward kinematics and error at q (an attempt's start, or the q
-    a step reached), (3) deciding: stop the attempt, or step.  :func:`forward` and
-    :func:`error` have one call site each, so their code is inlined once (the compile time).
+    Compile time (about 46 s before, on a quiet machine): :func:`forward` and :func:`error`
+    have one call site each, so their code is inlined once; the solve is written out here,
+    not inlined from a function of its own (numba copies an inlined function's IR block by
+    block, each copy taking the function's whole scope: inlining the solve took more than
+    half of the compile time); one entry point compiles at import.
 
-    lower, upper: the limits; draw_lo, draw_hi: the box starts are drawn in; target = [p_d (3),
-    R_d row-major (9)]; ws: scratch of :func:`workspace_size` floats (nothing is allocated);
-    fpar = [tol, rot_tol, w, w_n, alpha, stall_rho]; ipar = [pose, norm, after_step, max_iter,
-    restarts, (unused), limits, rule, stall_k, clamp].  Writes out = [q (n), attempts, joint
-    updates, Jacobian updates, observations, trace length, final ||f_p||, final ||f_w||, the
-    loop's status] and the last attempt's iterates to trace = [q (n), p (3), Jacobian computed
-    (1), h (1)] per row (at most :func:`trace_rows` rows: past that the last row holds the
-    latest iterate); returns the last attempt's status (BAD_START, nothing run, for a bad q0).
+    Writes out = [q (n), attempts, joint updates, Jacobian updates, observations, trace
+    length, final ||f_p||, final ||f_w||, the loop's own status] and the last attempt's
+    iterates to trace = [q (n), p (3), Jacobian computed (1), h (1)] per row (at most
+    :func:`trace_rows` rows: past that the last row holds the latest iterate).
 
-    budget > 0: once this call has evaluated that many iterates (forward kinematics: attempt
-    starts and joint updates alike, so a run of attempts that end at their start pauses too)
-    the loop stops with PAUSED before the next evaluation, its state in ws, out and trace; a
-    call with ``resume`` true and the same arrays goes on from there, the same numbers as one
-    call (the caller reads a clock and lets Python handle signals between calls).
+    Slices: budget > 0: once this call has evaluated that many iterates (forward kinematics:
+    attempt starts and joint updates alike, so a run of attempts that end at their start
+    pauses too) the loop stops before the next evaluation and returns PAUSED, its state in
+    ``buf``; called again with ``resume`` (the same q0, target, seed and buf) it goes on, the
+    same numbers as one call.  Callers run every solve in slices this way, so that Python
+    handles signals (Ctrl-C) and reads the clock between them.
+
+    Final check (the loop's own status is not trusted): on the errors of the forward
+    kinematics at the returned q (the loop evaluates them after every change of q),
+    ||p_d - p|| < tol, ||log(R_d R^T)|| < rot_tol (pose), and, with limits, lower - 1e-9 <=
+    q <= upper + 1e-9.  Returns CONVERGED when it passes; REFUTED when the loop claimed
+    convergence and it does not; else the loop's status.  (Recomputing the forward kinematics
+    once more for the check cost 0.5-0.8 us of a ~9 us call on a cold cache.)  BAD_START
+    (nothing run) for a start of the wrong length, non-finite or (with limits) outside them;
+    BAD_TARGET for a non-finite target, or a rotation with max |R^T R - I| > 1e-6 or det R <= 0.
     """
-    n = q0.shape[0]
-    k6 = ji.shape[0]
+    n, k = I[0], I[1]
+    lower, upper, draw_lo, draw_hi = S[:n], S[n:2 * n], S[2 * n:3 * n], S[3 * n:4 * n]
+    o = 4 * n
+    fpar = S[o:o + 6]
+    jf = S[o + 6:o + 6 + 17 * k].reshape((k, 17))
+    endT = S[o + 6 + 17 * k:o + 18 + 17 * k]
+    ipar = I[2:12]
+    ji = I[12:12 + 3 * k].reshape((k, 3))
+    pose = ipar[0] != 0
+    max_iter = ipar[3]
+    size = workspace_size(n, k, ipar[8])
+    cap = trace_rows(max_iter)
+    ws = buf[n + OUT + cap * (n + 5):]
+    if ws.shape[0] < size + 12 + n:
+        return BAD_TARGET
+    tgt = ws[size:size + 12]
+    if q0.shape[0] != n and q0.shape[0] != 0:
+        return BAD_START
+    start = q0 if q0.shape[0] != 0 else ws[size + 12:size + 12 + n]
+    if not resume:
+        if pose:
+            if target.shape[0] != 12:
+                return BAD_TARGET
+            for i in range(12):
+                tgt[i] = target[i]
+            for i in range(3):
+                for j in range(3):
+                    dot = 0.0
+                    for c in range(3):
+                        dot += tgt[3 + 3 * c + i] * tgt[3 + 3 * c + j]
+                    if not abs(dot - (1.0 if i == j else 0.0)) <= 1e-6:
+                        return BAD_TARGET
+            Rt = tgt[3:]
+            det = (Rt[0] * (Rt[4] * Rt[8] - Rt[5] * Rt[7]) - Rt[1] * (Rt[3] * Rt[8] - Rt[5] * Rt[6])
+                   + Rt[2] * (Rt[3] * Rt[7] - Rt[4] * Rt[6]))
+            if not det > 0.0:
+                return BAD_TARGET
+        else:
+            if target.shape[0] != 3:
+                return BAD_TARGET
+            for i in range(3):
+                tgt[i] = target[i]
+            for i in range(3, 12):
+                tgt[i] = 0.0
+            tgt[3] = tgt[7] = tgt[11] = 1.0
+        if not (np.isfinite(tgt[0]) and np.isfinite(tgt[1]) and np.isfinite(tgt[2])):
+            return BAD_TARGET
+        if q0.shape[0] == 0:
+            draw_start(seed, 0, draw_lo, draw_hi, start)
+    out = buf[:n + OUT]
+    trace = buf[n + OUT:n + OUT + cap * (n + 5)].reshape((cap, n + 5))
+    # the solve
+    k6 = k
     pose = ipar[0] != 0
     norm, after_step, max_iter, restarts = ipar[1], ipar[2] != 0, ipar[3], ipar[4]
     limits, rule, stall_k = ipar[6] != 0, ipar[7], ipar[8]
     clamp = limits and ipar[9] != 0
     tol, rot_tol, w, w_n, alpha, stall_rho = fpar[0], fpar[1], fpar[2], fpar[3], fpar[4], fpar[5]
     for i in range(n):
-        if not np.isfinite(q0[i]) or (limits and (q0[i] < lower[i] - 1e-12 or q0[i] > upper[i] + 1e-12)):
+        if not np.isfinite(start[i]) or (limits and (start[i] < lower[i] - 1e-12
+                                                     or start[i] > upper[i] + 1e-12)):
             out[n] = 0.0
             out[n + 7] = BAD_START
             return BAD_START
@@ -397,11 +490,10 @@ def _solve(q0, lower, upper, draw_lo, draw_hi, target, fpar, ipar, seed, ws, out
     ring = stall_k + 1
     errs = v1[12 + 3 * n:13 + 3 * n + stall_k]
     state = v1[13 + 3 * n + stall_k:13 + 3 * n + stall_k + STATE]
-    cap = trace.shape[0]
-    target_p = target[:3]
+    target_p = tgt[:3]
     for i in range(3):
         for c in range(3):
-            target_R[i, c] = target[3 + 3 * i + c]
+            target_R[i, c] = tgt[3 + 3 * i + c]
     if not pose:
         rot_tol = np.inf
     # phase: 0 start an attempt, 1 evaluate the q a step reached, 2 decide at an evaluated q
@@ -434,7 +526,7 @@ def _solve(q0, lower, upper, draw_lo, draw_hi, target, fpar, ipar, seed, ws, out
                 attempts += 1
                 if attempt == 0:
                     for i in range(n):
-                        q[i] = q0[i]
+                        q[i] = start[i]
                 else:
                     draw_start(seed, attempt, draw_lo, draw_hi, q)
                 it = 0
@@ -525,111 +617,8 @@ def _solve(q0, lower, upper, draw_lo, draw_hi, target, fpar, ipar, seed, ws, out
     if paused:
         status = PAUSED
     out[n + 7] = status
-    return status
-
-
-#: floats of run's ``out`` after q: attempts, joint updates, Jacobian updates, observations,
-#: trace length, the two final errors, the loop's status
-OUT = 8
-
-
-def buffer_size(n, k, max_iter, window):
-    """Length of :func:`run`'s ``buf`` for n coordinates, k chain joints, max_iter and the
-    no-progress window: bounded whatever max_iter is."""
-    return (n + OUT + trace_rows.py_func(max_iter) * (n + 5) + workspace_size.py_func(n, k, window)
-            + 12 + n)
-
-
-#: the one signature :func:`run` is compiled for: other array types (another dtype, a
-#: non-contiguous or read-only array) raise TypeError instead of compiling again
-RUN_SIGNATURE = ("int64(float64[::1], float64[::1], int64, float64[::1], int64[::1], float64[::1], "
-                 "int64, boolean)")
-
-
-@njit(RUN_SIGNATURE, cache=_CACHE, error_model="numpy")
-def run(q0, target, seed, S, I, buf, budget, resume):
-    """The one compiled entry of a solve (:func:`methods.solve`, the kernel methods):
-    :func:`_solve`, then the final check of the q it returns.  The settings and the chain
-    packed once per (arm, settings) by :meth:`methods.kernel.methods.ArmKernel.static`:
-
-    S (float) = [lower, upper, draw_lo, draw_hi (4 n) | fpar (6) | jf (17 k) | endT (12)],
-    I (int64) = [n, k | ipar (10) | ji (3 k)];
-    q0: n coordinates, or an empty array for start 0 of stream ``seed`` (:func:`draw_start`);
-    target: p_d (3 entries, position task) or [p_d, R_d row-major] (12, pose task);
-    buf (written, length :func:`buffer_size`): [out (n + OUT) | trace (:func:`trace_rows` x
-    (n + 5)) | scratch] -- out and trace as :func:`_solve` writes them (out[n + 5], out[n + 6]
-    are then the final check's errors, out[n + 7] the loop's own status), the scratch for
-    its work arrays, the packed target and the drawn start (nothing is allocated inside, and
-    nothing outside ``buf`` is written: calls on different buffers never share state).
-
-    budget > 0: :func:`_solve` pauses after that many evaluations and this returns PAUSED;
-    called again with ``resume`` (the same q0, target, seed and buf) it goes on, the same
-    numbers as one call.  The caller runs every solve in slices this way, so that Python
-    handles signals (Ctrl-C) and reads the clock between them.
-
-    Final check (the loop's own status is not trusted): on the errors of the forward
-    kinematics at the returned q (the loop evaluates them after every change of q, 2-norm),
-    ||p_d - p||_2 < tol, ||log(R_d R^T)|| < rot_tol (pose), and, with limits, lower - 1e-9 <=
-    q <= upper + 1e-9.  Returns CONVERGED when it passes; REFUTED when the loop claimed
-    convergence and it does not; else the loop's status.  (Recomputing the forward kinematics
-    once more for the check cost 0.5-0.8 us of a ~9 us call on a cold cache: the code inlined
-    a second time; the numbers would be the same.)  BAD_TARGET (nothing run) for a
-    non-finite target, or a rotation with max |R^T R - I| > 1e-6 or det R <= 0.
-    """
-    n, k = I[0], I[1]
-    lower, upper, draw_lo, draw_hi = S[:n], S[n:2 * n], S[2 * n:3 * n], S[3 * n:4 * n]
-    o = 4 * n
-    fpar = S[o:o + 6]
-    jf = S[o + 6:o + 6 + 17 * k].reshape((k, 17))
-    endT = S[o + 6 + 17 * k:o + 18 + 17 * k]
-    ipar = I[2:12]
-    ji = I[12:12 + 3 * k].reshape((k, 3))
-    pose = ipar[0] != 0
-    max_iter = ipar[3]
-    size = workspace_size(n, k, ipar[8])
-    rows = trace_rows(max_iter)
-    ws = buf[n + OUT + rows * (n + 5):]
-    if ws.shape[0] < size + 12 + n:
-        return BAD_TARGET
-    tgt = ws[size:size + 12]
-    if q0.shape[0] != n and q0.shape[0] != 0:
-        return BAD_START
-    start = q0 if q0.shape[0] != 0 else ws[size + 12:size + 12 + n]
-    if not resume:
-        if pose:
-            if target.shape[0] != 12:
-                return BAD_TARGET
-            for i in range(12):
-                tgt[i] = target[i]
-            for i in range(3):
-                for j in range(3):
-                    d = 0.0
-                    for c in range(3):
-                        d += tgt[3 + 3 * c + i] * tgt[3 + 3 * c + j]
-                    if not abs(d - (1.0 if i == j else 0.0)) <= 1e-6:
-                        return BAD_TARGET
-            r = tgt[3:]
-            det = (r[0] * (r[4] * r[8] - r[5] * r[7]) - r[1] * (r[3] * r[8] - r[5] * r[6])
-                   + r[2] * (r[3] * r[7] - r[4] * r[6]))
-            if not det > 0.0:
-                return BAD_TARGET
-        else:
-            if target.shape[0] != 3:
-                return BAD_TARGET
-            for i in range(3):
-                tgt[i] = target[i]
-            for i in range(3, 12):
-                tgt[i] = 0.0
-            tgt[3] = tgt[7] = tgt[11] = 1.0
-        if not (np.isfinite(tgt[0]) and np.isfinite(tgt[1]) and np.isfinite(tgt[2])):
-            return BAD_TARGET
-        if q0.shape[0] == 0:
-            draw_start(seed, 0, draw_lo, draw_hi, start)
-    out = buf[:n + OUT]
-    trace = buf[n + OUT:n + OUT + rows * (n + 5)].reshape((rows, n + 5))
-    code = _solve(start, lower, upper, draw_lo, draw_hi, tgt, fpar, ipar, seed, ws, out, trace,
-                  budget, resume, jf, ji, endT)
-    if code == BAD_START or code == PAUSED:
+    code = status
+    if code == PAUSED:
         return code
     # the final check, on the q written to out
     q = out[:n]
