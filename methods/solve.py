@@ -386,7 +386,7 @@ def _solve_kernel(m: Any, a: Arm, p: np.ndarray, R_t: np.ndarray | None, q_start
 def _solve_python(m: Any, a: Arm, p: np.ndarray, R_t: np.ndarray | None, q_start: np.ndarray,
                   lo: np.ndarray, hi: np.ndarray, tol: float, rot_tol: float, restarts: int,
                   max_iter: int, seed: int, limits: bool, task: str) -> IKResult:
-    system = _system(a)
+    system = KnownSystem(a)   # per call: a system keeps the counts of its solve (threads)
     window = kernel.methods.POSE_STALL_WINDOW if R_t is not None else kernel.methods.STALL_WINDOW
     extra = {"progress_window": window, "progress_ratio": kernel.methods.STALL_RATIO}
     total = Counts()

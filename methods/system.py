@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import time
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -181,8 +182,10 @@ class PlantSystem(System):
       ``tol + AVERAGE_BAND * c * sigma`` of the target (where the stop test and the last
       steps are decided by the noise) is the mean of k readings at the same q, each counted;
       its noise is sigma / sqrt(k).  Farther away one reading is used.  Outside a solve (no
-      problem known) every observation is the mean of k readings.  Finite-difference probes
-      are single readings.
+      problem known) every observation is the mean of k readings.  Once the solve's
+      ``time_limit`` has passed, an average stops at the readings taken so far (the method
+      then ends with ``time_limit``: a huge k cannot hold a solve past its limit).
+      Finite-difference probes are single readings.
     """
 
     def __init__(self, plant: Plant, repeats: int = 1):
@@ -194,6 +197,7 @@ class PlantSystem(System):
         self.noise = float(getattr(plant, "noise", 0.0))
         self.rot_noise = float(getattr(plant, "rot_noise", self.noise))
         self._problem = None   # the problem of the current solve (check_problem)
+        self._deadline: float | None = None   # perf_counter() at its time limit
         self._pose: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # last (q, p, R)
 
     # ------------------------------------------------------------------ noise and stop rule
@@ -222,6 +226,12 @@ class PlantSystem(System):
                     f"(orientation noise {self.rot_noise:.3g} rad, repeats = {self.repeats})"
                 )
         self._problem = problem
+        limit = getattr(problem, "time_limit", None)
+        self._deadline = None if limit is None else time.perf_counter() + limit
+
+    def _out_of_time(self) -> bool:
+        """The current solve's time limit has passed (no limit, or no solve: never)."""
+        return self._deadline is not None and time.perf_counter() >= self._deadline
 
     def reset_counts(self) -> None:
         super().reset_counts()
@@ -279,18 +289,21 @@ class PlantSystem(System):
         near the target (see the class docstring); every reading is counted."""
         r = self._reading(q)
         if self.repeats > 1 and self._near_target(r):
-            total = r.copy()
-            for _ in range(self.repeats - 1):
+            total, m = r.copy(), 1
+            while m < self.repeats and not self._out_of_time():   # the time limit holds here too
                 total += self._reading(q)
-            r = total / self.repeats
+                m += 1
+            r = total / m
         return r
 
     def observe_pose(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """End-frame position [m] and rotation as observed (averaged as :meth:`observe`)."""
         p, R = self._pose_reading(q)
         if self.repeats > 1 and self._near_target(p, R):
-            reads = [(p, R)] + [self._pose_reading(q) for _ in range(self.repeats - 1)]
-            p = sum(x[0] for x in reads) / self.repeats
+            reads = [(p, R)]
+            while len(reads) < self.repeats and not self._out_of_time():
+                reads.append(self._pose_reading(q))
+            p = sum(x[0] for x in reads) / len(reads)
             R = _rotation_mean([x[1] for x in reads])
         self._pose = (np.array(q, float), p, R)
         return p, R

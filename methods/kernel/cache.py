@@ -111,7 +111,8 @@ def _install_locator(directory: Path | None) -> bool:
     try:
         from numba.core import caching, config
         base = (caching._SourceFileBackedLocatorMixin, caching._CacheLocator)
-        classes = caching._CacheImpl._locator_classes
+        impl = getattr(caching, "CacheImpl", None) or caching._CacheImpl   # numba >= 0.59 / older
+        classes = impl._locator_classes
     except (ImportError, AttributeError):
         return False
 
