@@ -7,6 +7,7 @@ f = r_d - g(q) (eq. 5), i.e. J = -dg/dq; :meth:`Arm.jacobian` returns dg/dq.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -39,19 +40,28 @@ class Arm:
     end_frame: str
     joint_names: list[str]
     source: str = ""
-    data: pin.Data = field(init=False, repr=False)
     frame_id: int = field(init=False)
     _to_model: np.ndarray = field(init=False, repr=False)
     _to_user: np.ndarray = field(init=False, repr=False)
     _angles_only: bool = field(init=False, repr=False)
     _reordered: bool = field(init=False, repr=False)
 
+    @property
+    def data(self) -> pin.Data:
+        """Pinocchio's work data for the calling thread (the kinematics below write into it,
+        so threads sharing one Arm each get their own: the results of a serial run)."""
+        datas = self.__dict__.setdefault("_datas", {})
+        me = threading.get_ident()
+        d = datas.get(me)
+        if d is None:
+            d = datas[me] = self.model.createData()
+        return d
+
     def __post_init__(self) -> None:
         frames = [f.name for f in self.model.frames]
         if not self.model.existFrame(self.end_frame):
             raise FrameNotFound(self.end_frame, self.source or self.name, frames)
         self.frame_id = self.model.getFrameId(self.end_frame)
-        self.data = self.model.createData()
         for j in range(1, self.model.njoints):
             if self.model.joints[j].nv > 1:
                 raise ModelError(

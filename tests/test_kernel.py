@@ -317,3 +317,21 @@ def test_the_trace_is_capped_the_counts_stay_exact(arms):
     head = m.solve(dataclasses.replace(far, max_iter=cap - 2), system)   # its whole trace: cap - 1 rows
     np.testing.assert_array_equal(res.trace_q[:-1], head.trace_q)
     assert _jit.buffer_size(7, 9, 10**9, 5) == _jit.buffer_size(7, 9, cap, 5)
+
+
+def test_a_continuous_joint_is_wrapped_not_clipped_at_pi(arms):
+    """kinova's first joint is continuous: from -3.0 to a solution at +3.0 the short way
+    crosses pi (0.28 rad); clipped at -pi it would have to turn 6 rad the other way."""
+    arm = arms["kinova"]
+    k = kernel(arm)
+    assert k.wrap[0] == 1.0 and k.wrap.sum() == 3 and k.wrap[1] == 0.0
+    q_star = np.array([3.0, 2.5, 4.0, 1.0, 2.0, -0.5])   # away from singular configurations
+    q0 = q_star.copy()
+    q0[0] = -3.0
+    T = arm.placement(q_star)
+    res = methods.get("kernel-lm", stall_window=0, pose_stall_window=0).solve(
+        methods.Problem(q0, T.translation, target_rotation=T.rotation, max_iter=30, tol=1e-8,
+                        rot_tol=1e-8, enforce_limits=True), methods.make_system(arm), "pose")
+    assert res.converged and res.counts.joint_updates <= 8
+    assert np.all(res.trace_q >= arm.lower) and np.all(res.trace_q <= arm.upper)
+    assert np.any(res.trace_q[:, 0] > 3.0) and abs(res.q[0] - 3.0) < 1e-6   # crossed pi

@@ -37,6 +37,7 @@ LIMIT_SLACK = 1e-9
 # step rules
 SUGIHARA, CHAN, NEWTON = 0, 1, 2
 SINGULAR_RCOND = 1e-12
+TWO_PI = 2.0 * np.pi
 DIVERGENCE_FACTOR = 1e3
 
 _GAMMA = np.uint64(0x9E3779B97F4A7C15)
@@ -357,9 +358,11 @@ def run(q0, target, seed, S, I, buf, budget, resume):
 
     Arguments.  The settings and the chain packed once per (arm, settings) by
     :meth:`methods.kernel.methods.ArmKernel.static`: S (float) = [lower, upper, draw_lo,
-    draw_hi (4 n) | fpar (6) | jf (17 k) | endT (12)], I (int64) = [n, k | ipar (10) | ji
-    (3 k)], fpar = [tol, rot_tol, w, w_n, alpha, stall_rho], ipar = [pose, norm, after_step,
-    max_iter, restarts, (unused), limits, rule, stall_k, clamp]; q0: n coordinates, or an
+    draw_hi, wrap (5 n) | fpar (6) | jf (17 k) | endT (12)] (wrap_i = 1 for a continuous
+    joint: with limits its angle is wrapped into [-pi, pi) after a step, not clipped there),
+    I (int64) = [n, k | ipar (10) | ji (3 k)], fpar = [tol, rot_tol, w, w_n, alpha,
+    stall_rho], ipar = [pose, norm, after_step, max_iter, restarts, (unused), limits, rule,
+    stall_k, clamp]; q0: n coordinates, or an
     empty array for start 0 of stream ``seed`` (:func:`draw_start`); target: p_d (3 entries,
     position task) or [p_d, R_d row-major] (12, pose task); buf (written, length
     :func:`buffer_size`): [out (n + OUT) | trace (:func:`trace_rows` x (n + 5)) | scratch].
@@ -411,7 +414,8 @@ def run(q0, target, seed, S, I, buf, budget, resume):
     """
     n, k = I[0], I[1]
     lower, upper, draw_lo, draw_hi = S[:n], S[n:2 * n], S[2 * n:3 * n], S[3 * n:4 * n]
-    o = 4 * n
+    wrap = S[4 * n:5 * n]
+    o = 5 * n
     fpar = S[o:o + 6]
     jf = S[o + 6:o + 6 + 17 * k].reshape((k, 17))
     endT = S[o + 6 + 17 * k:o + 18 + 17 * k]
@@ -580,6 +584,8 @@ def run(q0, target, seed, S, I, buf, budget, resume):
                 again = False
                 for i in range(n):
                     v = q[i] + dq[i]
+                    if wrap[i] != 0.0:   # a continuous joint has no bound to sit on
+                        continue
                     if (v < lower[i] and q[i] <= lower[i]) or (v > upper[i] and q[i] >= upper[i]):
                         for r in range(rows):
                             G[r, i] = 0.0
@@ -593,6 +599,8 @@ def run(q0, target, seed, S, I, buf, budget, resume):
                 for i in range(n):
                     v = q[i] + dq[i]
                     if limits:
+                        if wrap[i] != 0.0:   # a continuous joint: the angle wrapped, not clipped
+                            v -= TWO_PI * np.floor((v + np.pi) / TWO_PI)
                         v = min(max(v, lower[i]), upper[i])
                     qn[i] = v
                     moved = moved or v != q[i]
