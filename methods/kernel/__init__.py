@@ -4,16 +4,32 @@
 offsets, the end frame's placement) into flat arrays; :mod:`._jit` holds the compiled forward
 kinematics, frame Jacobian, SO(3) log, step and whole solve (iterations, clipping, seeded
 restarts, stop test, no-progress restart), one code for every arm; :mod:`.methods` registers
-``kernel-lm`` and ``kernel-newton`` on it.
+``kernel-lm`` and ``kernel-newton`` on it; :mod:`.cache` chooses where numba caches the machine
+code and says on stderr when it compiles.
 
 Technology: numba (``njit(cache=True)``).  Measured side by side with raw ``ik_LM`` on the same
 targets, a whole-solve numba kernel took 0.10-0.16x ik_LM's median time in prototypes written
 before it (outside the project), CasADi-generated C called once per solve 0.18-0.21x, a tight
 Python loop 0.70-0.88x; this kernel's bare call measures 0.12-0.19x on a loaded 2-core machine
 (``python -m study bench``, row ``/bare``).  numba is the fastest, needs no C compiler at run
-time, compiles once and caches the machine code next to the sources (``__pycache__``), so
-later processes load it (0.2-0.5 s) instead of compiling (about 30 s on a fresh checkout, 2
-cores: the helpers are inlined into two entry points, :func:`._jit.solve` and :func:`._jit.run`).
+time, compiles once and caches the machine code next to the sources (``__pycache__``; where
+that cannot be written, a user cache directory, then a temporary one: :mod:`.cache`), so
+later processes load it (0.4-0.8 s under load 8-9, imports aside) instead of compiling.  The
+first use compiles one entry point, :func:`._jit.run` (forward kinematics and error inlined
+at one call site each, the solve written out in it): 31 s against 131 s before (two entry
+points, the solve inlined twice) in one run on the 2-core machine at load average 9, numba's
+cache disabled (a fresh ``NUMBA_CACHE_DIR``); 46 s before on a quiet machine, so about 11 s
+now.  A line on stderr says when it compiles and when it is done.
+
+Threads and Ctrl-C.  A compiled solve writes only its own output buffer (the target is packed
+into it and the seed is an argument), so any number of threads may solve at once, on one arm
+or several, and each result is that of the same call made serially (tested: 4 threads, every
+input form of :func:`methods.solve`, bit for bit).  The compiled call holds the GIL (the
+calls are microseconds: threads give no parallel speed-up).  Every solve runs in slices of
+at most ``SLICE_MAX`` evaluations, returning to Python between them, which handles a pending
+signal there: Ctrl-C raises KeyboardInterrupt within a slice (milliseconds), whatever
+``restarts`` (capped at ``MAX_RESTARTS`` = 10^9, ``max_iter`` at 10^9, the no-progress window
+at 10^4: a named error beyond them).
 
 What made the call fast (each measured on ur5 position targets, a few us per call): the
 helpers inlined into the solve (``inline="always"``: no reference counting of ~30 array

@@ -36,12 +36,14 @@ the trace's last row is always the returned q).  With one attempt (the registere
 of at most 9,999 updates that is the whole run, so counts equal the trace.  No buffer grows
 with ``max_iter``: the trace is capped, the no-progress test keeps a ring of window + 1 errors.
 
-Bounded runs: the no-progress test above, the iteration cap, and the problem's ``time_limit``
-[s]: with a limit set, :meth:`ArmKernel.call` runs the compiled loop in slices of joint updates
-(1, then 8x more per slice up to ``SLICE_MAX``; the loop's state stays in its buffers, so the
-numbers are those of one call) and reads the clock between slices, ending with status
-``time_limit`` once it has passed (numba's nopython mode has no clock).  Without a limit, one
-call (the fast path of :func:`methods.solve` never slices).
+Bounded runs: the no-progress test above, the iteration cap, the caps of the budget
+(``MAX_RESTARTS``, ``MAX_ITER``, ``MAX_WINDOW``: :class:`InvalidProblem` / :class:`InvalidParameter`
+beyond them), and the problem's ``time_limit`` [s].  Every solve runs the compiled loop in
+slices of evaluations (:func:`run_sliced`; the loop's state stays in its buffer, so the
+numbers are those of one call), returning to Python between slices, where a pending signal
+is handled (Ctrl-C ends any solve within a slice, a few milliseconds).  With a time limit the
+slices are 1, then 8x more per slice up to ``SLICE_MAX``, and the clock is read between them
+(numba's nopython mode has no clock), ending with status ``time_limit`` once it has passed.
 
 Continuous joints (unbounded revolute joints, which :class:`models.Arm` gives as angles in
 [-pi, pi]): with the limits on, a step's new angle is wrapped into [-pi, pi) instead of
