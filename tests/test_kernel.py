@@ -324,7 +324,9 @@ def test_a_continuous_joint_is_wrapped_not_clipped_at_pi(arms):
     crosses pi (0.28 rad); clipped at -pi it would have to turn 6 rad the other way."""
     arm = arms["kinova"]
     k = kernel(arm)
-    assert k.wrap[0] == 1.0 and k.wrap.sum() == 3 and k.wrap[1] == 0.0
+    assert k.wrap.tolist() == [1.0, 0.0, 0.0, 1.0, 0.0, 1.0]   # the continuous joints
+    assert kernel(arms["panda"]).wrap.sum() == 0   # every range below 2 pi
+    assert kernel(arms["ur5"]).wrap.sum() == 6   # [-2 pi, 2 pi], the elbow [-pi, pi]
     q_star = np.array([3.0, 2.5, 4.0, 1.0, 2.0, -0.5])   # away from singular configurations
     q0 = q_star.copy()
     q0[0] = -3.0

@@ -182,6 +182,7 @@ from methods.kernel import cache
 res = methods.solve("panda", np.array([0.4, 0.2, 0.5]))
 print("dir", cache.DIRECTORY, "cache", cache.CACHE, "writable in tree", cache.writable(cache.IN_TREE))
 print("converged", res.converged, "took", round(time.perf_counter() - t0, 2))
+print("imported", methods.__file__)
 """
 
 
@@ -249,6 +250,7 @@ def test_read_only_install_with_a_prebuilt_cache_loads_it_without_compiling(tmp_
     out = _run_read_only([install, home], _env(tmp_path, install, home))
     assert out.returncode == 0, out.stderr
     assert "converged True" in out.stdout and "writable in tree False" in out.stdout, out.stdout
+    assert f"imported {install}" in out.stdout, out.stdout   # the copy, not the checkout
     assert "compiling" not in out.stderr, out.stderr   # the copy of the pre-built cache loaded
     assert str(tmp_path / "tmp") in out.stdout   # home read-only: the temporary directory
 
@@ -260,7 +262,7 @@ def test_read_only_install_and_home_compile_once_into_a_temporary_cache(tmp_path
     env = _env(tmp_path, install, home)
     first = _run_read_only([install, home], env)
     assert first.returncode == 0, first.stderr
-    assert "converged True" in first.stdout, first.stdout
+    assert "converged True" in first.stdout and f"imported {install}" in first.stdout, first.stdout
     assert "compiling the numba kernel" in first.stderr and "compiled in" in first.stderr, first.stderr
     assert str(tmp_path / "tmp") in first.stdout
     again = _run_read_only([install, home], env)   # a later process: loaded, not compiled

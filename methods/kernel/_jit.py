@@ -358,8 +358,9 @@ def run(q0, target, seed, S, I, buf, budget, resume):
 
     Arguments.  The settings and the chain packed once per (arm, settings) by
     :meth:`methods.kernel.methods.ArmKernel.static`: S (float) = [lower, upper, draw_lo,
-    draw_hi, wrap (5 n) | fpar (6) | jf (17 k) | endT (12)] (wrap_i = 1 for a continuous
-    joint: with limits its angle is wrapped into [-pi, pi) after a step, not clipped there),
+    draw_hi, wrap (5 n) | fpar (6) | jf (17 k) | endT (12)] (wrap_i = 1 for an angle whose
+    range is 2 pi or more: with limits a step that leaves the range is brought back by a
+    multiple of 2 pi, the same joint angle, instead of clipped at the bound),
     I (int64) = [n, k | ipar (10) | ji (3 k)], fpar = [tol, rot_tol, w, w_n, alpha,
     stall_rho], ipar = [pose, norm, after_step, max_iter, restarts, (unused), limits, rule,
     stall_k, clamp]; q0: n coordinates, or an
@@ -584,7 +585,7 @@ def run(q0, target, seed, S, I, buf, budget, resume):
                 again = False
                 for i in range(n):
                     v = q[i] + dq[i]
-                    if wrap[i] != 0.0:   # a continuous joint has no bound to sit on
+                    if wrap[i] != 0.0:   # a step beyond a bound is wrapped, not cut
                         continue
                     if (v < lower[i] and q[i] <= lower[i]) or (v > upper[i] and q[i] >= upper[i]):
                         for r in range(rows):
@@ -599,8 +600,11 @@ def run(q0, target, seed, S, I, buf, budget, resume):
                 for i in range(n):
                     v = q[i] + dq[i]
                     if limits:
-                        if wrap[i] != 0.0:   # a continuous joint: the angle wrapped, not clipped
-                            v -= TWO_PI * np.floor((v + np.pi) / TWO_PI)
+                        if wrap[i] != 0.0:   # a range of 2 pi or more: the same angle inside it
+                            if v > upper[i]:
+                                v -= TWO_PI * np.ceil((v - upper[i]) / TWO_PI)
+                            elif v < lower[i]:
+                                v += TWO_PI * np.ceil((lower[i] - v) / TWO_PI)
                         v = min(max(v, lower[i]), upper[i])
                     qn[i] = v
                     moved = moved or v != q[i]

@@ -45,13 +45,16 @@ is handled (Ctrl-C ends any solve within a slice, a few milliseconds).  With a t
 slices are 1, then 8x more per slice up to ``SLICE_MAX``, and the clock is read between them
 (numba's nopython mode has no clock), ending with status ``time_limit`` once it has passed.
 
-Continuous joints (unbounded revolute joints, which :class:`models.Arm` gives as angles in
-[-pi, pi]): with the limits on, a step's new angle is wrapped into [-pi, pi) instead of
-clipped at +-pi (the joint has no bound there, only the angle's chart), and clamping never
-holds one.  On kinova (three continuous joints) this raised the share of single attempts that
-solve a random pose target from 62 to 149 of 200 (ik_LM's: 88 %) -- clipped, an attempt
-whose path crosses +-pi sticks there.  (The Python methods clip; on arms without continuous
-joints the two agree.)
+Periodic joints (a revolute joint whose range is 2 pi or more: continuous joints, which
+:class:`models.Arm` gives as angles in [-pi, pi], and ranges such as ur5's and xarm7's [-2 pi,
+2 pi]): with the limits on, a step that leaves the range is brought back into it by a multiple
+of 2 pi -- the same joint angle, the same forward kinematics -- instead of clipped at the
+bound, and clamping never holds one.  Clipped, a long early step (small damping far from the
+target) stops at the bound, an angle the step did not aim at; the toolbox's ``ik_LM``
+iterates without limits and checks them at the end.  On 200 random pose targets, single
+attempts from the same starts solved (numpy replay of the rule, 30 updates): kinova 62 ->
+149 (ik_LM 88 %), and in the kernel kinova 122 -> 254 of 300 (ik_LM 263).  (The Python
+methods clip; on arms without such joints, panda among them, the two agree.)
 
 Clamping (``clamp=true``, off by default so the rule stays that of the Python method; the
 default of :func:`methods.solve`): with the limits on, a joint that sits on a bound and that
@@ -165,7 +168,7 @@ class ArmKernel:
         self._run = _jit.run
         self.n = self.chain.dof
         self.k = int(self.chain.jtype.shape[0])
-        self.wrap = continuous_joints(arm)
+        self.wrap = periodic_joints(self.chain, self.lower, self.upper)
 
     def pack(self, *, tol: float, rot_tol: float, max_iter: int, restarts: int, limits: bool,
              rule: int, w: float, w_n: float, alpha: float, pose: bool,
@@ -489,15 +492,17 @@ class FastKernel:
         return self.call(target, rotation, q0, seed)
 
 
-def continuous_joints(arm: Arm) -> np.ndarray:
-    """1.0 at the user coordinates of ``arm``'s continuous joints (unbounded revolute: two
-    configuration entries, cos and sin, for one velocity in Pinocchio), 0.0 elsewhere."""
-    wrap = np.zeros(arm.dof)
-    model = arm.model
-    for j in range(1, model.njoints):
-        jm = model.joints[j]
-        if jm.nq == 2 and jm.nv == 1:
-            wrap[int(arm._to_model[jm.idx_v])] = 1.0
+def periodic_joints(chain: Chain, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """1.0 at the user coordinates whose angle may be moved by 2 pi within the limits: every
+    chain joint they drive is revolute with multiplier +-1 (so the end frame is 2 pi periodic
+    in them) and upper - lower >= 2 pi (continuous joints, [-pi, pi], and e.g. ur5's and
+    xarm7's [-2 pi, 2 pi]); 0.0 elsewhere."""
+    wrap = np.zeros(chain.dof)
+    for i in range(chain.dof):
+        mine = chain.qidx == i
+        if (mine.any() and np.all(chain.jtype[mine] == 0) and np.all(np.abs(chain.mult[mine]) == 1.0)
+                and upper[i] - lower[i] >= 2 * np.pi - 1e-9):
+            wrap[i] = 1.0
     return wrap
 
 
