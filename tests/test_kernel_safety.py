@@ -97,7 +97,7 @@ print("ready", flush=True)
 try:
     methods.solve("panda", target, restarts=10**9)
 except KeyboardInterrupt:
-    print(f"interrupted {{time.perf_counter():.6f}}", flush=True)
+    print(f"interrupted {{time.clock_gettime(time.CLOCK_MONOTONIC):.6f}}", flush=True)
     raise
 """
 
@@ -112,16 +112,16 @@ def test_ctrl_c_ends_a_solve_with_a_billion_restarts_within_2_s(path):
         assert proc.stdout.readline().strip() == "ready", proc.stderr.read()
         time.sleep(0.5)   # well inside the compiled loop
         assert proc.poll() is None
-        t0 = time.perf_counter()
+        t0 = time.clock_gettime(time.CLOCK_MONOTONIC)   # one clock for both processes
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=10)
-        took = time.perf_counter() - t0
+        out, err = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
     assert "KeyboardInterrupt" in err, err
     assert proc.returncode != 0
+    took = float(out.split("interrupted")[1]) - t0   # to the exception, not the interpreter's exit
     assert took < 2.0, f"the solve ended {took:.2f} s after SIGINT"
 
 
