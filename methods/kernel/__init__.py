@@ -16,10 +16,10 @@ time, compiles once and caches the machine code next to the sources (``__pycache
 that cannot be written, a user cache directory, then a temporary one: :mod:`.cache`), so
 later processes load it (0.4-0.8 s under load 8-9, imports aside) instead of compiling.  The
 first use compiles one entry point, :func:`._jit.run` (forward kinematics and error inlined
-at one call site each, the solve written out in it): 31 s against 131 s before (two entry
-points, the solve inlined twice) in one run on the 2-core machine at load average 9, numba's
-cache disabled (a fresh ``NUMBA_CACHE_DIR``); 46 s before on a quiet machine, so about 11 s
-now.  A line on stderr says when it compiles and when it is done.
+at one call site each, the solve written out in it): 10.7-15.5 s against 50.5 s before (two
+entry points, the solve inlined twice) on the 2-core machine at load average 2.3-2.7, and 31
+s against 131 s at load 9, numba's cache disabled (a fresh ``NUMBA_CACHE_DIR``).  A line on
+stderr says when it compiles and one when it is done.
 
 Threads and Ctrl-C.  A compiled solve writes only its own output buffer (the target is packed
 into it and the seed is an argument), so any number of threads may solve at once, on one arm
