@@ -36,3 +36,7 @@ class UnsupportedTask(MethodError):
 
 class MethodUnavailable(MethodError):
     """An optional method whose dependency is missing; the message says why and how to install."""
+
+
+class OutOfReach(InvalidProblem):
+    """The target is farther from the arm's base than the arm reaches (a target in mm, not m?)."""

@@ -22,13 +22,19 @@ Counting (DESIGN.md convention), what each peer exposes:
   kinematics evaluated (the start, plus one after each update); solver calls = QPs solved.
   The trace holds every iterate, marked renewed where a QP evaluated the Jacobian.
 - rtb-lm: the C++ solver returns only ``iterations`` (total over searches), ``searches``
-  and the residual.  joint updates = ``iterations``; Jacobian updates = ``iterations``
-  (its LM step evaluates one Jacobian per iteration); observations = ``iterations +
-  searches`` (one forward kinematics per iteration plus the final check of each search),
-  derived from the algorithm, not measured.  solver calls = 1, solver iterations =
-  ``iterations``.  The trace holds only the start and the returned q (the start's forward
-  kinematics, evaluated for the trace by :meth:`Method.solve`, is not an ik_LM evaluation and
-  is not counted).
+  and the residual.  Its loop (``_IK_loop`` in the toolbox's ``ik.cpp``) starts the first
+  search's counter at 1 and every later one at 0, and adds each search's final counter to
+  ``iterations``: a search's counter ends at its number of steps, plus 1 in the first search.
+  So joint updates = ``iterations - 1`` (tested against a step-by-step replay of its rule);
+  the first search makes at most ``ilimit`` steps and each later one ``ilimit + 1``, so with
+  ``slimit > 1`` the solver is given ``ilimit - 1`` (then every search makes at most the
+  problem's ``max_iter``, the first one fewer).  Jacobian updates = joint updates (one
+  Jacobian per LM step); observations = joint updates + 1 when the last search ended on its
+  stop test (forward kinematics before each step, and the one that met the test), derived
+  from the algorithm, not measured.  solver calls = 1, solver iterations = joint updates.
+  The trace holds only the start and the returned q (the start's forward kinematics,
+  evaluated for the trace by :meth:`Method.solve`, is not an ik_LM evaluation and is not
+  counted).
 
 Both run under :meth:`methods.base.Method.solve`, so their input is validated exactly as every
 method's (task, target, target rotation, start within the limits) and their trace and result
@@ -338,9 +344,12 @@ else:
             ilimit = int(problem.max_iter if self.ilimit is None else
                          min(self.ilimit, problem.max_iter))
             ilimit = min(ilimit, RTB_MAX_ILIMIT)  # its C++ loop has no no-progress test
+            slimit = int(self.slimit)
+            # later searches make ilimit + 1 steps (see the module docstring): one fewer asked
+            asked = ilimit - 1 if slimit > 1 else ilimit
             try:
                 sol = ets.ik_LM(
-                    Tep, q0=problem.q0[perm], ilimit=ilimit, slimit=int(self.slimit),
+                    Tep, q0=problem.q0[perm], ilimit=asked, slimit=slimit,
                     tol=0.5 * problem.tol ** 2, mask=mask, joint_limits=self.joint_limits,
                     k=self.k, method=self.method,
                 )
@@ -352,16 +361,19 @@ else:
             if continuous.size:
                 q[continuous] = (q[continuous] + np.pi) % (2 * np.pi) - np.pi
             it, searches = int(sol.iterations), int(sol.searches)
+            steps = max(it - 1, 0)   # its counter: see the module docstring
+            # the last search ended on its stop test (one more forward kinematics than steps)?
+            tested = bool(sol.success) or (slimit == 1 and steps < asked)
             c = system.counts
-            c.jacobian_updates, c.observations = it, it + searches  # derived, see module doc
-            c.solver_calls, c.solver_iterations = 1, it
+            c.jacobian_updates, c.observations = steps, steps + tested  # derived, see module doc
+            c.solver_calls, c.solver_iterations = 1, steps
             if not np.all(np.isfinite(q)):
                 return Status.DIVERGED, f"ik_LM returned a non-finite q {q}"
-            if it == 0 or not rec.moved(rec.q[-1], q):  # no move: nothing to record
+            if steps == 0 or not rec.moved(rec.q[-1], q):  # no move: nothing to record
                 return (Status.CONVERGED, "") if sol.success else (
-                    Status.STALLED, f"ik_LM returned the start after {it} iterations")
+                    Status.STALLED, f"ik_LM returned the start after {steps} iterations")
             rec.step(q, arm.fk(q, check=False))  # for the trace: not an ik_LM evaluation
             if sol.success:
                 return Status.CONVERGED, ""
-            return Status.MAX_ITER, (f"ik_LM: no solution in {searches} search(es) of {ilimit} "
-                                     f"iterations (residual {sol.residual:.3g})")
+            return Status.MAX_ITER, (f"ik_LM: no solution in {min(searches, slimit)} search(es) of "
+                                     f"<= {ilimit} iterations (residual {sol.residual:.3g})")

@@ -1,5 +1,10 @@
 """Methods by name: ``available()``, ``get(name, **params)``, ``register(name)``.
 
+Wherever a method name is taken (:func:`get`, :func:`entry`, :func:`parameters`, the study's
+TOML method lists, :func:`methods.solve`) a spec ``name:param=value:param=value`` is taken
+too (:func:`parse_spec`: each value read as JSON -- ``true``, ``0.1``, ``"x"`` -- else as the
+bare string).
+
 A method is a dataclass whose fields are its parameters, with a ``solve(problem, system)``
 method (see :class:`methods.base.Method`).  An optional method whose dependency is missing
 is registered as unavailable with the reason, and asking for it raises that reason.
@@ -9,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import numbers
 import types
 import typing
@@ -73,7 +79,36 @@ def unavailable() -> dict[str, str]:
     return {n: e.unavailable for n, e in _REGISTRY.items() if e.cls is None}
 
 
+def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
+    """(name, params) of ``name`` or ``name:param=value:...``; a part without ``=`` or a
+    parameter given twice raises :class:`InvalidParameter`."""
+    if not isinstance(spec, str):
+        raise InvalidParameter(f"a method is named by a string (name or name:param=value...), "
+                               f"got {spec!r}")
+    name, *parts = spec.split(":")
+    params: dict[str, Any] = {}
+    for part in parts:
+        key, sep, value = part.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise InvalidParameter(f"method {spec!r}: expected name:param=value, got {part!r}")
+        if key in params:
+            raise InvalidParameter(f"method {spec!r}: parameter {key} is given twice")
+        try:
+            params[key] = json.loads(value)
+        except json.JSONDecodeError:
+            params[key] = value.strip()
+    return name.strip(), params
+
+
+def _name(spec: str) -> str:
+    """The method name of a spec (its parameters are checked where the method is made)."""
+    return spec.partition(":")[0].strip() if isinstance(spec, str) else spec
+
+
 def entry(name: str) -> Entry:
+    """The registry entry of a method name (or spec)."""
+    name = _name(name)
     if name not in _REGISTRY:
         raise UnknownMethod(name, sorted(_REGISTRY))
     e = _REGISTRY[name]
@@ -83,7 +118,7 @@ def entry(name: str) -> Entry:
 
 
 def parameters(name: str) -> dict[str, Any]:
-    """The parameters of method ``name`` and their defaults."""
+    """The parameters of method ``name`` (or spec) and their defaults."""
     cls = entry(name).cls
     out = {}
     for f in dataclasses.fields(cls):  # type: ignore[arg-type]
@@ -142,9 +177,19 @@ def _kind_names(kinds: tuple[type, ...]) -> str:
 
 
 def get(name: str, **params: Any) -> Any:
-    """An instance of method ``name`` with ``params``; unknown names and parameters raise
-    :class:`UnknownParameter`, a value of the wrong type (checked against the dataclass
-    annotation: bools are not numbers, strings are not bools) :class:`InvalidParameter`."""
+    """An instance of method ``name`` with ``params``; ``name`` may be a spec
+    ``name:param=value...`` (its parameters and ``params`` together; one given both ways
+    raises :class:`InvalidParameter`).  Unknown names raise :class:`UnknownMethod`, unknown
+    parameters :class:`UnknownParameter`, a value of the wrong type (checked against the
+    dataclass annotation: bools are not numbers, strings are not bools)
+    :class:`InvalidParameter`."""
+    if isinstance(name, str) and ":" in name:
+        name, own = parse_spec(name)
+        twice = sorted(set(own) & set(params))
+        if twice:
+            raise InvalidParameter(f"method {name!r}: parameter(s) {twice} given twice, in the spec and "
+                                   f"as keywords; give each once")
+        params = {**own, **params}
     e = entry(name)
     valid = list(parameters(name))
     bad = [p for p in params if p not in valid]

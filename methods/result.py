@@ -36,7 +36,9 @@ class IKResult:
     without one); ``trace_renewed[k]`` is True when a Jacobian was computed or estimated at
     q_k (a Jacobian update), ``trace_secant[k]`` when a held one got a rank-one (Broyden)
     correction there instead (a secant update).
-    ``error`` is ||r_d - g(q)|| in the problem's norm at the final q.
+    ``error`` is ||r_d - g(q)|| in the problem's norm at the final q; ``rot_error`` the
+    rotation error ||log(R_d R(q)^T)|| [rad] at the final q for the pose task, as
+    :func:`methods.solve` checked it (None for the position task and outside ``solve``).
     """
 
     method: str
@@ -54,6 +56,7 @@ class IKResult:
     message: str = ""
     params: dict[str, Any] = field(default_factory=dict)
     trace_secant: np.ndarray | None = None  # None: no secant updates (all False)
+    rot_error: float | None = None
 
     def __post_init__(self) -> None:
         if self.trace_secant is None:

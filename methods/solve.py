@@ -23,8 +23,11 @@ pose task, the rotation error ||log(R_d R(q)^T)|| is below ``rot_tol`` [rad], an
 the joint limits (1e-9 slack) when ``limits``.  A method that reports convergence the check
 refutes gets status ``max_iter`` and a message saying so.  Which forward kinematics:
 
-- the fast path (a kernel method, the same arm and settings as an earlier call, and the
-  target, ``rotation`` and ``q0`` given as float arrays or ``q0=None``): the kernel's own, at
+- the fast path (a kernel method, the same arm and settings as an earlier call, the target
+  in one of the forms :func:`methods.targets.fast_target` reads -- a 3-vector as a float64
+  array, a list or a tuple, a float64 4 x 4 matrix, a ``pinocchio.SE3``, a spatialmath
+  ``SE3`` -- with ``rotation`` None or a float64 3 x 3 array, and ``q0`` a float64 array or
+  None): the kernel's own, at
   the returned q, checked inside the same compiled call after the loop ends
   (:func:`methods.kernel._jit.run`).  It equals Pinocchio's to 1e-12 (tested at 1000
   configurations per arm), and skipping a Pinocchio call, a second dispatch and the
@@ -44,7 +47,6 @@ attempt's.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import numbers
 import time
@@ -58,29 +60,38 @@ import models
 from models import Arm
 
 from . import kernel
-from .errors import InvalidProblem, UnsupportedTask
+from .cache import LRU, ArmCache
+from .errors import InvalidParameter, InvalidProblem, OutOfReach, UnsupportedTask
 from .problem import Problem
-from .registry import entry, get
+from .registry import entry, get, parse_spec
 from .result import IKResult, Status
 from .system import Counts, KnownSystem
+from .targets import fast_target, parse_target, real_array
 
 DEFAULT_METHOD = "kernel-lm:w=0.1:clamp=true"
 LIMIT_SLACK = 1e-9
 
 _ARMS: dict[str, Arm] = {}
-_SYSTEMS: dict[int, tuple[Arm, KnownSystem]] = {}
-_METHODS: dict[str, Any] = {}
-_BOXES: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-_PACKED: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
-_LIMITS: dict[int, tuple[Arm, tuple[list[float], list[float]]]] = {}
-#: (arm name or id, method, tol, rot_tol, restarts, max_iter, limits, no rotation) -> (Arm,
+#: what is built once per Arm object (bounded: least recently used out, see methods.cache)
+_SYSTEMS = ArmCache()
+_BOXES = ArmCache()
+_LIMITS = ArmCache()
+#: method spec -> instance; settings -> packed arrays
+_METHODS = LRU(64)
+_PACKED = LRU(256)
+#: (arm name or id, method, tol, rot_tol, restarts, max_iter, limits, pose) -> (Arm,
 #: FastKernel.call)
-_FAST: dict[tuple, Any] = {}
+_FAST = LRU(64)
 #: (method, id of the arm argument) -> the arguments of its last fast call (compared by
 #: identity: a loop of calls passes the same objects, which is cheaper to see than a key to
-#: build and hash) and its FastKernel.call; the entry holds the arm, so its id is not reused
+#: build and hash) and its FastKernel.call; the entry holds the arm, so its id is not reused;
+#: cleared past LAST_MAX entries
 _LAST: dict[Any, tuple] = {}
+LAST_MAX = 64
 _NO_LAST = (object(),) * 7 + (None,)
+#: the smallest tol [m] and rot_tol [rad] accepted: below it the check would compare
+#: floating-point rounding of the forward kinematics (~1e-16 m on a 1 m arm)
+TOL_MIN = 1e-12
 
 
 def _arm(arm: str | Arm) -> Arm:
@@ -97,88 +108,43 @@ def _arm(arm: str | Arm) -> Arm:
 
 
 def _box(arm: Arm) -> tuple[np.ndarray, np.ndarray]:
-    """The box the arm's restart starts are drawn in (cached with its system)."""
-    _system(arm)
-    return _BOXES[id(arm)]
+    """The box the arm's restart starts are drawn in (cached per arm)."""
+    return _BOXES.of(arm, lambda a: kernel.starts.draw_box(a.lower, a.upper))
 
 
 def _system(arm: Arm) -> KnownSystem:
-    hit = _SYSTEMS.get(id(arm))
-    if hit is None or hit[0] is not arm:
-        hit = (arm, KnownSystem(arm))
-        _SYSTEMS[id(arm)] = hit
-        _BOXES[id(arm)] = kernel.starts.draw_box(arm.lower, arm.upper)
-    return hit[1]
+    return _SYSTEMS.of(arm, KnownSystem)
 
 
-def _rotation(R: Any, what: str) -> np.ndarray:
-    R = np.array(R, dtype=float)
-    if R.shape != (3, 3) or not np.all(np.isfinite(R)):
-        raise InvalidProblem(f"{what} must be a finite 3 x 3 rotation matrix, got shape {R.shape}")
-    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) <= 0:
-        raise InvalidProblem(f"{what} is not a rotation matrix (R^T R != I or det R <= 0): {R.tolist()}")
-    return R
-
-
-def parse_target(target: Any, rotation: Any = None) -> tuple[np.ndarray, np.ndarray | None]:
-    """(position [m], rotation or None) from a 3-vector, a 4 x 4 homogeneous matrix or a
-    ``pinocchio.SE3`` (whose rotation is taken), and an optional 3 x 3 ``rotation``; a rotation
-    given twice must agree.  Raises :class:`InvalidProblem` naming what is wrong."""
-    R_t = None
-    if type(target) is np.ndarray and target.shape == (3,):   # the common case, fast
-        p = target.astype(float)
-    elif isinstance(target, pin.SE3):
-        p, R_t = np.array(target.translation, float), _rotation(target.rotation, "target rotation")
-    else:
-        try:
-            T = np.array(target, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise InvalidProblem(f"target must be a 3-vector, a 4 x 4 matrix or a pinocchio.SE3, "
-                                 f"got {type(target).__name__}") from exc
-        if T.shape == (3,):
-            p = T
-        elif T.shape == (4, 4):
-            if not np.allclose(T[3], [0, 0, 0, 1]):
-                raise InvalidProblem(f"target 4 x 4 matrix must be homogeneous (last row 0 0 0 1), "
-                                     f"got last row {T[3].tolist()}")
-            p, R_t = T[:3, 3].copy(), _rotation(T[:3, :3], "target rotation (4 x 4 matrix)")
-        else:
-            raise InvalidProblem(f"target must be a 3-vector, a 4 x 4 matrix or a pinocchio.SE3, "
-                                 f"got an array of shape {T.shape}")
+def check_reach(arm: Arm, p: np.ndarray, tol: float) -> None:
+    """Raise :class:`OutOfReach` when ||p - c|| > rho + tol (c, rho: the arm's
+    ``reach_center`` and ``reach``, :meth:`models.Arm._reach`): then ||p - g(q)|| > tol for
+    every q, no configuration can pass the check."""
+    c = arm.reach_center.tolist()
     x, y, z = p.tolist()
-    if not math.isfinite(x + y + z):
-        raise InvalidProblem(f"target position has non-finite entries: {p.tolist()}")
-    if rotation is not None:
-        R = _rotation(rotation.rotation if isinstance(rotation, pin.SE3) else rotation, "rotation")
-        if R_t is not None and np.abs(R - R_t).max() > 1e-9:
-            raise InvalidProblem("a rotation is given twice and they differ: by `rotation` and by "
-                                 "the target's own (4 x 4 or SE3); give one")
-        R_t = R
-    return p, R_t
+    d = math.hypot(x - c[0], y - c[1], z - c[2])
+    if d > arm.reach + tol:
+        raise OutOfReach(f"target {p.tolist()} is {d:.6g} m from the base of arm {arm.name!r} "
+                         f"(its first joint, at {c}), beyond the {arm.reach:.4g} m it can reach: "
+                         f"no configuration comes within tol (a target in mm, not m?)")
 
 
 def _spec(method: str | None) -> tuple[str, dict[str, Any]]:
     text = DEFAULT_METHOD if method is None else method
     if not isinstance(text, str):
         raise InvalidProblem(f"method must be a registered name (or name:param=value...), got {text!r}")
-    name, *parts = text.split(":")
-    params: dict[str, Any] = {}
-    for part in parts:
-        key, sep, value = part.partition("=")
-        if not sep or not key:
-            raise InvalidProblem(f"method {text!r}: expected name:param=value, got {part!r}")
-        try:
-            params[key.strip()] = json.loads(value)
-        except json.JSONDecodeError:
-            params[key.strip()] = value.strip()
-    return name.strip(), params
+    try:
+        return parse_spec(text)
+    except InvalidParameter as exc:
+        raise InvalidProblem(str(exc)) from exc
 
 
 def _method(method: str | None) -> Any:
     """The method instance for a spec (cached); a kernel method without numba falls back."""
     key = DEFAULT_METHOD if method is None else method
-    if key in _METHODS:
-        return _METHODS[key]
+    hit = _METHODS.get(key)
+    if hit is not None:
+        return hit
     name, params = _spec(method)
     if name in kernel.KERNEL_METHODS and not kernel.AVAILABLE:
         twin = kernel.KERNEL_METHODS[name]
@@ -189,8 +155,9 @@ def _method(method: str | None) -> Any:
                                                                  "clamp")}
         name = twin
     entry(name)  # unknown / unavailable names raise, naming the registered methods
-    _METHODS[key] = get(name, **params)
-    return _METHODS[key]
+    m = get(name, **params)
+    _METHODS.put(key, m)
+    return m
 
 
 #: the integers the compiled kernel takes are int64
@@ -206,10 +173,14 @@ def _int(name: str, v: Any, least: int) -> int:
 
 
 def _tol(name: str, v: Any) -> float:
-    if type(v) is float and 0.0 < v < math.inf:
+    if type(v) is float and TOL_MIN <= v < math.inf:
         return v
-    if not (isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
+    if not (isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_)) and math.isfinite(v)
+            and v > 0):
         raise InvalidProblem(f"{name} must be a positive number, got {v!r}")
+    if v < TOL_MIN:
+        raise InvalidProblem(f"{name} = {v!r} is below {TOL_MIN:g}: the check would compare the "
+                             f"rounding of the forward kinematics, not a distance")
     return float(v)
 
 
@@ -228,7 +199,7 @@ def check(arm: Arm, q: np.ndarray, target: np.ndarray, R_t: np.ndarray | None, t
         wx, wy, wz = pin.log3(R_t @ T.rotation.T).tolist()
         rot = math.sqrt(wx * wx + wy * wy + wz * wz)
     (x, y, z), (tx, ty, tz) = p.tolist(), target.tolist()
-    pos = math.sqrt((x - tx) ** 2 + (y - ty) ** 2 + (z - tz) ** 2)
+    pos = math.hypot(x - tx, y - ty, z - tz)   # no OverflowError for a far target
     if not (pos < tol and (R_t is None or rot < rot_tol)):   # also False for NaN
         ok = False
     elif not limits:
@@ -252,11 +223,8 @@ def _violation(arm: Arm, q: np.ndarray) -> float:
 
 def _limits(arm: Arm) -> tuple[list[float], list[float]]:
     """The limits with the check's slack, as lists (cached per arm)."""
-    hit = _LIMITS.get(id(arm))
-    if hit is None or hit[0] is not arm:
-        slack = ((arm.lower - LIMIT_SLACK).tolist(), (arm.upper + LIMIT_SLACK).tolist())
-        hit = _LIMITS[id(arm)] = (arm, slack)
-    return hit[1]
+    return _LIMITS.of(arm, lambda a: ((a.lower - LIMIT_SLACK).tolist(),
+                                      (a.upper + LIMIT_SLACK).tolist()))
 
 
 def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
@@ -265,35 +233,47 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
     """Joint coordinates q that put ``arm``'s end frame at ``target`` (see the module docstring).
 
     arm : catalog name (loaded once, cached) or a :class:`models.Arm`.
-    target : 3-vector [m], 4 x 4 homogeneous matrix or ``pinocchio.SE3`` (their rotation is
-        the target orientation).  rotation : 3 x 3 target orientation; any rotation makes the
-        task ``pose``.
+    target : 3-vector [m] (list, tuple or array), 4 x 4 homogeneous matrix, ``pinocchio.SE3``
+        or spatialmath ``SE3`` (their rotation is the target orientation; see
+        :mod:`methods.targets`).  rotation : 3 x 3 target orientation (or an SE3 / SO3 whose
+        rotation is taken); any rotation makes the task ``pose``.
     q0 : first start (default: start 0 of the seeded stream); within the limits when ``limits``.
     method : registered name or ``name:param=value...`` (default ``kernel-lm:w=0.1:clamp=true``).
-    tol [m], rot_tol [rad] : the check's thresholds (and the method's stop rule).
+    tol [m], rot_tol [rad] : the check's thresholds (and the method's stop rule), >= 1e-12.
     restarts : further attempts after a failed one; max_iter : joint updates per attempt.
     seed : the restart stream (>= 0); limits : keep q within the joint limits.
-    Raises :class:`InvalidProblem` for bad inputs, naming the problem.
+    Raises :class:`InvalidProblem` for bad inputs, naming the problem (:class:`OutOfReach`
+    for a target farther than the arm reaches), the same whichever path the call takes.
+    The result's ``rot_error`` is the check's rotation error [rad] (pose task; None for
+    position).
     """
     if method is None or type(method) is str:   # the fast path (see the module docstring)
-        # the same settings as the last fast call of this method?
-        last = (method, id(arm))   # per arm object too: calls may alternate between arms
-        a0, t0, r0, re0, mi0, l0, nr0, call = _LAST.get(last, _NO_LAST)
-        if not (arm is a0 and tol is t0 and rot_tol is r0 and restarts is re0 and max_iter is mi0
-                and limits is l0 and (rotation is None) is nr0):
-            hit = _FAST.get((arm if type(arm) is str else id(arm), method, tol, rot_tol, restarts,
-                             max_iter, limits, rotation is None))
-            call = None
-            if (hit is not None and type(restarts) is int and type(max_iter) is int
-                    and type(limits) is bool and (type(arm) is str or hit[0] is arm)):
-                call = hit[1]
-                if len(_LAST) > 64:
-                    _LAST.clear()
-                _LAST[last] = (arm, tol, rot_tol, restarts, max_iter, limits, rotation is None, call)
-        if call is not None and type(target) is np.ndarray and type(seed) is int and seed >= 0:
-            res = call(target, rotation, q0, seed)
-            if res is not None:
-                return res
+        ft = fast_target(target, rotation)
+        if ft is not None:
+            p, R = ft
+            nr = R is None
+            # the same settings as the last fast call of this method?
+            last = (method, id(arm))   # per arm object too: calls may alternate between arms
+            a0, t0, r0, re0, mi0, l0, nr0, call = _LAST.get(last, _NO_LAST)
+            if not (arm is a0 and tol is t0 and rot_tol is r0 and restarts is re0 and max_iter is mi0
+                    and limits is l0 and nr is nr0):
+                call = None
+                # exact types only: True == 1 == 1.0 would find the entry of tol=1.0
+                if (type(tol) is float and type(rot_tol) is float and type(restarts) is int
+                        and type(max_iter) is int and type(limits) is bool):
+                    hit = _FAST.get((arm if type(arm) is str else id(arm), method, tol, rot_tol,
+                                     restarts, max_iter, limits, nr))
+                    if hit is not None and (type(arm) is str or hit[0] is arm):
+                        call = hit[1]
+                        if len(_LAST) > LAST_MAX:
+                            _LAST.clear()
+                        _LAST[last] = (arm, tol, rot_tol, restarts, max_iter, limits, nr, call)
+            if call is not None and type(seed) is int and seed >= 0:
+                res = call(p, R, q0, seed)
+                if res is not None:
+                    if res.status is not Status.CONVERGED:   # say why when it could not
+                        check_reach(_arm(arm), p, tol)
+                    return res
     a = _arm(arm)
     p, R_t = parse_target(target, rotation)
     tol, rot_tol = _tol("tol", tol), _tol("rot_tol", rot_tol)
@@ -301,6 +281,7 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
     seed = _int("seed", seed, 0)
     if limits is not True and limits is not False and not isinstance(limits, np.bool_):
         raise InvalidProblem(f"limits must be True or False, got {limits!r}")
+    check_reach(a, p, tol)
     m = _method(method)
     task = "pose" if R_t is not None else "position"
     if task not in m.tasks:
@@ -308,7 +289,7 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
     if q0 is None:
         q_start = kernel.starts.start(seed, 0, *_box(a))
     else:
-        q_start = np.array(q0, dtype=float)
+        q_start = real_array("q0", q0)
         if q_start.shape != (a.dof,):
             raise InvalidProblem(f"q0 must be {a.dof} finite joint coordinates for arm {a.name!r}, "
                                  f"got shape {q_start.shape}")
@@ -321,13 +302,13 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
     if kernel_method:
         res = _solve_kernel(m, a, p, R_t, q_start, tol, rot_tol, restarts, max_iter, seed, limits)
         if type(tol) is float and type(rot_tol) is float and (method is None or type(method) is str):
-            _remember(arm, a, m, method, tol, rot_tol, restarts, max_iter, limits, R_t is not None,
-                      rotation is None)
+            _remember(arm, a, m, method, tol, rot_tol, restarts, max_iter, limits, R_t is not None)
     else:
         res = _solve_python(m, a, p, R_t, q_start, *_box(a), tol, rot_tol, restarts, max_iter, seed,
                             limits, task)
     ok, pos, rot, viol = check(a, res.q, p, R_t, tol, rot_tol, limits)
     res.error = pos
+    res.rot_error = rot if R_t is not None else None
     if ok:
         res.status = Status.CONVERGED
     elif res.status is Status.CONVERGED:
@@ -338,20 +319,17 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
 
 
 def _remember(arm: str | Arm, a: Arm, m: Any, method: str | None, tol: float, rot_tol: float,
-              restarts: int, max_iter: int, limits: bool, pose: bool, no_rotation: bool) -> None:
+              restarts: int, max_iter: int, limits: bool, pose: bool) -> None:
     """Keep a :class:`kernel.methods.FastKernel` for these (validated) settings: the next call
-    with the same arm, method and settings and array inputs takes the fast path."""
-    if pose == no_rotation:   # the fast path reads the rotation from `rotation=` only
-        return
-    if len(_FAST) > 256:
-        _FAST.clear()
-        _LAST.clear()
+    with the same arm, method and settings and a target form :func:`fast_target` reads takes
+    the fast path."""
     key = (arm if type(arm) is str else id(arm), method, tol, rot_tol, restarts, max_iter, limits,
-           no_rotation)
-    if key not in _FAST:
+           not pose)
+    hit = _FAST.get(key)
+    if hit is None or hit[0] is not a:
         fast = kernel.methods.FastKernel(m, a, tol=tol, rot_tol=rot_tol, max_iter=max_iter,
                                          restarts=restarts, limits=bool(limits), pose=pose)
-        _FAST[key] = (a, fast.call)
+        _FAST.put(key, (a, fast.call))
 
 
 def _bad_start(a: Arm, q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> str:
@@ -367,16 +345,16 @@ def _solve_kernel(m: Any, a: Arm, p: np.ndarray, R_t: np.ndarray | None, q_start
                   tol: float, rot_tol: float, restarts: int, max_iter: int, seed: int,
                   limits: bool) -> IKResult:
     k = kernel.methods.kernel_for(a)
-    key = (id(m), id(k), tol, rot_tol, max_iter, restarts, limits, R_t is not None)
-    packed = _PACKED.get(key)
+    key = (id(m), tol, rot_tol, max_iter, restarts, limits, R_t is not None)
+    hit = _PACKED.get(key)   # the entry holds the method: its id is not reused while it lives
+    packed = hit[1] if hit is not None and hit[0] is m else None
     if packed is None:   # the same settings call after call: packed once
-        if len(_PACKED) > 256:
-            _PACKED.clear()
         code, w, w_n, alpha = m.rule()
-        packed = _PACKED[key] = k.pack(
+        packed = k.pack(
             tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts, limits=limits, rule=code,
             w=w, w_n=w_n, alpha=alpha, pose=R_t is not None, stall_window=m.window(R_t is not None),
             stall_ratio=m.stall_ratio, clamp=bool(m.clamp))
+        _PACKED.put(key, (m, packed))
     t0 = time.perf_counter()
     code, out, trace = k.call(q_start, p, R_t, packed, seed)
     wall = time.perf_counter() - t0

@@ -45,6 +45,9 @@ class Arm:
     _to_user: np.ndarray = field(init=False, repr=False)
     _angles_only: bool = field(init=False, repr=False)
     _reordered: bool = field(init=False, repr=False)
+    #: the chain's reach [m] about ``reach_center`` (see :meth:`_reach`)
+    reach: float = field(init=False, repr=False, compare=False)
+    reach_center: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         frames = [f.name for f in self.model.frames]
@@ -97,6 +100,46 @@ class Arm:
             self.lower = np.array(lower)[self._to_user]
             self.upper = np.array(upper)[self._to_user]
         self._check_limits()
+        self._check_axes()
+        self.reach_center, self.reach = self._reach()
+
+    def _check_axes(self) -> None:
+        """Refuse a joint whose axis is zero (``<axis xyz="0 0 0"/>``): its motion subspace is
+        zero, so it moves nothing and every Jacobian column of it is zero."""
+        data = self.model.createData()
+        pin.forwardKinematics(self.model, data, pin.neutral(self.model))
+        for j in range(1, self.model.njoints):
+            if not np.abs(np.asarray(data.joints[j].S)).max() > 0:
+                raise ModelError(f"{self.source or self.name}: joint {self.model.names[j]!r} has a "
+                                 "zero axis (axis xyz=\"0 0 0\"): it moves nothing; give it a unit axis")
+
+    def _reach(self) -> tuple[np.ndarray, float]:
+        """(c, rho): every configuration puts the end frame within rho [m] of c.
+
+        c is the origin of the first joint of the chain to the end frame (fixed in the world:
+        its parent is the universe), rho = sum over the later joints j of ||t_j|| (the
+        translation of joint j's placement in its parent) + ||t_f|| (the end frame's in its
+        joint) + sum over the chain's joints of max(|lower|, |upper|) ||S_lin|| (the linear part
+        of the joint's motion subspace: 0 for a revolute joint).  Rotations keep lengths, so
+        by the triangle inequality ||g(q) - c|| <= rho: a bound, reached when the arm can
+        stretch straight.  Non-finite for a prismatic joint without finite limits."""
+        frame = self.model.frames[self.frame_id]
+        chain = [j for j in self.model.supports[frame.parentJoint] if j > 0]
+        data = self.model.createData()
+        pin.forwardKinematics(self.model, data, pin.neutral(self.model))
+        lo, hi = self.model.lowerPositionLimit, self.model.upperPositionLimit
+        if not chain:
+            return np.array(frame.placement.translation, float), 0.0
+        center = np.array(self.model.jointPlacements[chain[0]].translation, float)
+        rho = float(np.linalg.norm(frame.placement.translation))
+        for k, j in enumerate(chain):
+            if k:
+                rho += float(np.linalg.norm(self.model.jointPlacements[j].translation))
+            lin = float(np.linalg.norm(np.asarray(data.joints[j].S)[:3]))
+            if lin > 0:
+                i = self.model.joints[j].idx_q
+                rho += max(abs(float(lo[i])), abs(float(hi[i]))) * lin
+        return center, rho
 
     def _check_limits(self) -> None:
         """Refuse non-finite or inverted joint limits, naming the joint (a URDF without a

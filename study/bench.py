@@ -40,6 +40,13 @@ row: the fast path's output buffer and compiled call alone.  The ``/kept`` row: 
 call of its spec (on a second load of the arm, so with its own fast path), every result kept
 to the end: what a caller that stores its results pays (a new buffer per call).
 
+Input-form rows (``spec/FORM``): the public call of ``spec`` with the target in another form
+than the float64 array (and ``rotation=`` array) of the plain row, made before the clock, the
+arm's own fast path (a second load of the arm): ``/list`` and ``/tuple`` (the position as a
+list or tuple of floats, with ``rotation=`` as the plain row), ``/matrix`` (a 4 x 4
+homogeneous matrix), ``/se3`` (a ``pinocchio.SE3``), ``/sm`` (a spatialmath ``SE3``); the last
+three are pose forms, and have no row for the position task.
+
 Success is judged by the study for every row: :func:`study.sweep.judge` on a fresh load of the
 arm (position error < tol, rotation error < rot_tol for pose, q within the limits).
 
@@ -69,8 +76,13 @@ from .sweep import SweepConfig, judge, seed_c_rand, start_configuration, target_
 
 REFERENCE = "ik_LM"
 DEFAULT_METHODS = ("kernel-lm:w=0.1:clamp=true,kernel-lm:w=0.1,kernel-newton,"
-                   "kernel-lm:w=0.1:clamp=true/bare,kernel-lm:w=0.1:clamp=true/kept,lm:w=0.1,"
-                   "newton-const:h=1,rtb-lm,pink")
+                   "kernel-lm:w=0.1:clamp=true/bare,kernel-lm:w=0.1:clamp=true/kept,"
+                   "kernel-lm:w=0.1:clamp=true/list,kernel-lm:w=0.1:clamp=true/tuple,"
+                   "kernel-lm:w=0.1:clamp=true/matrix,kernel-lm:w=0.1:clamp=true/se3,"
+                   "kernel-lm:w=0.1:clamp=true/sm,lm:w=0.1,newton-const:h=1,rtb-lm,pink")
+#: input-form rows: suffix -> the tasks it applies to
+FORMS = {"list": ("position", "pose"), "tuple": ("position", "pose"), "matrix": ("pose",),
+         "se3": ("pose",), "sm": ("pose",)}
 DEFAULT_ARMS = "panda,xarm7,ur5,kinova"
 DEFAULT_RESTARTS, DEFAULT_MAX_ITER = 20, 30
 
@@ -162,6 +174,37 @@ def _kept(arm: models.Arm, spec: str, restarts: int, max_iter: int, tol: float,
     return call
 
 
+def _in_form(case: Case, form: str) -> tuple[Any, np.ndarray | None]:
+    """(target, rotation) of ``case`` in input form ``form`` (see the module docstring)."""
+    if form in ("list", "tuple"):
+        kind = list if form == "list" else tuple
+        return kind(case.target.tolist()), case.rotation
+    H = np.eye(4)
+    H[:3, 3], H[:3, :3] = case.target, case.rotation
+    if form == "matrix":
+        return H, None
+    if form == "se3":
+        import pinocchio as pin
+        return pin.SE3(case.rotation.copy(), case.target.copy()), None
+    import spatialmath
+    return spatialmath.SE3(H, check=False), None
+
+
+def _form(arm: models.Arm, spec: str, form: str, restarts: int, max_iter: int, tol: float,
+          rot_tol: float, cases: list[Case]) -> Callable[[Case], Any]:
+    """``spec/FORM``: the public call with the target in input form ``form`` (converted here,
+    before the clock), on its own arm object."""
+    given = {case.seed: _in_form(case, form) for case in cases}
+
+    def call(case: Case) -> Any:
+        target, rotation = given[case.seed]
+        return methods.solve(arm, target, rotation=rotation, q0=case.q0, method=spec, tol=tol,
+                             rot_tol=rot_tol, restarts=restarts, max_iter=max_iter, seed=case.seed)
+
+    call.to_user = lambda res: res.q  # type: ignore[attr-defined]
+    return call
+
+
 def _bare(arm: models.Arm, spec: str, restarts: int, max_iter: int, tol: float, rot_tol: float,
           pose: bool) -> Callable[[Case], Any]:
     """The compiled call of :func:`methods.solve`'s fast path alone (``spec/bare``): its output
@@ -222,6 +265,11 @@ def bench_arm(arm_name: str, task: str, specs: list[str], targets: int = 100, re
         elif spec.endswith("/kept"):
             rows[spec] = _kept(models.load_arm(arm_name), spec[:-5], restarts, max_iter, tol,
                                rot_tol)
+        elif spec.rpartition("/")[2] in FORMS:
+            base, _, form = spec.rpartition("/")
+            if task in FORMS[form]:
+                rows[spec] = _form(models.load_arm(arm_name), base, form, restarts, max_iter, tol,
+                                   rot_tol, cases)
         else:
             rows[spec] = _ours(arm, spec, restarts, max_iter, tol, rot_tol)
     labels = list(rows)
@@ -278,11 +326,11 @@ def bench(arms: list[str], specs: list[str] | None = None, pose_arms: list[str] 
 
 
 def format_table(df: pd.DataFrame) -> str:
-    head = (f"{'arm':8s} {'task':8s} {'row':32s} {'success':>8s} {'median ms':>10s} {'p95 ms':>8s} "
+    head = (f"{'arm':8s} {'task':8s} {'row':36s} {'success':>8s} {'median ms':>10s} {'p95 ms':>8s} "
             f"{'mean ms':>8s} {'x ik_LM':>8s} {'spread':>12s}")
     out = [head, "-" * len(head)]
     for _, r in df.iterrows():
-        out.append(f"{r['arm']:8s} {r['task']:8s} {r['row']:32s} {100 * r['success_rate']:7.1f}% "
+        out.append(f"{r['arm']:8s} {r['task']:8s} {r['row']:36s} {100 * r['success_rate']:7.1f}% "
                    f"{r['median_ms']:10.4f} {r['p95_ms']:8.3f} {r['mean_ms']:8.3f} {r['ratio']:8.3f} "
                    f"{r['ratio_min']:5.3f}-{r['ratio_max']:5.3f}")
     return "\n".join(out)
@@ -319,7 +367,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--methods", default=DEFAULT_METHODS,
                    help=f"comma-separated specs name[:param=value...] for methods.solve "
                         f"(default: {DEFAULT_METHODS}); a spec ending in '/bare' times the compiled "
-                        "kernel call alone, one ending in '/kept' keeps every result")
+                        "kernel call alone, one ending in '/kept' keeps every result, one ending in "
+                        f"/{'|/'.join(FORMS)} gives the target in that input form")
     p.add_argument("--restarts", type=_nonnegative_int, default=DEFAULT_RESTARTS)
     p.add_argument("--max-iter", type=_positive_int, default=DEFAULT_MAX_ITER)
     p.add_argument("--tol", type=_positive_float, default=1e-4)

@@ -210,8 +210,8 @@ def validate(cfg: dict[str, Any], source: str, default: dict[str, Any] | None = 
         name, params = method_params(spec)
         _method(name, params, f"paper.{run}", source)
     comp = cfg["comparison"]
-    for name in comp["methods"]:
-        methods.entry(name)
+    for name in comp["methods"]:   # a name or a spec name:param=value (methods.get takes both)
+        _method(name, {}, "comparison.methods", source)
     for name, params in comp.get("params", {}).items():
         if not isinstance(params, dict):
             raise ConfigError(f"{source}: comparison.params.{name} must be a table, got {params!r}")

@@ -261,8 +261,8 @@ def run_suite(cfg: dict[str, Any], splits: Iterable[str] = ("evaluation", "paper
               ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(runs, pareto runs) of the configured suite; both frames have :data:`RUN_COLUMNS`."""
     suite = cfg["suite"]
-    for name in suite["methods"]:
-        methods.entry(name)
+    for name in suite["methods"]:   # a name or a spec name:param=value (its values checked)
+        methods.get(name) if ":" in name else methods.entry(name)
     unknown, samples = dict(cfg["unknown"]), int(suite["deviation_samples"])
     t = time.perf_counter()
     runs = run_runs(suite_jobs(cfg, splits), unknown, samples)

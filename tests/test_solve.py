@@ -17,6 +17,9 @@ import models
 from methods.kernel import starts
 
 ROOT = Path(__file__).resolve().parents[1]
+#: within panda's reach bound (0.986 m about its first joint, at z = 0.333) but beyond what its
+#: links reach: a target every method fails on without being refused as out of reach
+UNREACHABLE = [0.95, 0.0, 0.333]
 
 
 @pytest.fixture(scope="module")
@@ -75,15 +78,15 @@ def test_other_methods_restart_inside_too(goal, method):
         pytest.skip(f"{method} unavailable here")
     res = methods.solve("panda", goal, method=method)
     assert res.converged and independent_errors("panda", res.q, goal)[1] < 1e-3
-    far = methods.solve("panda", [3.0, 0.0, 0.0], method=method, restarts=3, max_iter=10)
+    far = methods.solve("panda", UNREACHABLE, method=method, restarts=3, max_iter=10)
     assert not far.converged and far.counts.restarts == 3 and np.isfinite(far.error)
 
 
 def test_python_methods_get_the_kernels_starts(panda):
     lo, hi = starts.draw_box(panda.lower, panda.upper)
-    res = methods.solve(panda, [3.0, 0.0, 0.0], method="newton-const:h=1", restarts=2, max_iter=3, seed=4)
+    res = methods.solve(panda, UNREACHABLE, method="newton-const:h=1", restarts=2, max_iter=3, seed=4)
     np.testing.assert_array_equal(res.trace_q[0], starts.start(4, 2, lo, hi))
-    ker = methods.solve(panda, [3.0, 0.0, 0.0], method="kernel-newton", restarts=2, max_iter=3, seed=4)
+    ker = methods.solve(panda, UNREACHABLE, method="kernel-newton", restarts=2, max_iter=3, seed=4)
     np.testing.assert_array_equal(ker.trace_q[0], res.trace_q[0])
 
 
@@ -114,6 +117,8 @@ def test_converged_is_checked_not_taken_from_the_method(panda, goal, monkeypatch
         return 0, out, trace
 
     monkeypatch.setattr(km.ArmKernel, "call", lying)
+    _solve_mod()._FAST.clear()   # the full path (the fast path has its own check, tested below)
+    _solve_mod()._LAST.clear()
     res = methods.solve(panda, goal)
     assert res.status is methods.Status.MAX_ITER and "refutes" in res.message
 
@@ -204,7 +209,7 @@ def test_fast_path_equals_the_full_path(panda, pose):
     kinds = set()
     for i in range(25):
         T = panda.placement(panda.random_configuration(rng))
-        p = T.translation.copy() if i % 5 else np.array([3.0, 0.0, 0.0])   # some unreachable
+        p = T.translation.copy() if i % 5 else np.array(UNREACHABLE)   # some unreachable
         rot = T.rotation.copy() if pose else None
         q0 = panda.random_configuration(rng) if i % 2 else None
         sm._FAST.clear()

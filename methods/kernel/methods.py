@@ -68,6 +68,7 @@ import numpy as np
 from models import Arm
 
 from ..base import Method, positive
+from ..cache import ArmCache
 from ..errors import InvalidParameter, InvalidProblem, UnsupportedTask
 from ..lm import W_N_DEFAULT
 from ..lm import check_parameters as check_lm_parameters
@@ -276,7 +277,7 @@ class ArmKernel:
 _MISSING = object()
 _new = object.__new__
 _LAZY = ("method", "system", "status", "q", "r", "error", "counts", "trace_q", "trace_r", "trace_h",
-         "trace_renewed", "wall_time_s", "message", "params", "trace_secant")
+         "trace_renewed", "wall_time_s", "message", "params", "trace_secant", "rot_error")
 
 
 class KernelResult(IKResult):
@@ -293,6 +294,11 @@ class KernelResult(IKResult):
         # (the FastKernel, its output buffer, the status code, wall time [s])
         self.__dict__["_f"] = _fast
 
+    def __reduce__(self) -> tuple:
+        """Pickle and copy as an ordinary :class:`IKResult` with every field read (the
+        output buffer and the :class:`FastKernel` stay behind)."""
+        return (_ikresult, (), {f.name: getattr(self, f.name) for f in dataclasses.fields(IKResult)})
+
     def _trace(self) -> np.ndarray:
         fast, buf = self.__dict__["_f"][:2]
         n = fast.n
@@ -308,6 +314,8 @@ class KernelResult(IKResult):
             return STATUSES[code] if code < BAD_START else Status.MAX_ITER
         if name == "error":
             return float(buf[n + 5])
+        if name == "rot_error":
+            return float(buf[n + 6]) if fast.pose else None
         if name == "method":
             return fast.name
         if name == "system":
@@ -365,6 +373,11 @@ def _lazy(name: str) -> property:
 
 for _name in _LAZY:
     setattr(KernelResult, _name, _lazy(_name))
+
+
+def _ikresult() -> IKResult:
+    """An empty IKResult for :meth:`KernelResult.__reduce__` (its state then set)."""
+    return _new(IKResult)
 
 
 class FastKernel:
@@ -493,16 +506,13 @@ def compiled_entry(dispatcher: Any) -> Any:
         return dispatcher
 
 
-_KERNELS: dict[int, tuple[Arm, ArmKernel]] = {}
+_KERNELS = ArmCache()
 
 
 def kernel_for(arm: Arm) -> ArmKernel:
-    """The :class:`ArmKernel` of ``arm``, built once per Arm object (cached)."""
-    hit = _KERNELS.get(id(arm))
-    if hit is None or hit[0] is not arm:
-        hit = (arm, ArmKernel(arm))
-        _KERNELS[id(arm)] = hit
-    return hit[1]
+    """The :class:`ArmKernel` of ``arm``, built once per Arm object (cached, bounded: see
+    :mod:`methods.cache`)."""
+    return _KERNELS.of(arm, ArmKernel)
 
 
 def make_counts(run: KernelRun) -> Counts:
