@@ -165,3 +165,45 @@ def test_pink_trace_marks_every_jacobian(panda):
     assert c.jacobian_updates == res.trace_renewed.sum() == c.joint_updates >= 1
     assert not res.trace_renewed[-1]  # converged there: no QP, no Jacobian
     np.testing.assert_allclose(res.trace_r, [panda.fk(q) for q in res.trace_q], atol=1e-12)
+
+
+def _replay_chan(ets, Tep, q0, ilimit, tol_E, mask):
+    """ik_LM's rule step by step in numpy (Chan: lambda = E, k = 1): the number of steps it
+    takes before E < tol_E (or ilimit), an independent count."""
+    W = np.diag(mask)
+    q = np.array(q0, float)
+    for k in range(ilimit):
+        T = ets.eval(q)
+        e = np.zeros(6)
+        e[:3] = Tep[:3, 3] - T[:3, 3]
+        E = 0.5 * e @ W @ e
+        if E < tol_E:
+            return k
+        J = ets.jacob0(q)
+        q = q + np.linalg.solve(J.T @ W @ J + E * np.eye(len(q)), J.T @ W @ e)
+    return ilimit
+
+
+def test_rtb_lm_counts_its_steps_within_max_iter(panda):
+    """One search of max_iter 10: the joint updates equal a replay of its rule and never
+    exceed 10 (the toolbox's own counter ends one higher); with 3 searches, at most 30."""
+    pytest.importorskip("roboticstoolbox")
+    from methods.peers import _rtb_chain
+
+    ets, perm, _ = _rtb_chain(panda, "rtb-lm")
+    system = methods.make_system(panda)
+    mask = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
+    tops = 0
+    for q0, T in _targets(panda, 25, seed=11):
+        problem = methods.Problem(q0, T.translation, max_iter=10, enforce_limits=True)
+        res = methods.get("rtb-lm").solve(problem, system)
+        Tep = np.eye(4)
+        Tep[:3, 3] = T.translation
+        steps = _replay_chan(ets, Tep, q0[perm], 10, 0.5 * problem.tol ** 2, mask)
+        assert res.counts.joint_updates == res.counts.jacobian_updates == steps <= 10
+        assert res.counts.observations == steps + (steps < 10)
+        tops += steps == 10
+    assert tops >= 1   # some runs use the whole budget: the cap itself is exercised
+    far = methods.Problem(q0, [0.95, 0.0, 0.333], max_iter=10, enforce_limits=True)   # unreachable
+    res = methods.get("rtb-lm", slimit=3).solve(far, system)
+    assert not res.converged and 1 <= res.counts.joint_updates <= 30

@@ -215,3 +215,25 @@ def test_a_bad_arms_section_writes_nothing(tmp_path):
                               no_arms=False)
     assert main(args) == 2
     assert not out.exists() or not any(out.iterdir())
+
+
+# ------------------------------------------------------------------ zero axis, reach
+@pytest.mark.parametrize("kind", ["revolute", "prismatic"])
+def test_a_zero_joint_axis_is_refused_at_load(tmp_path, kind):
+    path = _urdf(tmp_path, kind=kind)
+    path.write_text(path.read_text().replace('<axis xyz="0 0 1"/>', '<axis xyz="0 0 0"/>'))
+    with pytest.raises(models.ModelError, match=r"joint 'j1' has a zero axis"):
+        models.load_arm(path, end_frame="tip")
+
+
+def test_reach_of_a_tiny_arm_in_closed_form(tmp_path):
+    """Revolute about z with the tip 1 m out: every q puts the tip 1 m from the joint, so the
+    reach is 1; prismatic along z in [-1, 1] with the tip 1 m out: at most sqrt(2) <= 1 + 1."""
+    rev = models.load_arm(_urdf(tmp_path), end_frame="tip")
+    assert rev.reach == pytest.approx(1.0) and np.allclose(rev.reach_center, 0.0)
+    with pytest.raises(methods.errors.OutOfReach, match="reach"):
+        methods.solve(rev, [1.5, 0.0, 0.0])
+    assert not methods.solve(rev, [0.5, 0.0, 0.0], restarts=1).converged   # inside: tried, not refused
+    pri = models.load_arm(_urdf(tmp_path, kind="prismatic"), end_frame="tip")
+    assert pri.reach == pytest.approx(2.0)
+    assert methods.solve(pri, [1.0, 0.0, 0.7]).converged
