@@ -58,3 +58,19 @@ def test_bare_row_needs_a_kernel_method():
         pytest.skip(methods.kernel.UNAVAILABLE)
     with pytest.raises(methods.InvalidProblem, match="not a kernel method"):
         bench(["panda"], ["lm/bare"], targets=1, repeats=1)
+
+
+@pytest.mark.skipif(not methods.kernel.AVAILABLE, reason=methods.kernel.UNAVAILABLE)
+def test_input_form_rows():
+    """The form rows run the same solve as their plain row: each form where its task takes it,
+    the same success on the same targets."""
+    forms = ["list", "tuple", "matrix", "se3", "sm"]
+    spec = "kernel-lm:w=0.1"
+    df = bench(["panda"], [spec] + [f"{spec}/{f}" for f in forms], pose_arms=["panda"], targets=4,
+               repeats=1, restarts=3, max_iter=30)
+    pos, pose = df[df.task == "position"], df[df.task == "pose"]
+    assert set(pos.row) - {REFERENCE} == {spec, f"{spec}/list", f"{spec}/tuple"}
+    assert set(pose.row) - {REFERENCE} == {spec} | {f"{spec}/{f}" for f in forms}
+    for part in (pos, pose):
+        ours = part[part.row != REFERENCE]
+        assert (ours.success_rate == ours[ours.row == spec].success_rate.iloc[0]).all()
