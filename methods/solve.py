@@ -89,6 +89,7 @@ _FAST = LRU(64)
 _LAST: dict[Any, tuple] = {}
 LAST_MAX = 64
 _NO_LAST = (object(),) * 7 + (None,)
+ndarray, F64 = np.ndarray, np.dtype(np.float64)
 #: the smallest tol [m] and rot_tol [rad] accepted: below it the check would compare
 #: floating-point rounding of the forward kinematics (~1e-16 m on a 1 m arm)
 TOL_MIN = 1e-12
@@ -248,7 +249,12 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
     position).
     """
     if method is None or type(method) is str:   # the fast path (see the module docstring)
-        ft = fast_target(target, rotation)
+        if (type(target) is ndarray and target.dtype is F64 and target.shape == (3,)
+                and (rotation is None or (type(rotation) is ndarray and rotation.dtype is F64
+                                          and rotation.shape == (3, 3)))):
+            ft = target, rotation   # arrays, the common case: what fast_target would return
+        else:
+            ft = fast_target(target, rotation)
         if ft is not None:
             p, R = ft
             nr = R is None
@@ -271,8 +277,9 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
             if call is not None and type(seed) is int and seed >= 0:
                 res = call(p, R, q0, seed)
                 if res is not None:
-                    if res.status is not Status.CONVERGED:   # say why when it could not
-                        check_reach(_arm(arm), p, tol)
+                    f = res.__dict__.get("_f")   # (fast kernel, buffer, status code, wall time)
+                    if f[2] if f is not None else res.status is not Status.CONVERGED:
+                        check_reach(_arm(arm), p, tol)   # say why it could not
                     return res
     a = _arm(arm)
     p, R_t = parse_target(target, rotation)
