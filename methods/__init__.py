@@ -16,7 +16,7 @@ from . import peers  # noqa: F401,E402  (external peers: pink, rtb-lm)
 from . import kernel  # noqa: F401,E402  (compiled kernel methods, or unavailable with the reason)
 from .base import Method, pinv_step
 from .errors import (
-    InvalidParameter, InvalidProblem, MethodError, MethodUnavailable, UnknownMethod,
+    InvalidParameter, InvalidProblem, MethodError, MethodUnavailable, OutOfReach, UnknownMethod,
     UnknownParameter, UnsupportedTask,
 )
 from .problem import Problem
@@ -34,5 +34,5 @@ __all__ = [
     "UnknownSystem", "NominalSystem", "PlantSystem", "InvalidObservation", "ToleranceBelowNoise",
     "make_system", "pinv_step", "MethodError", "UnknownMethod",
     "UnknownParameter", "InvalidParameter", "InvalidProblem", "UnsupportedTask",
-    "MethodUnavailable", "solve",
+    "MethodUnavailable", "OutOfReach", "solve",
 ]

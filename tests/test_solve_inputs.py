@@ -259,3 +259,36 @@ def test_per_arm_caches_are_bounded(monkeypatch):
     del arm
     gc.collect()
     assert ref() is None
+
+
+@needs_kernel
+def test_every_form_in_threads_equals_a_serial_run(panda):
+    """4 threads solving each form on the fast path (warmed up first) give the serial run's q
+    bit for bit."""
+    import threading
+
+    rng = np.random.default_rng(17)
+    calls = []
+    fast = [f for f in _forms(pin.SE3.Identity()) if f != "matrix+same rotation"]   # the full path's
+    for i in range(60):
+        T = panda.placement(panda.random_configuration(rng))
+        forms = _forms(T)
+        for f in fast:
+            calls.append((*forms[f], i))
+    for args, kwargs, i in calls[:len(fast)]:   # build every fast path
+        methods.solve(panda, *args, seed=i, **kwargs)
+    serial = [methods.solve(panda, *a, seed=i, **kw).q.copy() for a, kw, i in calls]
+    out: list = [None] * len(calls)
+
+    def work(k: int) -> None:
+        for j in range(k, len(calls), 4):
+            a, kw, i = calls[j]
+            out[j] = methods.solve(panda, *a, seed=i, **kw).q.copy()
+
+    threads = [threading.Thread(target=work, args=(k,)) for k in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for a, b in zip(serial, out):
+        np.testing.assert_array_equal(a, b)
