@@ -42,10 +42,11 @@ def _spatialmath(x: Any) -> np.ndarray | None:
     if not t.__module__.startswith("spatialmath"):
         return None
     try:
-        if len(x) != 1:
-            raise InvalidProblem(f"a spatialmath {t.__name__} holding {len(x)} values was given; "
+        data = x.data   # the list of its matrices
+        if len(data) != 1:
+            raise InvalidProblem(f"a spatialmath {t.__name__} holding {len(data)} values was given; "
                                  f"give one pose")
-        return np.asarray(x.A)
+        return np.asarray(data[0])
     except (AttributeError, TypeError):
         return None
 
@@ -53,48 +54,63 @@ def _spatialmath(x: Any) -> np.ndarray | None:
 def fast_target(target: Any, rotation: Any) -> tuple[np.ndarray, np.ndarray | None] | None:
     """(p, R) for the fast path from the common forms, or None (the full path decides).
 
-    p: a C-contiguous float64 array of shape (3,) (never the caller's array when it had to be
-    cut from a matrix); R: a float64 array of shape (3, 3) or None.  Entries are not checked
-    here: the compiled call refuses non-finite ones and a matrix that is not a rotation, and
-    the full path then names the problem."""
+    p: a float64 array of shape (3,), C-contiguous for the position task (for the pose task a
+    view of the caller's matrix may be strided: the call copies p and R into one vector); R: a
+    float64 array of shape (3, 3) or None.  Entries are not checked here: the compiled call
+    refuses non-finite ones and a matrix that is not a rotation, and the full path then names
+    the problem."""
     t = type(target)
     R = None
     if t is _ndarray:
-        if target.dtype is not _F64:
-            return None
-        shape = target.shape
-        if shape == (3,):
-            p = target
-        elif shape == (4, 4):
-            if rotation is not None:
-                return None   # given twice: the full path compares them
-            a, b, c, d = target[3].tolist()
-            if not (a == 0.0 and b == 0.0 and c == 0.0 and d == 1.0):
-                return None
-            p, R = target[:3, 3].copy(), target[:3, :3]
-        else:
-            return None
-    elif t is list or t is tuple:
+        return _from_array(target, rotation)
+    if t is list or t is tuple:
         if len(target) != 3:
             return None
         x, y, z = target
-        for v in (x, y, z):   # real numbers only (a bool is an int: refused here, named later)
-            if not (type(v) is float or type(v) is int or type(v) is np.float64):
+        if not (type(x) is float and type(y) is float and type(z) is float):
+            for v in (x, y, z):   # real numbers only (a bool is an int: refused here, named later)
+                if not (type(v) is float or type(v) is int or type(v) is np.float64):
+                    return None
+        p = np.array((x, y, z))
+        if p.dtype is not _F64:
+            if p.dtype.kind not in "iu":   # an int beyond int64 makes an object array
                 return None
-        p = np.array((x, y, z), dtype=float)
+            p = p.astype(float)
     elif t is _SE3:
         if rotation is not None:
             return None
         p, R = target.translation, target.rotation
+    elif rotation is None and t.__module__.startswith("spatialmath"):
+        A = _spatialmath(target)
+        return None if type(A) is not _ndarray else _from_array(A, None)
     else:
-        A = _spatialmath(target) if rotation is None else None
-        if A is None or A.shape != (4, 4) or A.dtype is not _F64:
-            return None
-        return fast_target(A, None)
+        return None
     if rotation is None:
         return p, R
     if type(rotation) is _ndarray and rotation.dtype is _F64 and rotation.shape == (3, 3):
         return p, rotation
+    return None
+
+
+def _from_array(target: np.ndarray, rotation: Any) -> tuple[np.ndarray, np.ndarray | None] | None:
+    """:func:`fast_target` of an ndarray: a 3-vector, or a homogeneous 4 x 4 matrix."""
+    if target.dtype is not _F64:
+        return None
+    shape = target.shape
+    if shape == (4, 4):
+        if rotation is not None:
+            return None   # given twice: the full path compares them
+        a, b, c, d = target[3].tolist()
+        if not (a == 0.0 and b == 0.0 and c == 0.0 and d == 1.0):
+            return None
+        # strided views: the pose call copies p and R into one target vector
+        return target[:3, 3], target[:3, :3]
+    if shape != (3,):
+        return None
+    if rotation is None:
+        return target, None
+    if type(rotation) is _ndarray and rotation.dtype is _F64 and rotation.shape == (3, 3):
+        return target, rotation
     return None
 
 
@@ -107,6 +123,11 @@ def real_array(what: str, value: Any) -> np.ndarray:
         a = np.asarray(value)
     except (ValueError, TypeError) as exc:
         raise InvalidProblem(f"{what} must be real numbers, got {value!r}: {exc}") from exc
+    if a.dtype.kind == "O" and all(type(v) is int for v in a.flat):   # ints beyond int64
+        try:
+            return np.array(a, dtype=float)
+        except OverflowError as exc:
+            raise InvalidProblem(f"{what}: an integer beyond the float range: {value!r}") from exc
     if a.dtype.kind not in "iuf":
         kinds = {"b": "bool", "c": "complex", "O": "object", "U": "string", "S": "bytes"}
         raise InvalidProblem(f"{what} must be real numbers, got {kinds.get(a.dtype.kind, str(a.dtype))} "

@@ -269,7 +269,7 @@ def test_every_form_in_threads_equals_a_serial_run(panda):
 
     rng = np.random.default_rng(17)
     calls = []
-    fast = [f for f in _forms(pin.SE3.Identity()) if f != "matrix+same rotation"]   # the full path's
+    fast = [f for f in _forms(pin.SE3.Identity()) if f != "matrix+same rotation"]   # (full path)
     for i in range(60):
         T = panda.placement(panda.random_configuration(rng))
         forms = _forms(T)
