@@ -249,14 +249,16 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
     position).
     """
     if method is None or type(method) is str:   # the fast path (see the module docstring)
-        if (type(target) is ndarray and target.dtype is F64 and target.shape == (3,)
-                and (rotation is None or (type(rotation) is ndarray and rotation.dtype is F64
-                                          and rotation.shape == (3, 3)))):
-            ft = target, rotation   # arrays, the common case: what fast_target would return
+        # arrays, the common case, checked here (for the position task the fast call checks
+        # the dtype and layout, the compiled call the length); other forms by fast_target
+        if type(target) is ndarray and rotation is None and target.ndim == 1:
+            p, R = target, None
+        elif (type(target) is ndarray and type(rotation) is ndarray and target.shape == (3,)
+              and target.dtype is F64 and rotation.dtype is F64 and rotation.shape == (3, 3)):
+            p, R = target, rotation
         else:
-            ft = fast_target(target, rotation)
-        if ft is not None:
-            p, R = ft
+            p, R = fast_target(target, rotation) or (None, None)
+        if p is not None:
             nr = R is None
             # the same settings as the last fast call of this method?
             last = (method, id(arm))   # per arm object too: calls may alternate between arms
