@@ -81,7 +81,7 @@ _METHODS = LRU(64)
 _PACKED = LRU(256)
 #: (arm name or id, method, tol, rot_tol, restarts, max_iter, limits, pose) -> (Arm,
 #: FastKernel.call)
-_FAST = LRU(64)
+_FAST = LRU(32)
 #: (method, id of the arm argument) -> the arguments of its last fast call (compared by
 #: identity: a loop of calls passes the same objects, which is cheaper to see than a key to
 #: build and hash) and its FastKernel.call; the entry holds the arm, so its id is not reused;
