@@ -49,7 +49,14 @@ def _forms(T: pin.SE3) -> dict[str, tuple[tuple, dict]]:
         "matrix": ((H,), {}), "pin.SE3": ((pin.SE3(R, p),), {}),
         "spatialmath.SE3": ((spatialmath.SE3(H, check=False),), {}),
         "matrix+same rotation": ((H,), {"rotation": R}),
+        "rotation=SO3": ((p,), {"rotation": spatialmath.SO3(R, check=False)}),
+        "rotation=pin.SE3": ((p,), {"rotation": pin.SE3(R, p)}),
     }
+
+
+#: forms that always take the full path (a rotation given twice is compared there; rotation
+#: objects are read there)
+FULL_PATH = ("matrix+same rotation", "rotation=SO3", "rotation=pin.SE3")
 
 
 @needs_kernel
@@ -68,7 +75,7 @@ def test_every_form_reaches_the_fast_path_with_the_arrays_answer(panda, goal, fo
     cold = methods.solve(panda, *args, seed=3, **kwargs)
     warm = methods.solve(panda, *args, seed=3, **kwargs)
     assert not isinstance(cold, KernelResult)
-    if form != "matrix+same rotation":   # a rotation given twice is compared on the full path
+    if form not in FULL_PATH:
         assert isinstance(warm, KernelResult)
     for res in (cold, warm):
         np.testing.assert_array_equal(res.q, ref.q)
@@ -269,7 +276,7 @@ def test_every_form_in_threads_equals_a_serial_run(panda):
 
     rng = np.random.default_rng(17)
     calls = []
-    fast = [f for f in _forms(pin.SE3.Identity()) if f != "matrix+same rotation"]   # (full path)
+    fast = [f for f in _forms(pin.SE3.Identity()) if f not in FULL_PATH]
     for i in range(60):
         T = panda.placement(panda.random_configuration(rng))
         forms = _forms(T)
