@@ -273,8 +273,14 @@ if _njit is not None:
     _V = _t.Array(_t.float64, 1, "A", readonly=True)
     _M = _t.Array(_t.float64, 2, "A", readonly=True)
 
+    from pathlib import Path as _Path
+
+    from .numba_cache import prepare as _prepare_cache
+
+    _CACHE, _ = _prepare_cache(_Path(__file__))   # beside the sources, or a fallback directory
+
     def _compile(f, *args):
-        return _njit([args], cache=True, error_model="numpy")(f)
+        return _njit([args], cache=_CACHE, error_model="numpy")(f)
 
     _dot = _compile(_dot_loop, _V, _V)
     _norm = _compile(_norm_loop, _V)

@@ -22,7 +22,8 @@ import models
 pytestmark = pytest.mark.skipif(not methods.kernel.AVAILABLE, reason=methods.kernel.UNAVAILABLE)
 
 ROOT = Path(__file__).resolve().parents[1]
-FAR = [3.0, 0.0, 0.0]   # beyond panda's reach: every attempt fails
+FAR = [0.95, 0.0, 0.333]   # within panda's reach bound (Arm.reach) but beyond its links: every
+#                           attempt fails
 
 
 @pytest.fixture(scope="module")
@@ -62,6 +63,7 @@ def test_four_threads_give_the_serial_results_bit_for_bit(form):
     cases = _targets(models.load_arm("panda"), calls, 42)
     # a few unreachable targets among them: long solves with restarts
     cases[::25] = [(np.array(FAR), cases[0][1])] * len(cases[::25])
+    solve(*cases[1], 1)   # warm: the first call takes the full path (Pinocchio's error, not the kernel's)
     serial = [_key(solve(p, R, i)) for i, (p, R) in enumerate(cases)]
     got: list[dict[int, tuple]] = [{} for _ in range(4)]
     errors: list[BaseException] = []
@@ -202,6 +204,12 @@ def _install_copy(dst: Path, prebuilt: bool) -> Path:
         assert files, f"no compiled cache in {source}"
         for f in files:
             shutil.copy2(f, pyc / f.name)
+        from methods import numba_cache   # the fixed-order linear algebra's cache too
+        linalg_src = ROOT / "methods" / "linalg.py"
+        linalg_dir = numba_cache.prepare(linalg_src)[1] or numba_cache.in_tree(linalg_src)
+        (dst / "methods" / "__pycache__").mkdir()
+        for f in Path(linalg_dir).glob("linalg.*.nb[ic]"):
+            shutil.copy2(f, dst / "methods" / "__pycache__" / f.name)
     return dst
 
 
