@@ -341,8 +341,17 @@ OUT = 8
 def buffer_size(n, k, max_iter, window):
     """Length of :func:`run`'s ``buf`` for n coordinates, k chain joints, max_iter and the
     no-progress window: bounded whatever max_iter is."""
-    return (n + OUT + trace_rows.py_func(max_iter) * (n + 5) + workspace_size.py_func(n, k, window)
-            + 12 + n)
+    return n + OUT + trace_rows_py(max_iter) * (n + 5) + _py(workspace_size)(n, k, window) + 12 + n
+
+
+def _py(f):
+    """The Python function of a numba dispatcher (called from Python: no compilation for its
+    argument types), or f itself where numba's JIT is disabled."""
+    return getattr(f, "py_func", f)
+
+
+#: :func:`trace_rows` for Python callers
+trace_rows_py = _py(trace_rows)
 
 
 #: the one signature :func:`run` is compiled for: other array types (another dtype, a

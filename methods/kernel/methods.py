@@ -226,7 +226,7 @@ class ArmKernel:
             raise InvalidProblem("target must be 3 finite coordinates [m] and the rotation a 3 x 3 "
                                  f"rotation matrix, got {np.asarray(target).tolist()} and "
                                  f"{None if rotation is None else np.asarray(rotation).tolist()}")
-        rows = self._jit.trace_rows.py_func(int(ipar[3]))
+        rows = self._jit.trace_rows_py(int(ipar[3]))
         o = n + self._jit.OUT
         out = buf[:o]
         trace = buf[o:o + rows * (n + 5)].reshape(rows, n + 5)
