@@ -644,15 +644,22 @@ def _arms_overall(ctx: IndexContext) -> tuple[str, list[str]]:
 
 
 def _default_note(specs: list[str]) -> str:
-    """What the row of :func:`methods.solve`'s default method is, when the sweeps ran it."""
+    """What the rows of :func:`methods.solve`'s default method are, when the sweeps ran them."""
     from methods.solve import DEFAULT_METHOD
 
-    if DEFAULT_METHOD not in specs:
+    from .sweep import ONE_CALL
+
+    one = DEFAULT_METHOD + ONE_CALL
+    if one not in specs and DEFAULT_METHOD not in specs:
         return (f"  `methods.solve`'s default, `{DEFAULT_METHOD}`, is not in this run's list "
                 "(`[arms] methods`).")
-    return (f"  `{DEFAULT_METHOD}` is what `methods.solve` runs by default (compiled, numba): here "
-            "it is called through the registry with the sweep's restarts, as every row is; "
-            "`methods.solve`'s one-call fast path, which the bench times, is faster still.")
+    text = f"  `{DEFAULT_METHOD}` is what `methods.solve` runs by default (compiled, numba)"
+    if one in specs:
+        text += (f"; `{one}` calls it as a user does, `methods.solve(arm, target, q0=..., "
+                 "restarts=0, ...)` per attempt (the one-call fast path the bench times)")
+    if DEFAULT_METHOD in specs:
+        text += f"; `{DEFAULT_METHOD}` calls the registered method, as every other row is called"
+    return text + "."
 
 
 def arms_section(ctx: IndexContext) -> str | None:

@@ -82,17 +82,49 @@ class SweepError(Exception):
 
 
 # ----------------------------------------------------------------------------- config
+#: a spec ending in this is called through :func:`methods.solve` (:class:`OneCall`)
+ONE_CALL = "/solve"
+
+
+class OneCall:
+    """A row that calls the one-call API, as a user does and as ``python -m study bench``
+    times it: ``methods.solve(arm, target, q0=q0, method=SPEC, tol=tol, max_iter=max_iter,
+    restarts=0, limits=...)`` per attempt (the sweep's restarts are outside, as for every
+    row).  For a compiled kernel method that is :func:`methods.solve`'s fast path."""
+
+    def __init__(self, spec: str):
+        self.spec, self.arm = spec, None
+
+    def check_arm(self, arm: models.Arm) -> None:
+        self.arm = arm
+
+    def solve(self, problem: methods.Problem, system: Any, task: str | None = None) -> Any:
+        if self.arm is None:
+            raise methods.InvalidProblem("OneCall.solve before check_arm(arm)")
+        return methods.solve(self.arm, problem.target, rotation=problem.target_rotation,
+                             q0=problem.q0, method=self.spec, tol=problem.tol,
+                             rot_tol=problem.rot_tol, restarts=0, max_iter=problem.max_iter,
+                             limits=problem.enforce_limits)
+
+
 @dataclass(frozen=True)
 class MethodSpec:
-    """``name`` or ``name:param=value:param=value``; the label is the spec as written."""
+    """``name`` or ``name:param=value:param=value``, optionally ending in ``/solve`` (the row
+    calls :func:`methods.solve` with that method, :class:`OneCall`); the label is the spec
+    as written."""
 
     label: str
     name: str
     params: tuple[tuple[str, Any], ...] = ()
+    one_call: bool = False
 
     @classmethod
     def parse(cls, spec: str) -> MethodSpec:
-        parts = spec.strip().split(":")
+        text = spec.strip()
+        if text.endswith(ONE_CALL):
+            base = cls.parse(text[: -len(ONE_CALL)])
+            return cls(text, base.name, base.params, True)
+        parts = text.split(":")
         params = []
         for p in parts[1:]:
             key, sep, value = p.partition("=")
@@ -102,6 +134,9 @@ class MethodSpec:
         return cls(spec.strip(), parts[0].strip(), tuple(params))
 
     def make(self) -> Any:
+        if self.one_call:
+            methods.get(self.name, **dict(self.params))   # a bad name or parameter: named here
+            return OneCall(self.label[: -len(ONE_CALL)])
         return methods.get(self.name, **dict(self.params))
 
 

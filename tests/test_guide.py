@@ -9,11 +9,13 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import pandas as pd
+import pytest
 
 from methods.solve import DEFAULT_METHOD
 from study import guide, robustness
 from study.config import load_config
 from study.index import _arms_overall
+from study.sweep import ONE_CALL, MethodSpec
 
 
 def _arm_folder(tmp: Path, arm: str, times_ms: dict[str, float], success: dict[str, float]) -> Path:
@@ -32,7 +34,34 @@ def _ctx(tables: dict) -> SimpleNamespace:
 
 
 def test_the_real_arms_run_what_methods_solve_runs_by_default():
-    assert load_config()["arms"]["methods"][0] == DEFAULT_METHOD
+    specs = load_config()["arms"]["methods"]
+    assert specs[0] == DEFAULT_METHOD + ONE_CALL and DEFAULT_METHOD in specs
+
+
+def test_a_one_call_row_calls_methods_solve_and_agrees_with_the_registered_method():
+    """The ``/solve`` row is methods.solve's call: the same q as methods.solve itself, and a
+    converged answer within tol (checked by an independent forward kinematics)."""
+    import numpy as np
+
+    import methods
+    import models
+    from study.sweep import target_configuration
+
+    arm, judge_arm = models.load_arm("panda"), models.load_arm("panda")
+    spec = MethodSpec.parse(DEFAULT_METHOD + ONE_CALL)
+    assert spec.one_call and spec.name == "kernel-lm" and dict(spec.params)["w"] == 0.1
+    solver = spec.make()
+    solver.check_arm(arm)
+    q0 = 0.5 * (arm.lower + arm.upper)
+    target = arm.fk(target_configuration(arm, 0, 3))
+    problem = methods.Problem(q0, target, tol=1e-4, max_iter=30, enforce_limits=True)
+    res = solver.solve(problem, methods.make_system(arm, "known"))
+    direct = methods.solve(arm, target, q0=q0, tol=1e-4, max_iter=30, restarts=0)
+    np.testing.assert_array_equal(res.q, direct.q)
+    if res.converged:
+        assert np.linalg.norm(judge_arm.fk(res.q) - target) < 1e-4
+    with pytest.raises(methods.MethodError):
+        MethodSpec.parse("kernel-lm:w=-1" + ONE_CALL).make()
 
 
 def test_speed_line_and_arms_verdict_follow_the_times(tmp_path):
