@@ -269,7 +269,8 @@ if _njit is not None:
     from numba import types as _t
 
     # one compiled version per routine (layout 'A', read-only: any float64 array converts to
-    # it, C or Fortran order, a view, a read-only array), compiled at import and cached
+    # it, C or Fortran order, a view, a read-only array), compiled (or loaded from the cache)
+    # on its first call, so that a process that never calls one pays nothing for it
     _V = _t.Array(_t.float64, 1, "A", readonly=True)
     _M = _t.Array(_t.float64, 2, "A", readonly=True)
 
@@ -279,18 +280,26 @@ if _njit is not None:
 
     _CACHE, _ = _prepare_cache(_Path(__file__))   # beside the sources, or a fallback directory
 
-    def _compile(f, *args):
-        return _njit([args], cache=_CACHE, error_model="numpy")(f)
+    def _compile(name, f, *args):
+        """A stand-in for the compiled ``f`` that compiles it on its first call and puts the
+        compiled function in its place (module global ``name``): later calls go straight to it."""
+        def first_call(*a):
+            fn = globals()[name]
+            if fn is first_call:
+                fn = _njit([args], cache=_CACHE, error_model="numpy")(f)
+                globals()[name] = fn
+            return fn(*a)
+        return first_call
 
-    _dot = _compile(_dot_loop, _V, _V)
-    _norm = _compile(_norm_loop, _V)
-    _matvec = _compile(_matvec_loop, _M, _V)
-    _rmatvec = _compile(_rmatvec_loop, _M, _V)
-    _matmul = _compile(_matmul_loop, _M, _M)
-    _gram = _compile(_gram_loop, _M)
-    _gram_t = _compile(_gram_t_loop, _M)
-    _cholesky_solve = _compile(_cholesky_solve_loop, _M, _V, _t.float64)
-    _spd_step = _compile(_spd_step_loop, _M, _V, _t.float64)
+    _dot = _compile("_dot", _dot_loop, _V, _V)
+    _norm = _compile("_norm", _norm_loop, _V)
+    _matvec = _compile("_matvec", _matvec_loop, _M, _V)
+    _rmatvec = _compile("_rmatvec", _rmatvec_loop, _M, _V)
+    _matmul = _compile("_matmul", _matmul_loop, _M, _M)
+    _gram = _compile("_gram", _gram_loop, _M)
+    _gram_t = _compile("_gram_t", _gram_t_loop, _M)
+    _cholesky_solve = _compile("_cholesky_solve", _cholesky_solve_loop, _M, _V, _t.float64)
+    _spd_step = _compile("_spd_step", _spd_step_loop, _M, _V, _t.float64)
 else:
     _dot, _norm, _matvec, _rmatvec = _py_dot, _py_norm, _py_matvec, _py_rmatvec
     _matmul, _gram, _gram_t = _py_matmul, _py_gram, _py_gram_t
