@@ -85,6 +85,56 @@ def pinv_step(G: np.ndarray, f: np.ndarray) -> np.ndarray:
     return _checked(*linalg.spd_step(G, f, 0.0))
 
 
+TWO_PI = 2.0 * math.pi
+
+
+def continuous_mask(system: Any, n: int) -> np.ndarray:
+    """The system's ``continuous`` flags (True at a joint without a wall at +-pi, see
+    :attr:`models.Arm.continuous`), or all False for a system that does not say."""
+    c = getattr(system, "continuous", None)
+    return np.zeros(n, bool) if c is None else np.asarray(c, bool)
+
+
+def wrap_angles(q: np.ndarray, continuous: np.ndarray) -> np.ndarray:
+    """q with every continuous angle outside [-pi, pi] moved by a multiple of 2 pi into
+    [-pi, pi):  q_i - 2 pi floor((q_i + pi) / (2 pi));  the other entries (and a continuous
+    angle already in [-pi, pi], so that a zero step keeps q) unchanged.  A new array."""
+    q = np.array(q, float)
+    out = continuous & (np.abs(q) > math.pi)
+    if out.any():
+        q[out] -= TWO_PI * np.floor((q[out] + math.pi) / TWO_PI)
+    return q
+
+
+def joint_step(q_from: np.ndarray, q_to: np.ndarray, continuous: np.ndarray) -> np.ndarray:
+    """The joint motion from ``q_from`` to ``q_to``: q_to - q_from, with a continuous joint's
+    entry replaced by its representative in [-pi, pi) (d - 2 pi floor((d + pi) / (2 pi))): the
+    step actually taken when a wrapped angle crossed +-pi (steps are shorter than pi)."""
+    d = np.asarray(q_to, float) - np.asarray(q_from, float)
+    if continuous.any():
+        d = d.copy()
+        d[continuous] -= TWO_PI * np.floor((d[continuous] + math.pi) / TWO_PI)
+    return d
+
+
+def apply_limits(q: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                 continuous: np.ndarray) -> np.ndarray:
+    """The joint limits applied to q: min(max(q_i, lower_i), upper_i) for a bounded joint (a
+    revolute joint with finite limits is stopped there, whatever their range, e.g. ur5's
+    +-2 pi), :func:`wrap_angles` for a continuous one (pi + e is -pi + e: no wall)."""
+    return wrap_angles(np.where(continuous, q, np.minimum(np.maximum(q, lower), upper)), continuous)
+
+
+def step_limits(q: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                continuous: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The box lower - q <= dq <= upper - q that the joint limits put on a step from q, with
+    (-inf, inf) at a continuous joint (it may step past +-pi; :func:`apply_limits` wraps)."""
+    lo, hi = lower - q, upper - q
+    if continuous.any():
+        lo, hi = np.where(continuous, -np.inf, lo), np.where(continuous, np.inf, hi)
+    return lo, hi
+
+
 class Progress:
     """The problem's run bounds, checked after every joint update: the no-progress test and
     the wall-clock ``time_limit`` (one rule for every loop; see :class:`Problem`).
@@ -312,10 +362,11 @@ class Method:
 
     @staticmethod
     def clip(problem: Problem, system: System, q: np.ndarray) -> np.ndarray:
-        """q clipped to the joint limits when the problem enforces them."""
+        """q within the joint limits when the problem enforces them (:func:`apply_limits`:
+        bounded joints clipped, continuous joints wrapped into [-pi, pi))."""
         if not problem.enforce_limits:
             return q
-        return np.minimum(np.maximum(q, system.lower), system.upper)
+        return apply_limits(q, system.lower, system.upper, continuous_mask(system, q.size))
 
 
 class JacobianEveryStep(Method):

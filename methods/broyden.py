@@ -8,6 +8,7 @@ import pinocchio as pin
 from models import Plant
 
 from . import linalg
+from .base import joint_step
 from .errors import InvalidParameter
 from .system import UnknownSystem
 
@@ -21,6 +22,8 @@ class BroydenSystem(UnknownSystem):
     at (q, r) makes Broyden's "good" rank-one correction from the previous call's (q', r'):
 
         G <- G + (dr - G dq) dq^T / (dq^T dq),   dq = q - q',  dr = r - r',
+
+    (dq of a continuous joint wrapped into [-pi, pi), :func:`methods.base.joint_step`),
 
     which makes no observation (when ``r`` is passed) and no analytic evaluation; it is
     counted in ``counts.secant_updates``, not in ``jacobian_updates``.  (dq = 0 leaves G
@@ -72,7 +75,7 @@ class BroydenSystem(UnknownSystem):
             G = self._jacobian(q, r)
             self.last_jacobian = "jacobian"
         else:
-            G = self.secant_update(self._G, q - self._q, r - self._r)
+            G = self.secant_update(self._G, joint_step(self._q, q, self.continuous), r - self._r)
             self.last_jacobian = "secant"
         self._G, self._q, self._r = G, q, r
         return G.copy()
@@ -107,7 +110,7 @@ class BroydenSystem(UnknownSystem):
         else:
             Gp, qp, pp, Rp = st
             dr = np.concatenate([p - pp, pin.log3(linalg.matmul(R, Rp.T))])
-            G = self.secant_update(Gp, q - qp, dr)
+            G = self.secant_update(Gp, joint_step(qp, q, self.continuous), dr)
             self.last_jacobian = "secant"
         self._pose_state = (G, q, p, R)
         return G.copy()

@@ -18,7 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import linalg
-from .base import Method, SingularJacobian, check_own_progress, own_progress, positive, spd_step
+from .base import (Method, SingularJacobian, check_own_progress, continuous_mask, joint_step,
+                   own_progress, positive, spd_step, step_limits)
 from .errors import InvalidParameter
 from .problem import Problem
 from .registry import register
@@ -193,10 +194,13 @@ class CorridorLine(Method):
 
     def _box(self, problem: Problem, system: System, q: np.ndarray,
              rho: float) -> tuple[np.ndarray, np.ndarray]:
+        """The box lo <= dq <= hi the joint limits put on a step from q
+        (:func:`methods.base.step_limits`: unbounded at a continuous joint), widened to hold
+        dq = 0; unbounded without enforced limits."""
         lo, hi = np.full(q.size, -np.inf), np.full(q.size, np.inf)
         if problem.enforce_limits:
-            lo = np.minimum(np.maximum(lo, system.lower - q), 0.0)
-            hi = np.maximum(np.minimum(hi, system.upper - q), 0.0)
+            lo, hi = step_limits(q, system.lower, system.upper, continuous_mask(system, q.size))
+            lo, hi = np.minimum(lo, 0.0), np.maximum(hi, 0.0)
         return lo, hi
 
     def _solve(self, problem: Problem, system: System, rec: Recorder) -> tuple[Status, str]:
@@ -255,6 +259,7 @@ class CorridorLine(Method):
                 if problem.enforce_limits and pull > 0:   # null-space pull to mid-range
                     mid, half = (system.upper + system.lower) / 2, (system.upper - system.lower) / 2
                     z = pull * rho * np.clip((mid - q) / np.maximum(half, 1e-12), -1, 1)
+                    z[continuous_mask(system, q.size)] = 0.0   # no mid-range without limits
                 dq_free, clamped = clamped_step(G, dr, lam, lo, hi, z)
             except SingularJacobian:
                 if fresh:
@@ -263,7 +268,8 @@ class CorridorLine(Method):
             big = float(np.max(np.abs(dq_free)))
             dq = dq_free * (rho / big) if big > rho else dq_free
             q_new = self.clip(problem, system, q + dq)
-            if not rec.moved(q, q_new) or float(np.max(np.abs(q_new - q))) < 1e-12:
+            taken = joint_step(q, q_new, continuous_mask(system, q.size))
+            if not rec.moved(q, q_new) or float(np.max(np.abs(taken))) < 1e-12:
                 if not fresh:            # a stale G may be what points into the limits
                     G = system.renew_jacobian(q, r)
                     rec.mark_renewed(system.last_jacobian)
@@ -274,7 +280,7 @@ class CorridorLine(Method):
                     continue
                 return Status.STALLED, (f"step {k + 1} is cut to nothing by the joint limits "
                                         f"at error {e:.3g}")
-            dq = q_new - q
+            dq = taken   # the step taken (a wrapped continuous joint: its short way)
             r_pred, r_prev = r + linalg.matvec(G, dq), r
             q, r = q_new, system.observe(q_new)
             rec.step(q, r, rho)

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import linalg
-from .base import (STALLED_MESSAGE, Method, StepFailed, check_own_progress, own_progress,
-                   positive, spd_step)
+from .base import (STALLED_MESSAGE, Method, StepFailed, check_own_progress, continuous_mask,
+                   joint_step, own_progress, positive, spd_step)
 from .errors import InvalidParameter
 from .problem import Problem
 from .qp_osqp import InfeasibleStep, OsqpQP, step_bounds
@@ -201,7 +201,7 @@ class CorridorQp(Method):
             if not rec.moved(q, q_new):
                 return Status.STALLED, STALLED_MESSAGE.format(k=k + 1, e=e)
             self._rules.append(rule)
-            dq, q = q_new - q, q_new
+            dq, q = joint_step(q, q_new, continuous_mask(system, n)), q_new   # the step taken
             r_pred, r_prev = r + linalg.matvec(G, dq), r
             r = system.observe(q)
             rec.step(q, r)

@@ -1,7 +1,10 @@
 """How far the path the end point actually takes leaves the straight start-target segment.
 
 The arm moves along the joint-space segment between consecutive iterates, so the end point's
-path is g(q_k + t (q_{k+1} - q_k)), t in [0, 1], not the polyline through the iterates.
+path is g(q_k + t dq_k), t in [0, 1], dq_k = q_{k+1} - q_k, not the polyline through the
+iterates.  At a continuous joint (``continuous``, see :attr:`models.Arm.continuous`) whose
+angle the method wrapped across +-pi, dq_k is the step actually taken: the representative of
+q_{k+1} - q_k in [-pi, pi), not the long way round.
 :func:`path_metrics` samples that path (all samples of a trace in one forward-kinematics batch,
 then vectorised distances) and measures, with a = g(q_0), b the target, L = ||b - a||, u = (b - a) / L:
 
@@ -102,29 +105,40 @@ class PathMetrics:
     line_at_iterates: float
 
 
-def _samples(Q: np.ndarray, pieces: int) -> np.ndarray:
-    """The joint-space path cut into ``pieces`` per segment, in path order (the iterates
-    included): (K * pieces + 1) x n."""
+def _steps(Q: np.ndarray, continuous: np.ndarray | None) -> np.ndarray:
+    """dq_k = q_{k+1} - q_k (K x n), a continuous joint's entry wrapped into [-pi, pi)."""
+    D = Q[1:] - Q[:-1]
+    if continuous is not None and np.any(continuous):
+        c = np.asarray(continuous, bool)
+        D[:, c] -= 2 * np.pi * np.floor((D[:, c] + np.pi) / (2 * np.pi))
+    return D
+
+
+def _samples(Q: np.ndarray, pieces: int, continuous: np.ndarray | None = None) -> np.ndarray:
+    """The joint-space path q_k + (j / pieces) dq_k (:func:`_steps`), j = 0 .. pieces - 1, in
+    path order, and the last iterate: (K * pieces + 1) x n."""
     K = len(Q) - 1
     t = np.arange(pieces) / pieces
-    pts = Q[:-1, None, :] + t[None, :, None] * (Q[1:] - Q[:-1])[:, None, :]
+    pts = Q[:-1, None, :] + t[None, :, None] * _steps(Q, continuous)[:, None, :]
     return np.vstack([pts.reshape(K * pieces, -1), Q[-1:]])
 
 
 def path_metrics(
     fk_batch: Callable[[np.ndarray], np.ndarray], trace_q: np.ndarray, a: np.ndarray,
-    b: np.ndarray, samples: int = 8,
+    b: np.ndarray, samples: int = 8, continuous: np.ndarray | None = None,
 ) -> PathMetrics:
     """:class:`PathMetrics` of the path through the iterates ``trace_q`` (q_0..q_K), each
     joint-space segment sampled at ``samples`` points, end points included (>= 2).
 
     ``fk_batch`` maps configurations (m x n) to end points (m x 3), e.g.
-    :func:`arm_batch_fk`; ``a`` is the start end point, ``b`` the target.
+    :func:`arm_batch_fk`; ``a`` is the start end point, ``b`` the target; ``continuous``
+    (n booleans, e.g. ``arm.continuous``; None: none) the joints stepped by their wrapped
+    difference.
     """
     Q = np.atleast_2d(np.asarray(trace_q, float))
     a, b = np.asarray(a, float), np.asarray(b, float)
     pieces = max(int(samples), 2) - 1
-    P = np.asarray(fk_batch(_samples(Q, pieces) if len(Q) > 1 else Q), float)
+    P = np.asarray(fk_batch(_samples(Q, pieces, continuous) if len(Q) > 1 else Q), float)
     it = P[::pieces] if len(Q) > 1 else P
     seg, line = segment_distances(P, a, b), line_distances(P, a, b)
     L = linalg.norm(b - a)
@@ -138,11 +152,11 @@ def path_metrics(
 
 
 def _sampled_max(fk: Callable[[np.ndarray], np.ndarray], Q: np.ndarray, a: np.ndarray,
-                 b: np.ndarray, pieces: int, dist) -> float:
+                 b: np.ndarray, pieces: int, dist, continuous: np.ndarray | None) -> float:
     t = np.linspace(0.0, 1.0, pieces + 1)[1:-1]
     worst = 0.0
-    for q0, q1 in zip(Q[:-1], Q[1:]):
-        pts = np.array([fk(q0 + s * (q1 - q0)) for s in t])
+    for q0, d in zip(Q[:-1], _steps(Q, continuous)):
+        pts = np.array([fk(q0 + s * d) for s in t])
         worst = max(worst, float(dist(pts, a, b).max()))
     return worst
 
@@ -150,7 +164,7 @@ def _sampled_max(fk: Callable[[np.ndarray], np.ndarray], Q: np.ndarray, a: np.nd
 def path_deviation(
     fk: Callable[[np.ndarray], np.ndarray], trace_q: np.ndarray, a: np.ndarray, b: np.ndarray,
     samples: int | None = None, rel_tol: float = 0.01, max_pieces: int = 256,
-    measure: str = "segment",
+    measure: str = "segment", continuous: np.ndarray | None = None,
 ) -> tuple[float, float]:
     """(largest deviation along the path, largest deviation at the iterates) [m].
 
@@ -160,6 +174,7 @@ def path_deviation(
     target).  With ``samples`` given, each joint-space segment is sampled at that many
     points, end points included.  Without, each segment is cut into 2, 4, 8, ... pieces until
     the maximum changes by less than ``rel_tol`` (1 %), at most ``max_pieces``.
+    ``continuous`` (e.g. ``arm.continuous``) as in :func:`path_metrics`.
     """
     dists = {"segment": segment_distances, "line": line_distances}
     if measure not in dists:
@@ -171,11 +186,12 @@ def path_deviation(
     if len(Q) < 2:
         return at_iterates, at_iterates
     if samples is not None:
-        return max(at_iterates, _sampled_max(fk, Q, a, b, max(int(samples), 2) - 1, dist)), at_iterates
-    prev = max(at_iterates, _sampled_max(fk, Q, a, b, 2, dist))
+        pieces = max(int(samples), 2) - 1
+        return max(at_iterates, _sampled_max(fk, Q, a, b, pieces, dist, continuous)), at_iterates
+    prev = max(at_iterates, _sampled_max(fk, Q, a, b, 2, dist, continuous))
     pieces = 4
     while pieces <= max_pieces:
-        cur = max(at_iterates, _sampled_max(fk, Q, a, b, pieces, dist))
+        cur = max(at_iterates, _sampled_max(fk, Q, a, b, pieces, dist, continuous))
         if abs(cur - prev) <= rel_tol * max(cur, 1e-15):
             return cur, at_iterates
         prev, pieces = cur, 2 * pieces

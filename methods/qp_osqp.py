@@ -14,7 +14,8 @@ import osqp
 import scipy.sparse as sp
 
 from . import linalg
-from .base import JacobianEveryStep, StepFailed, boolean, integer, nonnegative, positive, real
+from .base import (JacobianEveryStep, StepFailed, boolean, continuous_mask, integer, nonnegative, positive,
+                   real, step_limits)
 from .errors import InvalidParameter
 from .problem import Problem
 from .registry import register
@@ -41,12 +42,15 @@ def tracking_qp(G: np.ndarray, f: np.ndarray, h: float, weight: float,
 def step_bounds(problem: Problem, system: System, q: np.ndarray,
                 dq_max: float) -> tuple[np.ndarray, np.ndarray]:
     """Box l <= dq <= u: |dq_i| <= dq_max and, when the problem enforces them, the joint
-    limits on q + dq.  Raises :class:`InfeasibleStep` when the box is empty (l_i > u_i)."""
+    limits on q + dq (:func:`methods.base.step_limits`: none at a continuous joint, whose
+    new angle :meth:`Method.clip` wraps).  Raises :class:`InfeasibleStep` when the box is
+    empty (l_i > u_i)."""
     n = q.size
     lo, hi = np.full(n, -dq_max), np.full(n, dq_max)
     if problem.enforce_limits:
-        lo = np.maximum(lo, system.lower - q)
-        hi = np.minimum(hi, system.upper - q)
+        lo_q, hi_q = step_limits(q, system.lower, system.upper, continuous_mask(system, n))
+        lo = np.maximum(lo, lo_q)
+        hi = np.minimum(hi, hi_q)
     bad = np.flatnonzero(lo > hi)
     if bad.size:
         j = int(bad[0])

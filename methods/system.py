@@ -78,9 +78,13 @@ class System:
 
     kind = "base"
 
-    def __init__(self, name: str, dof: int, lower: np.ndarray, upper: np.ndarray):
+    def __init__(self, name: str, dof: int, lower: np.ndarray, upper: np.ndarray,
+                 continuous: np.ndarray | None = None):
         self.name, self.dof = name, dof
         self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
+        #: True at a continuous joint (no wall at +-pi; see :attr:`models.Arm.continuous`)
+        self.continuous = (np.zeros(self.lower.shape, bool) if continuous is None
+                           else np.asarray(continuous, bool).copy())
         self.counts = Counts()
         #: what the last :meth:`jacobian` call did: "jacobian" (computed / estimated) or
         #: "secant" (a held estimate corrected, see BroydenSystem)
@@ -146,7 +150,7 @@ class KnownSystem(System):
     kind = "known"
 
     def __init__(self, arm: Arm):
-        super().__init__(arm.name, arm.dof, arm.lower, arm.upper)
+        super().__init__(arm.name, arm.dof, arm.lower, arm.upper, arm.continuous)
         self.arm = arm
 
     # q comes from the method's own arithmetic: no validation (a non-finite q gives a
@@ -196,7 +200,8 @@ class PlantSystem(System):
     """
 
     def __init__(self, plant: Plant, repeats: int = 1):
-        super().__init__(plant.name, plant.dof, plant.lower, plant.upper)
+        super().__init__(plant.name, plant.dof, plant.lower, plant.upper,
+                         getattr(plant, "continuous", None))
         if not (isinstance(repeats, (int, np.integer)) and not isinstance(repeats, bool)
                 and repeats >= 1):
             raise InvalidParameter(f"repeats must be an integer >= 1, got {repeats!r}")

@@ -48,6 +48,10 @@ class Arm:
     #: the chain's reach [m] about ``reach_center`` (see :meth:`_reach`)
     reach: float = field(init=False, repr=False, compare=False)
     reach_center: np.ndarray = field(init=False, repr=False, compare=False)
+    #: True at the user coordinates of URDF *continuous* joints (Pinocchio's (cos, sin) pair,
+    #: nq = 2): an angle without a physical limit, exposed in [-pi, pi] with lower/upper =
+    #: -pi/+pi, where pi + e is the configuration -pi + e (no wall at +-pi)
+    continuous: np.ndarray = field(init=False, repr=False, compare=False)
 
     @property
     def data(self) -> pin.Data:
@@ -95,12 +99,14 @@ class Arm:
         if self._angles_only:
             self.lower = np.asarray(lo, float)[self._to_user].copy()
             self.upper = np.asarray(hi, float)[self._to_user].copy()
+            self.continuous = np.zeros(self.dof, bool)
         else:  # continuous joints (cos, sin) in q: expose angles in [-pi, pi]
-            lower, upper = [], []
+            lower, upper, continuous = [], [], []
             for j in range(1, self.model.njoints):
                 jm = self.model.joints[j]
                 if jm.nv == 0:
                     continue
+                continuous.append(jm.nq != jm.nv)   # nq = 2, nv = 1: a continuous joint
                 if jm.nq == jm.nv:
                     lower.append(lo[jm.idx_q])
                     upper.append(hi[jm.idx_q])
@@ -109,6 +115,7 @@ class Arm:
                     upper.append(np.pi)
             self.lower = np.array(lower)[self._to_user]
             self.upper = np.array(upper)[self._to_user]
+            self.continuous = np.array(continuous, bool)[self._to_user]
         self._check_limits()
         self._check_axes()
         self.reach_center, self.reach = self._reach()

@@ -56,6 +56,7 @@ class Plant:
         self.dof = arm.dof
         self.lower = arm.lower.copy()
         self.upper = arm.upper.copy()
+        self.continuous = np.array(getattr(arm, "continuous", np.zeros(arm.dof, bool)), bool)  # public
         self.name = arm.name
         self.joint_names = list(arm.joint_names)
         self.noise = _noise_level("noise", noise)

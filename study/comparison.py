@@ -31,7 +31,7 @@ def comparison_methods(cfg: dict[str, Any], only: list[str] | None = None) -> li
 
 def _row(sc: Scenario, res: methods.IKResult) -> dict[str, Any]:
     along, at_iterates = path_deviation(sc.arm.fk, res.trace_q, res.trace_r[0],
-                                        sc.problem().target)
+                                        sc.problem().target, continuous=sc.arm.continuous)
     return {**res.row(), "max_iterate_deviation": at_iterates, "max_path_deviation": along,
             "message": res.message}
 

@@ -55,7 +55,7 @@ def run_paper(scenario: Scenario, cfg: dict[str, Any]) -> dict[tuple[str, str], 
             res = scenario.solve_spec(cfg["paper"][mode], system)
             target = scenario.problem().target
             along, at_iterates = path_deviation(scenario.arm.fk, res.trace_q, res.trace_r[0],
-                                                target)
+                                                target, continuous=scenario.arm.continuous)
             runs[system, mode] = PaperRun(system, mode, res, at_iterates, along)
     return runs
 

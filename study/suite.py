@@ -45,6 +45,7 @@ import pandas as pd
 
 import methods
 from methods import linalg
+from methods.base import wrap_angles
 from methods.path import arm_batch_fk, path_metrics
 
 from .config import ConfigError
@@ -182,6 +183,14 @@ def label_of(name: str, params: dict[str, Any]) -> str:
     return ":".join([name] + [f"{k}={v}" for k, v in sorted(params.items())])
 
 
+def limits_met(arm: Any, q: np.ndarray) -> bool:
+    """lower - LIMIT_SLACK <= q <= upper + LIMIT_SLACK, a continuous joint's angle (see
+    :attr:`models.Arm.continuous`) judged as its representative in [-pi, pi) (any angle is
+    a configuration of it: a method or peer may return pi + e for -pi + e)."""
+    q = wrap_angles(q, arm.continuous)
+    return bool(np.all(q >= arm.lower - LIMIT_SLACK) and np.all(q <= arm.upper + LIMIT_SLACK))
+
+
 def run_one(sc: SuiteScenario, name: str, params: dict[str, Any], system: str,
             unknown: dict[str, Any], samples: int) -> dict[str, Any]:
     """One run as a row of :data:`RUN_COLUMNS` (without parameter / value)."""
@@ -192,12 +201,12 @@ def run_one(sc: SuiteScenario, name: str, params: dict[str, Any], system: str,
     res = methods.get(name, **params).solve(problem, methods.make_system(arm, system, **sys_params))
     wall = time.perf_counter() - t0
     r_start = res.trace_r[0]
-    pm = path_metrics(arm_batch_fk(arm), res.trace_q, r_start, problem.target, samples=samples)
+    pm = path_metrics(arm_batch_fk(arm), res.trace_q, r_start, problem.target, samples=samples,
+                      continuous=arm.continuous)
     err = linalg.norm(problem.target - arm.fk(res.q, check=False))
     ok = res.converged and (sc.norm != "2" or err < sc.tol * (1 + 1e-9))
     if sc.enforce_limits:
-        inside = np.all(res.q >= arm.lower - LIMIT_SLACK) and np.all(res.q <= arm.upper + LIMIT_SLACK)
-        ok = ok and bool(inside)
+        ok = ok and limits_met(arm, res.q)
     c = res.counts
     return {"arm": sc.arm, "split": sc.split, "scenario": sc.index, "seed": sc.seed,
             "line_length_m": linalg.norm(problem.target - r_start), "tol_m": sc.tol,
