@@ -280,15 +280,31 @@ if _njit is not None:
 
     _CACHE, _ = _prepare_cache(_Path(__file__))   # beside the sources, or a fallback directory
 
+    import threading as _threading
+
+    _LAZY: dict[str, tuple] = {}   # name -> (loop, signature) of the routines not compiled yet
+    _COMPILE_LOCK = _threading.RLock()
+
+    def _compiled(name):
+        """The compiled routine ``name``, compiling it (and first the routines its loop calls:
+        numba types those calls when it compiles the caller) where that has not happened yet."""
+        with _COMPILE_LOCK:
+            if name in _LAZY:
+                f, args = _LAZY[name]
+                for dep in f.__code__.co_names:
+                    if dep in _LAZY:
+                        _compiled(dep)
+                globals()[name] = _njit([args], cache=_CACHE, error_model="numpy")(f)
+                del _LAZY[name]
+            return globals()[name]
+
     def _compile(name, f, *args):
-        """A stand-in for the compiled ``f`` that compiles it on its first call and puts the
-        compiled function in its place (module global ``name``): later calls go straight to it."""
+        """A stand-in for the compiled ``f`` (module global ``name``) that compiles it on its
+        first call and puts the compiled function in its place: later calls go straight to it."""
+        _LAZY[name] = (f, args)
+
         def first_call(*a):
-            fn = globals()[name]
-            if fn is first_call:
-                fn = _njit([args], cache=_CACHE, error_model="numpy")(f)
-                globals()[name] = fn
-            return fn(*a)
+            return _compiled(name)(*a)
         return first_call
 
     _dot = _compile("_dot", _dot_loop, _V, _V)

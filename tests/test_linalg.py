@@ -161,3 +161,22 @@ def test_solves_without_numba_give_the_same_bits():
     assert with_numba.pop("compiled") and not without.pop("compiled")
     assert with_numba == without
     assert methods.linalg is linalg
+
+
+@pytest.mark.skipif(not linalg.COMPILED, reason="numba is not available: nothing compiles")
+def test_a_routine_that_calls_others_compiles_first_in_a_fresh_cache(tmp_path):
+    """Each routine compiles on its first call; spd_step's loop calls gram, cholesky_solve and
+    rmatvec, so in a process with an empty cache (numba's NUMBA_CACHE_DIR pointed at a fresh
+    folder) spd_step called first must compile those first (and give the Python twin's bits)."""
+    code = ("import numpy as np\n"
+            "from methods import linalg\n"
+            "G = np.array([[1.0, 2.0, 0.5], [0.0, 1.0, 3.0]])\n"
+            "f = np.array([0.3, -1.2])\n"
+            "a, b = linalg._spd_step(G, f, 1e-3), linalg.PYTHON['spd_step'](G, f, 1e-3)\n"
+            "assert a[0].tobytes() == b[0].tobytes() and a[1:] == b[1:], (a, b)\n"
+            "print('ok', type(linalg._gram).__name__)\n")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["ok", "CPUDispatcher"], proc.stdout
