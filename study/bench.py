@@ -47,10 +47,31 @@ list or tuple of floats, with ``rotation=`` as the plain row), ``/matrix`` (a 4 
 homogeneous matrix), ``/se3`` (a ``pinocchio.SE3``), ``/sm`` (a spatialmath ``SE3``); the last
 three are pose forms, and have no row for the position task.
 
+Target sets (``--sets``, each a block of rows; all seeded, the same targets for every row):
+
+- ``random``: forward kinematics of configurations drawn uniformly within the limits
+  (:func:`study.sweep.target_configuration`), at ``tol``.
+- ``outstretched``: configurations near the workspace boundary: drawn uniformly within the
+  limits (stream ``[seed, 3, i, k]``, k = 0, 1, ...) and kept when the end point's distance
+  ||g(q) - c|| from the first joint's origin c (``Arm.reach_center``) is >= ``OUTSTRETCHED``
+  (0.9) x the arm's attained reach R = max over the joint box of ||g(q) - c||, estimated by
+  :func:`attained_reach` (L-BFGS-B from seeded starts; ``Arm.reach`` is only a bound, e.g.
+  panda's elbow cannot straighten: R = 0.87 of it).  Rejection sampling: the target
+  configurations are uniform within the limits conditioned on the distance.
+- ``at-limit``: a configuration drawn within the limits (stream ``[seed, 4, i]``) with one or
+  two of its joints (drawn) set exactly to a bound (lower or upper, drawn).
+- ``tight``: the ``random`` targets at position tolerance ``TIGHT_TOL`` = 1e-6 m (rot_tol as
+  given), for every row: ours and ik_LM's (whose tol_E follows, see above).
+
+The first start is :func:`study.sweep.start_configuration` in every set.  A target that
+ik_LM solves and a row misses (in any repeat) is collected by :func:`bench`'s ``misses``
+(``--misses FILE`` writes them as JSON: arm, task, set, target, rotation, q0, seed and the
+budget: each a reproducer of one ``methods.solve`` call).
+
 Success is judged by the study for every row: :func:`study.sweep.judge` on a fresh load of the
 arm (position error < tol, rotation error < rot_tol for pose, q within the limits).
 
-Reported per (arm, task, row): success over all repeats; median, p95 and mean time [ms] (the
+Reported per (arm, task, set, row): success over all repeats; median, p95 and mean time [ms] (the
 median over repeats of each repeat's statistic); the ratio of the row's median to ik_LM's
 median in the same repeat (median over repeats, and its min-max spread).  It prints figures;
 it asserts nothing.
@@ -85,6 +106,85 @@ FORMS = {"list": ("position", "pose"), "tuple": ("position", "pose"), "matrix": 
          "se3": ("pose",), "sm": ("pose",)}
 DEFAULT_ARMS = "panda,xarm7,ur5,kinova"
 DEFAULT_RESTARTS, DEFAULT_MAX_ITER = 20, 30
+#: target sets (see the module docstring)
+SETS = ("random", "outstretched", "at-limit", "tight")
+OUTSTRETCHED = 0.9      # outstretched: ||g(q) - c|| >= OUTSTRETCHED x attained reach
+TIGHT_TOL = 1e-6        # tight: position tolerance [m]
+MAX_DRAWS = 100_000     # outstretched: draws per target before giving up
+
+
+class UnknownTargetSet(ValueError):
+    """A ``--sets`` name that is not one of :data:`SETS`."""
+
+
+def parse_sets(text: str | list[str]) -> list[str]:
+    """Target-set names from ``text`` (comma-separated, or a list), checked against :data:`SETS`
+    before anything runs; raises :class:`UnknownTargetSet`."""
+    names = [s.strip() for s in (text.split(",") if isinstance(text, str) else text) if s.strip()]
+    if not names:
+        raise UnknownTargetSet(f"no target set given; choose from {', '.join(SETS)}")
+    bad = [s for s in names if s not in SETS]
+    if bad:
+        raise UnknownTargetSet(f"unknown target set {', '.join(map(repr, bad))}; choose from "
+                               f"{', '.join(SETS)}")
+    return list(dict.fromkeys(names))
+
+
+def attained_reach(arm: models.Arm, seed: int = 0, starts: int = 8) -> float:
+    """R = max over lower <= q <= upper of ||g(q) - c|| (c = ``arm.reach_center``), estimated
+    by L-BFGS-B on -||g(q) - c||^2 (gradient -2 J(q)' (g(q) - c)) from ``starts`` seeded
+    configurations within the limits (stream ``[seed, 5]``); at most ``arm.reach`` (the bound)."""
+    from scipy.optimize import minimize
+
+    c = arm.reach_center
+    rng = np.random.default_rng([seed, 5])
+
+    def f(q: np.ndarray) -> tuple[float, np.ndarray]:
+        d = arm.fk(q, False) - c
+        return -float(d @ d), -2.0 * arm.jacobian(q, False).T @ d
+
+    best = 0.0
+    for _ in range(starts):
+        r = minimize(f, arm.random_configuration(rng), jac=True, method="L-BFGS-B",
+                     bounds=list(zip(arm.lower, arm.upper)))
+        q = np.clip(r.x, arm.lower, arm.upper)
+        best = max(best, float(np.linalg.norm(arm.fk(q, False) - c)))
+    return best
+
+
+def outstretched_configuration(arm: models.Arm, seed: int, i: int, reach: float) -> np.ndarray:
+    """Target configuration i of the ``outstretched`` set: the first of the draws within the
+    limits (stream ``[seed, 3, i]``) whose end point is >= OUTSTRETCHED x ``reach`` from
+    ``arm.reach_center``."""
+    rng = np.random.default_rng([seed, 3, i])
+    for _ in range(MAX_DRAWS):
+        q = arm.random_configuration(rng)
+        if np.linalg.norm(arm.fk(q, False) - arm.reach_center) >= OUTSTRETCHED * reach:
+            return q
+    raise methods.InvalidProblem(f"bench: {arm.name}: no outstretched configuration in {MAX_DRAWS} "
+                                 f"draws (reach {reach:g} m)")
+
+
+def at_limit_configuration(arm: models.Arm, seed: int, i: int) -> np.ndarray:
+    """Target configuration i of the ``at-limit`` set: drawn within the limits (stream
+    ``[seed, 4, i]``), then one or two drawn joints set to a drawn bound."""
+    rng = np.random.default_rng([seed, 4, i])
+    q = arm.random_configuration(rng)
+    for j in rng.choice(arm.dof, size=int(rng.integers(1, 3)), replace=False):
+        q[j] = arm.upper[j] if rng.integers(2) else arm.lower[j]
+    return q
+
+
+def set_configurations(arm: models.Arm, target_set: str, seed: int, targets: int) -> list[np.ndarray]:
+    """The target configurations of ``target_set`` (see the module docstring)."""
+    if target_set in ("random", "tight"):
+        return [target_configuration(arm, seed, i) for i in range(targets)]
+    if target_set == "outstretched":
+        reach = attained_reach(arm, seed)
+        return [outstretched_configuration(arm, seed, i, reach) for i in range(targets)]
+    if target_set == "at-limit":
+        return [at_limit_configuration(arm, seed, i) for i in range(targets)]
+    raise UnknownTargetSet(f"unknown target set {target_set!r}; choose from {', '.join(SETS)}")
 
 
 @dataclass
@@ -235,16 +335,21 @@ def _bare(arm: models.Arm, spec: str, restarts: int, max_iter: int, tol: float, 
 
 def bench_arm(arm_name: str, task: str, specs: list[str], targets: int = 100, repeats: int = 3,
               seed: int = 0, restarts: int = DEFAULT_RESTARTS, max_iter: int = DEFAULT_MAX_ITER,
-              tol: float = 1e-4, rot_tol: float = 1e-3) -> pd.DataFrame:
-    """Rows for one (arm, task): ik_LM (when the toolbox can run) and every spec."""
+              tol: float = 1e-4, rot_tol: float = 1e-3, target_set: str = "random",
+              misses: list[dict[str, Any]] | None = None) -> pd.DataFrame:
+    """Rows for one (arm, task, target set): ik_LM (when the toolbox can run) and every spec;
+    a target ik_LM solves and a row misses is appended to ``misses`` (when given)."""
+    parse_sets([target_set])
+    if target_set == "tight":
+        tol = TIGHT_TOL
     arm = models.load_arm(arm_name)
     cfg = SweepConfig(arm=arm_name, task=task, seed=seed, tol=tol, rot_tol=rot_tol,
                       max_iter=max_iter, restarts=restarts)
     judge_arm = cfg.load_arm()
     pose = task == "pose"
     cases = []
-    for i in range(targets):
-        T = judge_arm.placement(target_configuration(arm, seed, i))
+    for i, q_t in enumerate(set_configurations(judge_arm, target_set, seed, targets)):
+        T = judge_arm.placement(q_t)
         Tep = np.eye(4)
         Tep[:3, 3] = T.translation
         if pose:
@@ -290,13 +395,24 @@ def bench_arm(arm_name: str, task: str, specs: list[str], targets: int = 100, re
                 ok[label][rep, i] = judge(judge_arm, call.to_user(out), case.target,  # type: ignore
                                           case.rotation, cfg).success
     ref = times.get(REFERENCE)
+    if misses is not None and ref is not None:
+        for label in labels:
+            for rep, i in zip(*np.nonzero(ok[REFERENCE] & ~ok[label])):
+                c = cases[i]
+                misses.append({"arm": arm_name, "task": task, "set": target_set, "row": label,
+                               "repeat": int(rep), "index": int(i), "seed": c.seed,
+                               "target": c.target.tolist(),
+                               "rotation": None if c.rotation is None else c.rotation.tolist(),
+                               "q0": c.q0.tolist(), "tol": tol, "rot_tol": rot_tol,
+                               "restarts": restarts, "max_iter": max_iter})
     lines = []
     for label in labels:
         t = times[label]
         med = np.median(t, axis=1)
         ratio = med / np.median(ref, axis=1) if ref is not None else np.full(repeats, np.nan)
         lines.append({
-            "arm": arm_name, "task": task, "row": label, "targets": targets, "repeats": repeats,
+            "arm": arm_name, "task": task, "set": target_set, "tol": tol, "row": label,
+            "targets": targets, "repeats": repeats,
             "success_rate": float(ok[label].mean()),
             "median_ms": 1e3 * float(np.median(med)),
             "p95_ms": 1e3 * float(np.median(np.percentile(t, 95, axis=1))),
@@ -312,26 +428,31 @@ def bench_arm(arm_name: str, task: str, specs: list[str], targets: int = 100, re
 def bench(arms: list[str], specs: list[str] | None = None, pose_arms: list[str] | None = None,
           targets: int = 100, repeats: int = 3, seed: int = 0, restarts: int = DEFAULT_RESTARTS,
           max_iter: int = DEFAULT_MAX_ITER, tol: float = 1e-4, rot_tol: float = 1e-3,
-          progress: bool = False) -> pd.DataFrame:
-    """All rows: position on ``arms``, pose on ``pose_arms`` (see the module docstring)."""
+          progress: bool = False, sets: str | list[str] = "random",
+          misses: list[dict[str, Any]] | None = None) -> pd.DataFrame:
+    """All rows: position on ``arms``, pose on ``pose_arms``, for each target set of ``sets``
+    (see the module docstring); ``misses`` as in :func:`bench_arm`."""
     specs = DEFAULT_METHODS.split(",") if specs is None else specs
+    names = parse_sets(sets)
     jobs = [(a, "position") for a in arms] + [(a, "pose") for a in (pose_arms or [])]
     frames = []
-    for arm, task in jobs:
-        if progress:
-            print(f"bench: {arm} {task} ...", file=sys.stderr, flush=True)
-        frames.append(bench_arm(arm, task, specs, targets, repeats, seed, restarts, max_iter, tol,
-                                rot_tol))
+    for target_set in names:
+        for arm, task in jobs:
+            if progress:
+                print(f"bench: {target_set} {arm} {task} ...", file=sys.stderr, flush=True)
+            frames.append(bench_arm(arm, task, specs, targets, repeats, seed, restarts, max_iter,
+                                    tol, rot_tol, target_set, misses))
     return pd.concat(frames, ignore_index=True)
 
 
 def format_table(df: pd.DataFrame) -> str:
-    head = (f"{'arm':8s} {'task':8s} {'row':36s} {'success':>8s} {'median ms':>10s} {'p95 ms':>8s} "
-            f"{'mean ms':>8s} {'x ik_LM':>8s} {'spread':>12s}")
+    head = (f"{'set':12s} {'arm':8s} {'task':8s} {'row':36s} {'success':>8s} {'median ms':>10s} "
+            f"{'p95 ms':>8s} {'mean ms':>8s} {'x ik_LM':>8s} {'spread':>12s}")
     out = [head, "-" * len(head)]
     for _, r in df.iterrows():
-        out.append(f"{r['arm']:8s} {r['task']:8s} {r['row']:36s} {100 * r['success_rate']:7.1f}% "
-                   f"{r['median_ms']:10.4f} {r['p95_ms']:8.3f} {r['mean_ms']:8.3f} {r['ratio']:8.3f} "
+        out.append(f"{r['set']:12s} {r['arm']:8s} {r['task']:8s} {r['row']:36s} "
+                   f"{100 * r['success_rate']:7.1f}% {r['median_ms']:10.4f} {r['p95_ms']:8.3f} "
+                   f"{r['mean_ms']:8.3f} {r['ratio']:8.3f} "
                    f"{r['ratio_min']:5.3f}-{r['ratio_max']:5.3f}")
     return "\n".join(out)
 
@@ -373,25 +494,39 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-iter", type=_positive_int, default=DEFAULT_MAX_ITER)
     p.add_argument("--tol", type=_positive_float, default=1e-4)
     p.add_argument("--rot-tol", type=_positive_float, default=1e-3)
+    p.add_argument("--sets", default="random",
+                   help=f"comma-separated target sets, of {','.join(SETS)} (see the module docstring)")
     p.add_argument("--csv", default=None, help="also write the table to this CSV file")
+    p.add_argument("--misses", default=None,
+                   help="write every target ik_LM solves and a row misses to this JSON file")
 
 
 def main(args: argparse.Namespace) -> int:
     arms = [a for a in args.arms.split(",") if a]
     pose_arms = [a for a in args.pose_arms.split(",") if a]
     specs = [m for m in args.methods.split(",") if m]
+    misses: list[dict[str, Any]] = []
     try:
+        sets = parse_sets(args.sets)
         df = bench(arms, specs, pose_arms, args.targets, args.repeats, args.seed, args.restarts,
-                   args.max_iter, args.tol, args.rot_tol, progress=True)
-    except (models.ModelError, methods.MethodError) as exc:
+                   args.max_iter, args.tol, args.rot_tol, progress=True, sets=sets, misses=misses)
+    except (models.ModelError, methods.MethodError, UnknownTargetSet) as exc:
         print(f"python -m study bench: error: {exc}", file=sys.stderr)
         return 2
     print(f"machine: {machine()}")
-    print(f"{args.targets} targets per arm and task within the joint limits, seed {args.seed}, same first "
-          f"start for every row; {args.restarts} restarts of <= {args.max_iter} joint updates inside one "
-          f"call per target; tol {args.tol:g} m, rot_tol {args.rot_tol:g} rad; {args.repeats} repeats "
-          "(spread: min-max of the per-repeat ratio)")
+    print(f"{args.targets} targets per arm, task and set (sets: {', '.join(sets)}), seed {args.seed}, "
+          f"same first start for every row; {args.restarts} restarts of <= {args.max_iter} joint updates "
+          f"inside one call per target; tol {args.tol:g} m (tight: {TIGHT_TOL:g} m), rot_tol "
+          f"{args.rot_tol:g} rad; {args.repeats} repeats (spread: min-max of the per-repeat ratio)")
     print(format_table(df))
+    if misses:
+        counts = pd.DataFrame(misses).groupby(["set", "arm", "task", "row"]).size()
+        print("targets ik_LM solves and the row misses (target x repeat):")
+        print(counts.to_string())
     if args.csv:
         df.to_csv(args.csv, index=False)
+    if args.misses:
+        import json
+        with open(args.misses, "w") as fh:
+            json.dump(misses, fh, indent=1)
     return 0
