@@ -74,3 +74,75 @@ def test_input_form_rows():
     for part in (pos, pose):
         ours = part[part.row != REFERENCE]
         assert (ours.success_rate == ours[ours.row == spec].success_rate.iloc[0]).all()
+
+
+@pytest.mark.parametrize("arm_name", ["panda", "ur5"])
+def test_outstretched_targets_are_near_the_reach(arm_name):
+    """Each outstretched target is >= 0.9 of the reach from the first joint: checked against an
+    independent lower bound of the attained reach (the farthest of 3000 random configurations)
+    and the arm's bound ``Arm.reach``; the random set mostly is not (the check can fail)."""
+    import models
+    from study.bench import OUTSTRETCHED, attained_reach, set_configurations
+
+    arm = models.load_arm(arm_name)
+    rng = np.random.default_rng(11)
+    sampled = max(np.linalg.norm(arm.placement(arm.random_configuration(rng)).translation
+                                 - arm.reach_center) for _ in range(3000))
+    reach = attained_reach(arm, seed=0)
+    assert sampled <= reach * (1 + 1e-9) and reach <= arm.reach * (1 + 1e-9)
+
+    def ratios(target_set):
+        qs = set_configurations(arm, target_set, 0, 12)
+        assert all(arm.within_limits(q) for q in qs)
+        return np.array([np.linalg.norm(arm.placement(q).translation - arm.reach_center) / sampled
+                         for q in qs])
+
+    assert (ratios("outstretched") >= OUTSTRETCHED).all()
+    assert (ratios("random") < OUTSTRETCHED).mean() > 0.5
+
+
+def test_at_limit_targets_have_joints_at_a_bound():
+    import models
+    from study.bench import set_configurations
+
+    for arm_name in ("panda", "kinova"):
+        arm = models.load_arm(arm_name)
+        qs = set_configurations(arm, "at-limit", 0, 20)
+        at = np.array([(q == arm.lower) | (q == arm.upper) for q in qs])
+        assert all(arm.within_limits(q, tol=0.0) for q in qs)
+        assert set(at.sum(axis=1)) <= {1, 2} and at.sum(axis=1).min() >= 1
+        assert (at.sum(axis=1) == 2).any() and at[:, :].any(axis=0).sum() > 1   # drawn, not fixed
+        assert not np.array([(q == arm.lower) | (q == arm.upper)
+                             for q in set_configurations(arm, "random", 0, 20)]).any()
+
+
+@pytest.mark.skipif(not methods.kernel.AVAILABLE, reason=methods.kernel.UNAVAILABLE)
+def test_sets_rows_and_tight_tolerance():
+    """Each set gives its block of rows; tight judges at 1e-6 m (ours and ik_LM's), the others
+    at the given tol; the random set's targets are the plain bench's."""
+    from study.bench import TIGHT_TOL
+
+    spec = "kernel-lm:w=0.1:clamp=true"
+    kw = dict(targets=2, repeats=1, restarts=1, max_iter=20)
+    df = bench(["ur5"], [spec], sets="random,outstretched,at-limit,tight", **kw)
+    assert list(dict.fromkeys(df.set)) == ["random", "outstretched", "at-limit", "tight"]
+    assert (df[df.set == "tight"].tol == TIGHT_TOL).all() and (df[df.set != "tight"].tol == 1e-4).all()
+    plain = bench(["ur5"], [spec], **kw)
+    assert (plain.set == "random").all()
+    assert plain.success_rate.tolist() == df[df.set == "random"].success_rate.tolist()
+
+
+def test_unknown_set_is_a_named_error_and_exit_status_2(capsys):
+    from study.__main__ import main
+    from study.bench import UnknownTargetSet, parse_sets
+
+    assert parse_sets("tight, random,tight") == ["tight", "random"]
+    with pytest.raises(UnknownTargetSet, match="'outstreched'"):
+        parse_sets("random,outstreched")
+    with pytest.raises(UnknownTargetSet, match="no target set"):
+        parse_sets(",")
+    with pytest.raises(UnknownTargetSet):
+        bench(["panda"], ["kernel-newton"], sets=["at_limit"], targets=1, repeats=1)
+    assert main(["bench", "--sets", "random,bogus", "--arms", "panda", "--targets", "1"]) == 2
+    captured = capsys.readouterr()
+    assert "unknown target set 'bogus'" in captured.err and captured.out == ""
