@@ -48,6 +48,9 @@ TARGETS_PER_START = 50
 KEYS = ["arm", "family", "system", "label"]
 
 
+#: the repository (the folder holding study/), which ``[shifted].committed`` is relative to
+REPO = Path(__file__).resolve().parent.parent
+
 def _base(arm: str) -> np.ndarray:
     a = arm_named(arm)
     a.fk(np.zeros(a.dof) if a.within_limits(np.zeros(a.dof)) else (a.lower + a.upper) / 2)
@@ -195,13 +198,17 @@ def shifted_table(runs: pd.DataFrame, reference: str = REFERENCE) -> pd.DataFram
     return tab
 
 
-def section(tab: pd.DataFrame, method: str, source: str) -> str:
-    """The index section (Markdown): ``method`` against the reference in every family."""
+def section(tab: pd.DataFrame, method: str, source: str, linked: bool = True) -> str:
+    """The index section (Markdown): ``method`` against the reference in every family.
+    ``source``: the committed table, a link relative to the index when ``linked``, else a path
+    in the repository named as such (an index written elsewhere links only its own files)."""
+    where = (f"[{source}]({source})" if linked
+             else f"`{source}` in the repository (the committed run, not written by this run)")
     lines = ["## Shifted scenario families (evaluation seeds, fresh draws)", "",
              f"Each family moves one thing of the suite's generator (`study/shifted.py`); "
              f"{int(tab.scenarios.max()) if len(tab) else 0} scenarios per family, success and "
              "segment deviation (median / p90, failures included) against `newton-adaptive` on the "
-             f"same scenarios. Table: [{source}]({source}).", "",
+             f"same scenarios. Table: {where}.", "",
              "| arm | family | system | tol | method | success | ref. success | joint upd. (median) "
              "| Jacobian upd. (median) | obs. (median) | deviation median / p90 | ref. median / p90 "
              "| converged past target |",
@@ -238,7 +245,7 @@ def write_shifted(cfg: dict[str, Any], out: Path, log=None) -> tuple[list[Path],
 def read_committed(cfg: dict[str, Any], root: Path | None = None) -> pd.DataFrame | None:
     """The committed family table (``[shifted].committed``, relative to the repository), or
     None when it has not been generated."""
-    root = Path(__file__).resolve().parent.parent if root is None else root
+    root = REPO if root is None else root
     p = root / cfg["shifted"]["committed"]
     return pd.read_csv(p) if p.is_file() else None
 

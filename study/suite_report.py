@@ -415,9 +415,13 @@ def write_suite(cfg: dict[str, Any], out: Path, log=None, progress=None
                    past_target=past_target_counts(runs))
     committed = cfg["shifted"]["committed"]
     if fam is not None:
-        link = str(Path(committed).with_suffix(".md"))
-        link = link[len("reports/"):] if link.startswith("reports/") else link
-        text += "\n" + shifted.section(fam, method, link)
+        table = (shifted.REPO / committed).with_suffix(".md").resolve()
+        index_dir = out.resolve().parent    # the section goes into the index beside ``out``
+        if table.is_relative_to(index_dir):
+            text += "\n" + shifted.section(fam, method, table.relative_to(index_dir).as_posix())
+        else:
+            text += "\n" + shifted.section(fam, method, Path(committed).with_suffix(".md").as_posix(),
+                                            linked=False)
         tables["suite_shifted"] = fam
     else:
         text += ("\nShifted scenario families: not generated (`python -m study.shifted --config "
