@@ -373,8 +373,11 @@ def bench_arm(arm_name: str, task: str, specs: list[str], targets: int = 100, re
         elif spec.rpartition("/")[2] in FORMS:
             base, _, form = spec.rpartition("/")
             if task in FORMS[form]:
-                rows[spec] = _form(models.load_arm(arm_name), base, form, restarts, max_iter, tol,
-                                   rot_tol, cases)
+                try:
+                    rows[spec] = _form(models.load_arm(arm_name), base, form, restarts, max_iter,
+                                       tol, rot_tol, cases)
+                except ImportError as exc:   # /sm without spatialmath (it comes with the peers)
+                    notes[spec] = f"{exc}; install it with pip install -e '.[peers]'"
         else:
             rows[spec] = _ours(arm, spec, restarts, max_iter, tol, rot_tol)
     labels = list(rows)

@@ -65,6 +65,10 @@ def test_input_form_rows():
     """The form rows run the same solve as their plain row: each form where its task takes it,
     the same success on the same targets."""
     forms = ["list", "tuple", "matrix", "se3", "sm"]
+    try:
+        import spatialmath  # noqa: F401
+    except ImportError:   # the /sm row then says it cannot run instead (peers extra)
+        forms.remove("sm")
     spec = "kernel-lm:w=0.1"
     df = bench(["panda"], [spec] + [f"{spec}/{f}" for f in forms], pose_arms=["panda"], targets=4,
                repeats=1, restarts=3, max_iter=30)

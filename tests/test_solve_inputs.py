@@ -40,18 +40,23 @@ def goal(panda):
 
 
 def _forms(T: pin.SE3) -> dict[str, tuple[tuple, dict]]:
-    import spatialmath
-
+    """Every documented target form of ``T``; the spatialmath ones only where spatialmath is
+    installed (it comes with the peers extra, not with the test extra)."""
     p, R, H = T.translation.copy(), T.rotation.copy(), T.homogeneous.copy()
-    return {
+    forms = {
         "array": ((p,), {}), "list": ((p.tolist(),), {}), "tuple": ((tuple(p.tolist()),), {}),
         "list+rotation": ((p.tolist(),), {"rotation": R}), "rotation": ((p,), {"rotation": R}),
         "matrix": ((H,), {}), "pin.SE3": ((pin.SE3(R, p),), {}),
-        "spatialmath.SE3": ((spatialmath.SE3(H, check=False),), {}),
         "matrix+same rotation": ((H,), {"rotation": R}),
-        "rotation=SO3": ((p,), {"rotation": spatialmath.SO3(R, check=False)}),
         "rotation=pin.SE3": ((p,), {"rotation": pin.SE3(R, p)}),
     }
+    try:
+        import spatialmath
+    except ImportError:
+        return forms
+    forms["spatialmath.SE3"] = ((spatialmath.SE3(H, check=False),), {})
+    forms["rotation=SO3"] = ((p,), {"rotation": spatialmath.SO3(R, check=False)})
+    return forms
 
 
 #: forms that always take the full path (a rotation given twice is compared there; rotation
