@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from . import fixed_order
 from .arm import Arm, _load_urdf
 from .catalog import _lock, load_arm
 from .errors import UrdfError
@@ -117,7 +118,6 @@ def _sigma(name: str, value: object) -> float:
 def perturb_urdf(text: str, end_frame: str, length_sigma: float, offset_sigma: float,
                  seed: object = 0, source: str = "URDF") -> Perturbation:
     """The edited URDF text and the draws (see the module docstring)."""
-    from methods import linalg  # here: methods imports models at load time
     length_sigma = _sigma("length_sigma", length_sigma)
     offset_sigma = _sigma("offset_sigma", offset_sigma)
     try:
@@ -139,9 +139,9 @@ def perturb_urdf(text: str, end_frame: str, length_sigma: float, offset_sigma: f
         axis = _floats(j.find("axis").get("xyz") if j.find("axis") is not None else None,
                        (1.0, 0.0, 0.0), f"{source}: joint {name!r} axis")
         if jtype != "fixed":
-            if not linalg.norm(axis) > 0:
+            if not fixed_order.norm(axis) > 0:
                 raise PerturbationError(f"{source}: joint {name!r} has a zero axis")
-            axis = axis / linalg.norm(axis)
+            axis = axis / fixed_order.norm(axis)
         with np.errstate(over="ignore", invalid="ignore"):   # caught below as non-finite
             shift = length_sigma * z_xyz
         mimic = j.find("mimic")
@@ -151,7 +151,7 @@ def perturb_urdf(text: str, end_frame: str, length_sigma: float, offset_sigma: f
             delta = rot = offset_sigma * z_zero
         elif jtype == "prismatic" and mimic is None:
             delta = length_sigma * z_zero
-            shift = shift + delta * linalg.matvec(R, axis)
+            shift = shift + delta * fixed_order.matvec(R, axis)
         elif mimic is not None and mimic.get("joint") in out.zero_offset and jtype != "prismatic":
             rot = float(mimic.get("multiplier", "1")) * out.zero_offset[mimic.get("joint")]
         if jtype != "fixed" and mimic is None:
@@ -164,7 +164,7 @@ def perturb_urdf(text: str, end_frame: str, length_sigma: float, offset_sigma: f
         if (shift != 0).any():
             origin.set("xyz", _fmt(new_xyz))
         if rot != 0.0:
-            origin.set("rpy", _fmt(pin.rpy.matrixToRpy(linalg.matmul(R, pin.exp3(rot * axis)))))
+            origin.set("rpy", _fmt(pin.rpy.matrixToRpy(fixed_order.matmul(R, pin.exp3(rot * axis)))))
     out.urdf = ET.tostring(root, encoding="unicode")
     return out
 

@@ -19,6 +19,7 @@ import numbers
 import numpy as np
 import pinocchio as pin
 
+from . import fixed_order
 from .arm import Arm
 from .errors import ModelError
 
@@ -84,8 +85,7 @@ class Plant:
         if self.noise > 0.0:
             p += self._rng.normal(0.0, self.noise, 3)
         if self.rot_noise > 0.0:
-            from methods.linalg import matmul  # here: methods imports models at load time
-            R = matmul(pin.exp3(self._rng.normal(0.0, self.rot_noise, 3)), R)
+            R = fixed_order.matmul(pin.exp3(self._rng.normal(0.0, self.rot_noise, 3)), R)
         return p, R
 
     def __repr__(self) -> str:

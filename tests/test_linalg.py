@@ -180,3 +180,29 @@ def test_a_routine_that_calls_others_compiles_first_in_a_fresh_cache(tmp_path):
                           timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.split() == ["ok", "CPUDispatcher"], proc.stdout
+
+
+def test_the_models_fixed_order_helpers_give_linalgs_bits():
+    """models.fixed_order (models must not import methods) follows linalg's order of
+    operations: the same bits on random 3-vectors and 3 x 3 matrices."""
+    from models import fixed_order
+
+    rng = np.random.default_rng(3)
+    for _ in range(500):
+        A, B, x = rng.normal(size=(3, 3)), rng.normal(size=(3, 3)), rng.normal(size=3)
+        assert fixed_order.norm(x) == linalg.norm(x)
+        assert fixed_order.matvec(A, x).tobytes() == linalg.matvec(A, x).tobytes()
+        assert fixed_order.matmul(A, B).tobytes() == linalg.matmul(A, B).tobytes()
+
+
+def test_models_never_import_methods():
+    """Data flows models -> methods: loading, perturbing and observing an arm with rotation
+    noise imports nothing of methods."""
+    code = ("import sys, numpy as np, models\n"
+            "true = models.perturbed_arm('panda', 1e-3, 0.2, seed=1)\n"
+            "p = models.Plant(true, noise=1e-3, rot_noise=1e-3, seed=0)\n"
+            "p.observe_pose(np.zeros(true.dof))\n"
+            "print(sorted(m for m in sys.modules if m == 'methods' or m.startswith('methods.')))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]", proc.stdout
