@@ -88,49 +88,64 @@ def pinv_step(G: np.ndarray, f: np.ndarray) -> np.ndarray:
 TWO_PI = 2.0 * math.pi
 
 
-def continuous_mask(system: Any, n: int) -> np.ndarray:
+def continuous_mask(system: Any, n: int) -> np.ndarray | None:
     """The system's ``continuous`` flags (True at a joint without a wall at +-pi, see
-    :attr:`models.Arm.continuous`), or all False for a system that does not say."""
+    :attr:`models.Arm.continuous`), or None when it has none (the helpers below then do the
+    plain thing: they run at every joint update, and most arms have no continuous joint)."""
+    if not getattr(system, "any_continuous", True):   # a System knows (computed once)
+        return None
     c = getattr(system, "continuous", None)
-    return np.zeros(n, bool) if c is None else np.asarray(c, bool)
+    if c is None:
+        return None
+    c = np.asarray(c, bool)
+    return c if c.any() else None
 
 
-def wrap_angles(q: np.ndarray, continuous: np.ndarray) -> np.ndarray:
+def wrap_angles(q: np.ndarray, continuous: np.ndarray | None) -> np.ndarray:
     """q with every continuous angle outside [-pi, pi] moved by a multiple of 2 pi into
     [-pi, pi):  q_i - 2 pi floor((q_i + pi) / (2 pi));  the other entries (and a continuous
-    angle already in [-pi, pi], so that a zero step keeps q) unchanged.  A new array."""
+    angle already in [-pi, pi], so that a zero step keeps q) unchanged.  A new array.
+    ``continuous`` None: no continuous joint."""
     q = np.array(q, float)
+    if continuous is None:
+        return q
     out = continuous & (np.abs(q) > math.pi)
     if out.any():
         q[out] -= TWO_PI * np.floor((q[out] + math.pi) / TWO_PI)
     return q
 
 
-def joint_step(q_from: np.ndarray, q_to: np.ndarray, continuous: np.ndarray) -> np.ndarray:
+def joint_step(q_from: np.ndarray, q_to: np.ndarray, continuous: np.ndarray | None) -> np.ndarray:
     """The joint motion from ``q_from`` to ``q_to``: q_to - q_from, with a continuous joint's
     entry replaced by its representative in [-pi, pi) (d - 2 pi floor((d + pi) / (2 pi))): the
-    step actually taken when a wrapped angle crossed +-pi (steps are shorter than pi)."""
+    step actually taken when a wrapped angle crossed +-pi (steps are shorter than pi).
+    ``continuous`` None: no continuous joint."""
     d = np.asarray(q_to, float) - np.asarray(q_from, float)
-    if continuous.any():
+    if continuous is not None and continuous.any():
         d = d.copy()
         d[continuous] -= TWO_PI * np.floor((d[continuous] + math.pi) / TWO_PI)
     return d
 
 
 def apply_limits(q: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-                 continuous: np.ndarray) -> np.ndarray:
+                 continuous: np.ndarray | None) -> np.ndarray:
     """The joint limits applied to q: min(max(q_i, lower_i), upper_i) for a bounded joint (a
     revolute joint with finite limits is stopped there, whatever their range, e.g. ur5's
-    +-2 pi), :func:`wrap_angles` for a continuous one (pi + e is -pi + e: no wall)."""
-    return wrap_angles(np.where(continuous, q, np.minimum(np.maximum(q, lower), upper)), continuous)
+    +-2 pi), :func:`wrap_angles` for a continuous one (pi + e is -pi + e: no wall).
+    ``continuous`` None: no continuous joint."""
+    clipped = np.minimum(np.maximum(q, lower), upper)
+    if continuous is None or not continuous.any():
+        return clipped
+    return wrap_angles(np.where(continuous, q, clipped), continuous)
 
 
 def step_limits(q: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-                continuous: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                continuous: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """The box lower - q <= dq <= upper - q that the joint limits put on a step from q, with
-    (-inf, inf) at a continuous joint (it may step past +-pi; :func:`apply_limits` wraps)."""
+    (-inf, inf) at a continuous joint (it may step past +-pi; :func:`apply_limits` wraps).
+    ``continuous`` None: no continuous joint."""
     lo, hi = lower - q, upper - q
-    if continuous.any():
+    if continuous is not None and continuous.any():
         lo, hi = np.where(continuous, -np.inf, lo), np.where(continuous, np.inf, hi)
     return lo, hi
 

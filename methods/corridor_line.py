@@ -259,7 +259,9 @@ class CorridorLine(Method):
                 if problem.enforce_limits and pull > 0:   # null-space pull to mid-range
                     mid, half = (system.upper + system.lower) / 2, (system.upper - system.lower) / 2
                     z = pull * rho * np.clip((mid - q) / np.maximum(half, 1e-12), -1, 1)
-                    z[continuous_mask(system, q.size)] = 0.0   # no mid-range without limits
+                    wraps = continuous_mask(system, q.size)
+                    if wraps is not None:
+                        z[wraps] = 0.0   # no mid-range without limits
                 dq_free, clamped = clamped_step(G, dr, lam, lo, hi, z)
             except SingularJacobian:
                 if fresh:

@@ -85,6 +85,9 @@ class System:
         #: True at a continuous joint (no wall at +-pi; see :attr:`models.Arm.continuous`)
         self.continuous = (np.zeros(self.lower.shape, bool) if continuous is None
                            else np.asarray(continuous, bool).copy())
+        #: whether any joint is continuous (read at every joint update by the step helpers of
+        #: :mod:`methods.base`, so computed once)
+        self.any_continuous = bool(self.continuous.any())
         self.counts = Counts()
         #: what the last :meth:`jacobian` call did: "jacobian" (computed / estimated) or
         #: "secant" (a held estimate corrected, see BroydenSystem)
