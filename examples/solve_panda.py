@@ -4,12 +4,15 @@
 
 The target is the forward kinematics of a configuration drawn within the joint limits, so it
 is reachable.  ``methods.solve`` is the one-call API: it loads the arm by catalog name (once),
-starts from the middle of the joint ranges (``q0=None``), restarts a failed attempt from
-seeded random configurations inside the call (``restarts=20`` of at most ``max_iter=30``
-updates), keeps q within the limits, and says ``converged`` only when the returned q meets
-``tol`` (and ``rot_tol`` for a pose).  A 4 x 4 matrix or a ``pinocchio.SE3`` as target makes
-the task a pose; ``method=None`` picks the fastest registered method (the compiled kernel
-where numba is installed).  The second solve names a method explicitly.
+starts from start 0 of the seeded restart stream (``q0=None``: a configuration drawn uniformly
+within the joint limits from ``seed``), restarts a failed attempt from the next starts of that
+stream inside the call (``restarts=20`` more attempts of at most ``max_iter=30`` joint updates
+each), keeps q within the limits, and says ``converged`` only when the returned q meets
+``tol`` (and ``rot_tol`` for a pose) by its own forward-kinematics check.  A 4 x 4 matrix or a
+``pinocchio.SE3`` as target makes the task a pose.  ``method=None`` is
+``kernel-lm:w=0.1:clamp=true``, Levenberg-Marquardt compiled whole with numba (the first call
+compiles it once, saying so on stderr; without numba ``solve`` warns and runs the Python
+``lm`` with w = 0.1).  The second solve names a Python method explicitly.
 """
 
 from __future__ import annotations
