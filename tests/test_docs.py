@@ -209,12 +209,23 @@ def test_statuses_are_all_documented():
         assert not missing, f"{page.name} does not mention status(es) {missing}"
 
 
-def test_api_names_the_registry_functions():
-    text = _text(API)
-    for name in ("available", "unavailable", "get", "parameters", "entry", "register",
-                 "register_unavailable"):
-        assert f"`methods.{name}(" in text, f"docs/api.md does not document methods.{name}"
-        assert callable(getattr(methods, name))
+def _signature_in_span(text: str, call: str) -> tuple[list[str], dict[str, object]]:
+    """Like :func:`_documented_signature`, for a signature shown inline as `call(...)`."""
+    m = re.search(rf"`({re.escape(call)}\([^`]*\))`", text)
+    assert m, f"docs/api.md does not show `{call}(...)`"
+    return _documented_signature(f"```\n{m.group(1)}\n```", call)
+
+
+@pytest.mark.parametrize("name", ["available", "unavailable", "get", "parameters", "entry",
+                                  "register", "register_unavailable"])
+def test_api_shows_the_registry_functions_with_their_signatures(name):
+    registry = _text(API).split("## The registry", 1)[1].split("\n## ", 1)[0]
+    names, defaults = _signature_in_span(registry, f"methods.{name}")
+    code = _code_signature(getattr(methods, name))
+    assert names == list(code), f"docs/api.md shows methods.{name}({names}); the code has {list(code)}"
+    for p, default in code.items():
+        if default is not inspect.Parameter.empty:
+            assert defaults.get(p) == default, f"methods.{name}: {p} defaults to {default!r}"
 
 
 def _method_rows() -> dict[str, str]:
