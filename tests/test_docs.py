@@ -243,19 +243,26 @@ def _spec_value(v: object) -> str:
     return json.dumps(v)
 
 
+def _row(name: str) -> str:
+    """The table row docs/api.md should have for a registered method (to paste)."""
+    e = methods.entry(name)
+    params = ", ".join(f"`{k}={_spec_value(v)}`" for k, v in methods.parameters(name).items())
+    description = e.description.replace("|", "\\|")
+    return f"| `{name}` | {description} | {', '.join(e.tasks)} | {', '.join(e.systems)} | {params} |"
+
+
 def test_api_lists_every_registered_method_with_its_parameters_and_defaults():
     rows = _method_rows()
     names = methods.available() + sorted(methods.unavailable())
     assert len(names) >= 10
     for name in names:
-        assert name in rows, f"docs/api.md's method table has no row for {name!r}"
         if name in methods.unavailable():   # e.g. the kernel without numba: its name is enough
+            assert name in rows, f"docs/api.md's method table has no row for {name!r}"
             continue
+        assert name in rows, f"docs/api.md's method table has no row for {name!r}; add\n{_row(name)}"
         params = methods.parameters(name)
-        expected = ", ".join(f"`{k}={_spec_value(v)}`" for k, v in params.items())
         missing = [k for k, v in params.items() if f"`{k}={_spec_value(v)}`" not in rows[name]]
-        assert not missing, (f"docs/api.md: the row of {name!r} lacks {missing}; its parameters "
-                             f"are {expected}")
+        assert not missing, f"docs/api.md: the row of {name!r} lacks {missing}; it should read\n{_row(name)}"
     stale = sorted(set(rows) - set(names))
     assert not stale, f"docs/api.md lists method(s) {stale} that are not registered"
 
