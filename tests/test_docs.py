@@ -70,6 +70,17 @@ def test_readme_quotes_the_compile_lines_the_kernel_prints():
     assert 'print(f"ikreform: {text}"' in source
 
 
+def test_every_time_the_readme_quotes_is_one_docs_records():
+    """The README quotes measured times only from docs/ (where they sit beside how they were
+    measured), never numbers of its own."""
+    docs = re.sub(r"\s+", " ", "\n".join(_text(p) for p in PAGES))
+    prose = re.sub(r"```.*?```", "", _text(README), flags=re.S)
+    quoted = re.findall(r"\d+(?:\.\d+)?(?:–\d+(?:\.\d+)?)? (?:s|ms|µs)\b", re.sub(r"\s+", " ", prose))
+    assert quoted, "the README quotes no time (what the first call costs)"
+    missing = [q for q in quoted if q not in docs]
+    assert not missing, f"README quotes {missing}, which no page of docs/ records"
+
+
 def test_readme_and_docs_leave_a_list_for_sections_to_come():
     assert "### More" in _text(README)
     assert "## Sections" in _text(DOCS / "index.md")
