@@ -5,8 +5,10 @@ the numbers quoted from reports/ are the ones in reports/."""
 
 from __future__ import annotations
 
+import argparse
 import ast
 import csv
+import importlib.util
 import dataclasses
 import inspect
 import json
@@ -123,6 +125,49 @@ def test_the_docs_index_lists_every_page():
     for page in PAGES:
         if page.name != "index.md":
             assert f"({page.name})" in index, f"docs/index.md does not link {page.name}"
+
+
+# ---------------------------------------------------------------- the commands
+
+
+def _commands(text: str) -> list[str]:
+    """Every ``python -m ...`` command of a page: in its code blocks (continued lines joined,
+    comments dropped) and in its inline code spans."""
+    found = []
+    for block in re.findall(r"```\w*\n(.*?)```", text, flags=re.S):
+        for line in re.sub(r"\\\n\s*", " ", block).splitlines():
+            found += re.findall(r"python -m [^&|;#`]*", line)
+    prose = re.sub(r"```.*?```", "", text, flags=re.S)
+    for span in re.findall(r"`([^`]+)`", prose):
+        found += re.findall(r"python -m [^&|;#]*", " ".join(span.split()))
+    return [c.strip() for c in found]
+
+
+def _study_options() -> dict[str, set[str]]:
+    """Each ``python -m study`` command and its options, from the CLI's own parser."""
+    from study.__main__ import build_parser
+
+    parser, _ = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return {name: {s for a in p._actions for s in a.option_strings} for name, p in sub.choices.items()}
+
+
+@pytest.mark.parametrize("page", [README, *PAGES], ids=lambda p: p.name)
+def test_every_command_shown_runs_a_module_and_options_that_exist(page):
+    """A ``python -m MODULE`` the page shows names a module that exists; a ``python -m study
+    COMMAND`` a command of the CLI, with options it has."""
+    options = _study_options()
+    for command in _commands(_text(page)):
+        words = command.split()
+        module = re.match(r"[\w.]*\w", words[2]).group()
+        assert importlib.util.find_spec(module) is not None, (
+            f"{page.name} shows `{command}`: there is no module {module}")
+        if module != "study" or words[2] != module or len(words) < 4 or words[3] == "COMMAND":
+            continue
+        assert words[3] in options, f"{page.name} shows `{command}`: no command {words[3]!r}"
+        for flag in re.findall(r"(?<![\w-])--[a-z][\w-]*", command):
+            assert flag in options[words[3]], (
+                f"{page.name} shows `{command}`: `python -m study {words[3]}` has no option {flag}")
 
 
 # ---------------------------------------------------------------- the API reference
