@@ -160,8 +160,11 @@ def test_every_command_shown_runs_a_module_and_options_that_exist(page):
     for command in _commands(_text(page)):
         words = command.split()
         module = re.match(r"[\w.]*\w", words[2]).group()
-        assert importlib.util.find_spec(module) is not None, (
-            f"{page.name} shows `{command}`: there is no module {module}")
+        spec = importlib.util.find_spec(module)
+        ours = module.split(".")[0] in ("study", "methods", "models")
+        # one of ours must be in this tree (an editable install elsewhere may still hold it)
+        assert spec is not None and (not ours or str(ROOT) in str(spec.origin)), (
+            f"{page.name} shows `{command}`: there is no module {module} in {ROOT}")
         if module != "study" or words[2] != module or len(words) < 4 or words[3] == "COMMAND":
             continue
         assert words[3] in options, f"{page.name} shows `{command}`: no command {words[3]!r}"
