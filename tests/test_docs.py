@@ -60,16 +60,31 @@ def test_readme_carries_the_test_command_ci_runs_and_the_main_job():
     assert any('pip install -e ".[peers]" && python -m study run' in b for b in blocks)
 
 
-def test_readme_quotes_the_compile_lines_the_kernel_prints():
-    """The two stderr lines the README shows are the ones methods/kernel/cache.py prints."""
-    source = _text(ROOT / "methods" / "kernel" / "cache.py")
+def test_readme_quotes_the_compile_lines_the_kernel_prints(capsys, monkeypatch):
+    """The two stderr lines the README shows (with … for the folder and the time) are the ones
+    the kernel's compile listener prints when numba compiles the kernel's entry point into its
+    cache beside the sources."""
+    from types import SimpleNamespace
+
+    from methods.kernel import cache
+
+    def run():   # stands for the kernel's entry point, methods.kernel._jit.run
+        pass
+
+    run.__module__ = "methods.kernel._jit"
+    monkeypatch.setattr(cache, "CACHE", True)
+    monkeypatch.setattr(cache, "DIRECTORY", cache.KERNEL_DIR / "__pycache__")
+    event = SimpleNamespace(data={"dispatcher": SimpleNamespace(py_func=run)})
+    listener = cache._listener()
+    capsys.readouterr()
+    listener.on_start(event)
+    listener.on_end(event)
+    printed = capsys.readouterr().err.splitlines()
     quoted = [line for line in _text(README).splitlines() if line.startswith("ikreform: ")]
-    assert len(quoted) == 2, quoted
-    start = quoted[0].removeprefix("ikreform: ").split(" cached in")[0]
-    done = quoted[1].removeprefix("ikreform: ").split(" … s")[0]
-    assert f'"{start}' in source.replace("f\"", "\""), start
-    assert done in source, done
-    assert 'print(f"ikreform: {text}"' in source
+    assert len(quoted) == 2 and len(printed) == 2, (quoted, printed)
+    for q, line in zip(quoted, printed):
+        pattern = ".*".join(re.escape(part) for part in q.split("…"))
+        assert re.fullmatch(pattern, line), f"the README quotes {q!r}; the kernel prints {line!r}"
 
 
 def test_every_time_the_readme_quotes_is_one_docs_records():
