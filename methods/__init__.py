@@ -25,8 +25,9 @@ from .result import IKResult, Status
 from .solve import solve
 from .system import (
     Counts, InvalidObservation, KnownSystem, NominalSystem, PlantSystem, System, ToleranceBelowNoise,
-    UnknownSystem, make_system,
+    UnknownSystem,
 )
+from .system_kinds import make_system
 
 __all__ = [
     "available", "get", "register", "register_unavailable", "unavailable", "parameters",

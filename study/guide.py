@@ -17,7 +17,8 @@ from typing import Any
 
 import pandas as pd
 
-from .index import IndexContext, arm_table, register_section
+from study.arms import arm_table
+from study.index import IndexContext
 
 REFERENCE = "newton-adaptive"
 MED = "time per solve, median [ms]"
@@ -106,7 +107,7 @@ def noisy_line(ctx: IndexContext) -> str | None:
     ev = res.get("evidence") or {}
     summary, spec = (ev["summary"], ev["spec"]) if ev.get("summary") is not None else (
         res["summary"], res["spec"])
-    from .robustness import GOAL_OBSERVATIONS, GOAL_SUCCESS
+    from study.robustness import GOAL_OBSERVATIONS, GOAL_SUCCESS
 
     e = spec.goal_model_error
     g = summary[(summary.noise_m == spec.goal_noise_m) & (summary.length_sigma_m == e[0])
@@ -133,7 +134,7 @@ def noisy_line(ctx: IndexContext) -> str | None:
             + " ([robustness](#robustness-noisy-sensor-slightly-wrong-model)).")
 
 
-def guide_section(ctx: IndexContext) -> str | None:
+def render(ctx: IndexContext) -> str | None:
     lines = [x for x in [speed_line(ctx), *suite_lines(ctx), noisy_line(ctx)] if x]
     if not lines:
         return None
@@ -143,5 +144,3 @@ def guide_section(ctx: IndexContext) -> str | None:
     return "\n".join(["## Which formulation when\n",
                       "Each line is read from a table of this run (linked).\n", *lines])
 
-
-register_section("guide", guide_section)

@@ -19,30 +19,29 @@ from __future__ import annotations
 
 import argparse
 import copy
-import shutil
 import sys
-import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable
 
 import methods
 import models
 
-from . import calibration, comparison, figures, robustness, suite_report, warmup
-from . import guide  # noqa: F401  (registers index.md's "Which formulation when")
-from .config import ConfigError, load_config
-from .index import IndexContext, controllable_params, write_index
-from .paper import (
-    PAPER_TABLE2, PAPER_TABLE3, count_table, figure_table, is_paper_scenario, run_paper,
-)
-from .helper import Helper, Task
-from .progress import Progress
-from .provenance import write_config
-from .report import remove_previous_outputs, write_manifest, write_table
-from .scenario import Scenario
-from .sweep import MethodSpec, SweepError
+from study import arms as arm_sweeps
+from study import comparison, robustness, warmup
+from study.config import ConfigError, load_config
+from study.helper import Helper, Task
+from study.index import IndexContext, write_index
+from study.paper import calibration, is_paper_scenario, reproduce
+from study.provenance import write_config
+from study.report import remove_previous_outputs, write_manifest
+from study.scenario import Scenario
+from study.section import Section
+from study.suites import report as suite_report
+from study.sweep import MethodSpec, SweepError
 
 DEFAULT_OUT = Path("reports")
+#: the sections --only and --skip choose from (the paper runs always run: every section reads them)
+STAGES = ("calibration", "comparison", "suites", "robustness", "arms")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -93,186 +92,96 @@ def apply_method_specs(cfg: dict[str, Any], specs: list[str]) -> dict[str, Any]:
     return cfg
 
 
-def run_arm_sweeps(spec: dict[str, Any], out: Path, progress: Progress | None = None
-                   ) -> dict[str, Path]:
-    """A fresh small sweep per real arm (``[arms]`` of the config) into ``out/ARM``."""
-    from .sweep import run_sweep
-
-    results = {}
-    for arm in spec["names"]:
-        folder = out / arm
-        if folder.exists():  # a fresh run: never resume from files an older code wrote
-            shutil.rmtree(folder)
-        run_sweep(arm, "position", spec["targets"], spec["seed"], spec["methods"], folder,
-                  restarts=spec["restarts"], max_iter=spec["max_iter"], tol=spec["tol"],
-                  jobs=1, keep_store=False)  # one process: undisturbed times per solve
-        results[arm] = folder
-        if progress:
-            progress.step()
-    return results
-
-
-def calibration_task(cfg: dict[str, Any], progress: bool = False, here: bool = True
-                     ) -> dict[str, Any]:
-    """The five calibration tables (a :mod:`study.helper` task)."""
-    sc = Scenario.from_config(cfg)
-    bar = Progress("calibration", calibration.solve_count(cfg), "solves", enabled=progress,
-                   live=None if here else False)
-    tables = {"calibration_stop_rule": calibration.stop_rule_table(sc, cfg, bar),
-              "calibration_probe": calibration.probe_table(sc, cfg, bar),
-              "calibration_grid": calibration.table2_grid(sc, cfg, bar),
-              "calibration_sensitivity": calibration.sensitivity_table(sc, cfg, bar),
-              "calibration_readings": calibration.readings_table(sc, cfg, bar)}
-    bar.close()
-    return tables
-
-
-def robustness_task(cfg: dict[str, Any], out: str, progress: bool = False, here: bool = True
-                    ) -> dict[str, Any]:
-    """The robustness section into ``out/robustness`` (a :mod:`study.helper` task)."""
-    bar = Progress("robustness", robustness.solve_count(robustness.Spec.from_config(cfg)),
-                   "solves", enabled=progress, live=None if here else False)
-    res = robustness.run_robustness(cfg, Path(out) / "robustness", progress=bar)
-    bar.close()
-    return res
-
-
 def _where(name: str, where: str) -> str:
     return name + (" (helper process, overlapped)" if where == "helper" else "")
 
 
+def check_stages(names: Iterable[str], option: str) -> list[str]:
+    """``names`` if each is one of :data:`STAGES`, else a :class:`ConfigError` naming ``option``."""
+    names = [n.strip() for n in names if n.strip()]
+    bad = [n for n in names if n not in STAGES]
+    if bad or not names:
+        raise ConfigError(f"{option}: {', '.join(map(repr, bad)) or 'nothing'} given; the "
+                          f"sections are {', '.join(STAGES)} (the paper runs always run: every "
+                          "section reads them)")
+    return names
+
+
 def run_study(cfg: dict[str, Any], out: Path, only: list[str] | None = None,
               calibrate: bool = True, arms: bool = True, log=print, progress: bool = False,
-              source: str | None = None, helper: bool = False) -> dict[str, Any]:
-    """Run everything and write ``out``; returns the tables (pandas) by name.
+              source: str | None = None, helper: bool = False,
+              stages: Iterable[str] | None = None) -> dict[str, Any]:
+    """Run the sections and write ``out``; returns the tables (pandas) by name.
 
     ``only``: method specs for the comparison (``name`` or ``name:param=value...``).
+    ``stages``: the sections to run (of :data:`STAGES`, default all; the paper runs always
+    run); ``calibrate=False`` and ``arms=False`` leave out those two.
     The calibration (fitting the paper's open parameters to its Tables 1-2) runs only on
     the paper's scenario.  ``progress``: one line per stage on stderr.  Files a previous run
     listed in ``out/MANIFEST.txt`` are removed first, and this run's files are listed there
     at the end, beside ``config.toml``, the resolved config.  ``helper``: the compile,
     calibration and robustness in a second process (module docstring); the same numbers.
     """
+    chosen = set(STAGES if stages is None else check_stages(stages, "stages"))
+    if not calibrate:
+        chosen.discard("calibration")
+    if not arms:
+        chosen.discard("arms")
+    if not cfg["robustness"]["enabled"]:
+        chosen.discard("robustness")
     with Helper(enabled=helper) as second:
-        return _run_study(cfg, out, only, calibrate, arms, log, progress, source, second)
+        return _run_study(cfg, out, only, chosen, log, progress, source, second)
 
 
-def _run_study(cfg: dict[str, Any], out: Path, only: list[str] | None, calibrate: bool,
-               arms: bool, log, progress: bool, source: str | None, second: Helper
-               ) -> dict[str, Any]:
+def _run_study(cfg: dict[str, Any], out: Path, only: list[str] | None, chosen: set[str],
+               log, progress: bool, source: str | None, second: Helper) -> dict[str, Any]:
     if only:
         cfg = apply_method_specs(cfg, only)
     sc = Scenario.from_config(cfg)
     names = comparison.comparison_methods(cfg)  # fail early on a bad name
     paper = is_paper_scenario(cfg)
-    if calibrate and not paper:
+    if "calibration" in chosen and not paper:
         log("  calibration skipped: it fits Tables 1-2 of the paper, and this scenario is not "
             "the paper's")
-        calibrate = False
+        chosen.discard("calibration")
     out.mkdir(parents=True, exist_ok=True)
     remove_previous_outputs(out)
-    timings: dict[str, float] = {}
-    tables: dict[str, Any] = {}
-    written: list[Path] = [write_config(out, cfg)]
+    sections: list[Section] = [Section("config", files=[write_config(out, cfg)])]
     tasks: dict[str, Task] = {}
-    if arms and warmup.needed(cfg["arms"]["methods"]):
+    if "arms" in chosen and warmup.needed(cfg["arms"]["methods"]):
         tasks["kernel compile"] = second.submit(warmup.compile_task, progress=progress)
-    if calibrate:
-        tasks["calibration sweeps"] = second.submit(calibration_task, cfg, progress=progress)
-    if cfg["robustness"]["enabled"]:
-        tasks["robustness"] = second.submit(robustness_task, cfg, str(out), progress=progress)
+    if "calibration" in chosen:
+        tasks["calibration sweeps"] = second.submit(calibration.task, cfg, progress=progress)
+    if "robustness" in chosen:
+        tasks["robustness"] = second.submit(robustness.task, cfg, str(out), progress=progress)
 
-    def stage(name: str, total: int, unit: str = "solves") -> Progress:
-        return Progress(name, total, unit, enabled=progress)
-
-    t = time.perf_counter()
-    bar = stage("paper runs", 4, "runs")
-    runs = run_paper(sc, cfg)
-    bar.step(4)
-    target = sc.problem().target
-    tables["table1"] = count_table(runs, "constant", paper)
-    tables["table2"] = count_table(runs, "controllable", paper)
-    tables["table3"] = figure_table(runs, paper)
-    what = "Table 1: update counts" if paper else "Update counts"
-    written += write_table(tables["table1"], out, "table1", f"{what}, constant h")
-    written += write_table(tables["table2"], out, "table2",
-                           f"{'Table 2: update counts' if paper else 'Update counts'}, "
-                           "controllable h")
-    written += write_table(tables["table3"], out, "table3",
-                           "Table 3: figures and the runs they show" if paper
-                           else "The figures and the runs they show")
-    cp = controllable_params(cfg)
-    # the band is the distance from the start-target line only in the "line" reading
-    orbit_tol = cp["orbit_tol"] if cp["orbit_test"] == "line" else None
-    for fig, (system, mode) in PAPER_TABLE3.items():
-        run = runs[system, mode]
-        written.append(figures.orbit_figure(
-            sc.arm, run.result, target, f"Fig. {fig}: {system} system, {mode} h",
-            out / f"fig{fig}.png", run.path_deviation,
-            orbit_tol if mode == "controllable" else None))
-    written.append(figures.convergence_figure(
-        {f"{s}, {m} h": r.result for (s, m), r in runs.items()}, target, sc.tol,
-        out / "convergence.png"))
-    bar.close()
-    timings["paper runs and figures"] = time.perf_counter() - t
-
-    t = time.perf_counter()
-    bar = stage("comparison", len(names), "methods")
-    comp, results = comparison.run_comparison(sc, cfg, names)
-    bar.step(len(names))
-    tables["comparison"] = comp
-    written += write_table(comp, out, "comparison",
-                           "Every method on the paper's scenario" if paper
-                           else "Every method on the scenario of this run")
-    known = [r for (n, k), r in results.items() if k == "known"]
-    if known:
-        written.append(figures.comparison_orbits_figure(sc.arm, known, target,
-                                                        out / "comparison_orbits.png"))
-    pareto = comparison.run_pareto(sc, cfg, names)
-    tables["pareto"] = pareto
-    if len(pareto):
-        written += write_table(pareto, out, "pareto", "Parameter sweeps behind pareto.png")
-        written.append(figures.pareto_figure(pareto, out / "pareto.png"))
-    bar.close()
-    timings["comparison"] = time.perf_counter() - t
-
-    t = time.perf_counter()  # scenario suites: every headline over the evaluation split
-    bar = stage("scenario suites", suite_report.run_count(cfg), "runs")
-    files, tables["suite_section"], suite_tables = suite_report.write_suite(
-        cfg, out / "suite", progress=lambda _i: bar.step())
-    bar.close()
-    written += files
-    tables.update(suite_tables)
-    timings["scenario suites"] = time.perf_counter() - t
+    reproduction = reproduce.section(sc, cfg, out, progress)
+    sections.append(reproduction)
+    if "comparison" in chosen:
+        sections.append(comparison.section(sc, cfg, names, out, progress))
+    if "suites" in chosen:
+        sections.append(suite_report.section(cfg, out / "suite", progress))
 
     # the helper's tasks, last queued first: one it has not started runs here meanwhile
     done = {name: task.result() for name, task in reversed(list(tasks.items()))}
-    for name, (_, secs, where) in done.items():
-        timings[_where(name, where)] = secs
+    helped = Section("helper", timings={_where(name, where): secs
+                                        for name, (_, secs, where) in done.items()})
+    sections.append(helped)
     if "calibration sweeps" in done:
-        t = time.perf_counter()
-        tables.update(done["calibration sweeps"][0])
-        for key in ("stop_rule", "probe", "grid", "sensitivity", "readings"):
-            written += write_table(tables[f"calibration_{key}"], out, f"calibration_{key}")
-        p = controllable_params(cfg)
-        written.append(figures.calibration_figure(
-            tables["calibration_grid"], (p["h_increment"], p["orbit_tol"]),
-            PAPER_TABLE2["known"], out / "calibration.png"))
-        timings["calibration tables and map"] = time.perf_counter() - t
+        sections.append(calibration.section(done["calibration sweeps"][0], cfg, out))
     if "robustness" in done:
-        res = done["robustness"][0]
-        res["evidence"] = robustness.load_evidence(cfg, out)
-        tables["robustness"] = res
-        written += res["written"]
+        sections.append(robustness.section(done["robustness"][0], cfg, out))
+    if "arms" in chosen:
+        sections.append(arm_sweeps.section(cfg, out / "arms", progress))
 
-    if arms:
-        t = time.perf_counter()
-        bar = stage("real-arm sweeps", len(cfg["arms"]["names"]), "arms")
-        tables["arms"] = run_arm_sweeps(cfg["arms"], out / "arms", bar)
-        written += [f for folder in tables["arms"].values() for f in folder.iterdir()]
-        bar.close()
-        timings["arm sweeps"] = time.perf_counter() - t
-
+    tables: dict[str, Any] = {}
+    timings: dict[str, float] = {}
+    written: list[Path] = []
+    for s in sections:
+        tables.update(s.tables)
+        timings.update(s.timings)
+        written += s.files
+    runs = tables.pop("paper_runs")
     default_cfg = load_config(None)
     if source is None:
         source = ("the embedded default config (`study/default.toml`)" if cfg == default_cfg

@@ -19,7 +19,7 @@ from methods.qp_osqp import step_bounds
 from methods.system import KnownSystem
 from models import CATALOG, Plant, load_arm
 from models.catalog import example_robot_data_dir
-from study.suite import limits_met
+from study.suites.suite import limits_met
 
 PI = np.pi
 

@@ -24,7 +24,7 @@ CASES = [
 _SCRIPT = """
 import ctypes, glob, json, os, sys
 import numpy as np
-from study import suite
+from study.suites import suite
 from study.config import load_config
 
 def corename():

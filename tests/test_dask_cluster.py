@@ -21,7 +21,7 @@ import pytest
 
 from study import engine
 from study.engine import EngineError
-from study.store import Store
+from study.engine.store import Store
 from study.sweep import KEY, STORE, read_rows, run_sweep
 
 pytest.importorskip("distributed")

@@ -16,9 +16,10 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
 import methods
-from study import calibration, figures
+from study import figures
+from study.paper import calibration
 from study.config import load_config
-from study.index import controllable_params
+from study.paper import controllable_params
 from study.paper import PAPER_TABLE2
 from study.scenario import Scenario
 from study.run import run_study

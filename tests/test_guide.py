@@ -14,7 +14,7 @@ import pytest
 from methods.solve import DEFAULT_METHOD
 from study import guide, robustness
 from study.config import load_config
-from study.index import _arms_overall
+from study.arms import arms_overall as _arms_overall
 from study.sweep import ONE_CALL, MethodSpec
 
 

@@ -15,9 +15,8 @@ import pytest
 
 import methods
 from study.__main__ import build_parser, main
-from study.calibration import probe_table
+from study.paper.calibration import probe_table
 from study.config import load_config
-from study.index import SLOTS, register_section, render_index
 from study.paper import PAPER_TABLE1, PAPER_TABLE2
 from study.provenance import config_diff, config_hash, toml_dumps
 from study.scenario import Scenario
@@ -151,25 +150,6 @@ def test_help_has_no_markup_and_run_options_show_defaults(capsys):
     for action in sub.choices["run"]._actions:
         if action.dest != "help":
             assert action.help and "default" in action.help, action.dest
-
-
-def test_index_slots_take_a_new_section():
-    assert SLOTS.index("suite") == 1 and "robustness" in SLOTS
-    with pytest.raises(ValueError, match="slot"):
-        register_section("nope", lambda ctx: "x")
-
-
-def test_a_registered_section_appears_in_its_slot(tmp_path, monkeypatch):
-    from study import index
-
-    monkeypatch.setattr(index, "_SECTIONS", dict(index._SECTIONS))
-    order = []
-    for slot in SLOTS:
-        monkeypatch.setitem(index._SECTIONS, slot, lambda ctx, s=slot: order.append(s) or f"<{s}>")
-    index.register_section("suite", lambda ctx: None)   # a stage that did not run: left out
-    text = render_index(None)  # type: ignore[arg-type]
-    assert "<suite>" not in text and text.index("<title>") < text.index("<headline>")
-    assert text.index("<comparison>") < text.index("<robustness>") < text.index("<arms>")
 
 
 if sys.version_info < (3, 11):  # pragma: no cover

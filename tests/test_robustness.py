@@ -220,7 +220,7 @@ def test_evidence_is_used_only_when_made_by_this_code_and_config(small_cfg, smal
     (big / "spec.json").write_text(json.dumps(dict(record, targets=3)))
     ev = robustness.load_evidence(cfg, tmp_path / "out")
     assert ev["summary"] is not None and ev["spec"].targets == 3 and ev["rel"] == "../large"
-    sec = robustness.section(small_run["summary"], small_run["spec"], evidence=ev)
+    sec = robustness.markdown(small_run["summary"], small_run["spec"], evidence=ev)
     assert "committed larger run" in sec
     (big / "spec.json").write_text(json.dumps(dict(record, code_version="0+other")))
     assert "code version" in robustness.load_evidence(cfg, tmp_path)["why"]
@@ -228,7 +228,7 @@ def test_evidence_is_used_only_when_made_by_this_code_and_config(small_cfg, smal
     (big / "spec.json").write_text(json.dumps(other))
     why = robustness.load_evidence(cfg, tmp_path)["why"]
     assert "accuracy_m" in why
-    sec = robustness.section(small_run["summary"], small_run["spec"],
+    sec = robustness.markdown(small_run["summary"], small_run["spec"],
                              evidence=robustness.load_evidence(cfg, tmp_path))
     assert "No usable larger run" in sec
 

@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from study import sensitivity, suite
+from study.suites import sensitivity, suite
 from study.config import load_config
 from study.scenario import arm_named
 

@@ -8,7 +8,7 @@ import copy
 import numpy as np
 import pytest
 
-from study import shifted, suite, suite_report
+from study.suites import report as suite_report, shifted, suite
 from study.config import load_config
 from study.scenario import arm_named
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from study.store import Store, StoreError, write_csv
+from study.engine.store import Store, StoreError, write_csv
 
 from .conftest import wait_for_pause
 
@@ -104,7 +104,7 @@ def test_write_csv_is_atomic_and_complete(tmp_path):
 
 _WRITER = """
 import os, sys, time
-import study.store as st
+import study.engine.store as st
 path, flag, chunk = sys.argv[1], sys.argv[2], int(sys.argv[3])
 calls = [0]
 encode = st._encode

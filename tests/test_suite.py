@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from study import suite, suite_report
+from study.suites import report as suite_report, suite
 from study.config import load_config
 from study.scenario import arm_named
 

@@ -18,7 +18,7 @@ import pytest
 import methods
 from methods import registry
 from study import engine
-from study.store import Store
+from study.engine.store import Store
 from study.sweep import KEY, SweepError, read_rows, run_sweep
 
 from .conftest import wait_for_pause
@@ -71,7 +71,7 @@ def test_interrupted_sweep_resumes_to_the_uninterrupted_result(tmp_path, capsys)
 
 _KILLED_CLIENT = """
 import sys, time
-import study.store as st
+import study.engine.store as st
 flag, at = sys.argv[1], int(sys.argv[2])
 calls = [0]
 encode = st._encode

@@ -10,7 +10,8 @@ import pandas as pd
 import methods
 from methods.path import path_deviation
 
-from .scenario import Scenario
+from study.config import method_params
+from study.scenario import Scenario
 
 #: the paper's Tables 1 and 2: (joint updates, Jacobian updates)
 PAPER_TABLE1 = {"known": (823, 823), "unknown": (815, 815)}
@@ -98,3 +99,17 @@ def figure_table(runs: dict[tuple[str, str], PaperRun], with_paper: bool = True)
             "max_deviation_path_m": run.path_deviation,
         })
     return pd.DataFrame(rows)
+
+
+def controllable_params(cfg: dict[str, Any]) -> dict[str, Any]:
+    """Every parameter of the controllable-h run: method defaults updated by the config."""
+    name, params = method_params(cfg["paper"]["controllable"])
+    p = methods.parameters(name) | params
+    if p.get("h_increment") is None:
+        p["h_increment"] = p["h_min"]
+    return p
+
+
+def constant_h(cfg: dict[str, Any]) -> float:
+    name, params = method_params(cfg["paper"]["constant"])
+    return (methods.parameters(name) | params)["h"]

@@ -8,6 +8,8 @@ default reading (h grows by ``h_increment`` per kept step, returns to h_min on r
 
 from __future__ import annotations
 
+import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -15,10 +17,11 @@ import pandas as pd
 
 import methods
 
-from .config import method_params
-from .paper import PAPER_TABLE1, PAPER_TABLE2
-from .progress import NoProgress, Progress
-from .scenario import Scenario
+from study.config import method_params
+from study.paper import PAPER_TABLE1, PAPER_TABLE2
+from study.progress import NoProgress, Progress
+from study.scenario import Scenario
+from study.section import Section
 
 REL = 0.02  # "within 2 %"
 
@@ -161,3 +164,37 @@ def readings_table(sc: Scenario, cfg: dict[str, Any], progress: Progress | None 
                     "best_jacobian_updates": best[3], "best_max_rel_diff": best[0],
                 })
     return pd.DataFrame(rows)
+
+
+def task(cfg: dict[str, Any], progress: bool = False, here: bool = True) -> dict[str, Any]:
+    """The five calibration tables (a :mod:`study.helper` task)."""
+    sc = Scenario.from_config(cfg)
+    bar = Progress("calibration", solve_count(cfg), "solves", enabled=progress,
+                   live=None if here else False)
+    tables = {"calibration_stop_rule": stop_rule_table(sc, cfg, bar),
+              "calibration_probe": probe_table(sc, cfg, bar),
+              "calibration_grid": table2_grid(sc, cfg, bar),
+              "calibration_sensitivity": sensitivity_table(sc, cfg, bar),
+              "calibration_readings": readings_table(sc, cfg, bar)}
+    bar.close()
+    return tables
+
+
+def section(tables: dict[str, Any], cfg: dict[str, Any], out: Path) -> Section:
+    """The calibration tables of :func:`task` into ``out`` (CSV + Markdown) with the map
+    calibration.png."""
+    from study import figures
+    from study.report import write_table
+
+    from . import controllable_params
+
+    t = time.perf_counter()
+    written: list[Path] = []
+    for key in ("stop_rule", "probe", "grid", "sensitivity", "readings"):
+        written += write_table(tables[f"calibration_{key}"], out, f"calibration_{key}")
+    p = controllable_params(cfg)
+    written.append(figures.calibration_figure(
+        tables["calibration_grid"], (p["h_increment"], p["orbit_tol"]),
+        PAPER_TABLE2["known"], out / "calibration.png"))
+    return Section("calibration", dict(tables), written,
+                   {"calibration tables and map": time.perf_counter() - t})

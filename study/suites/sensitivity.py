@@ -18,7 +18,7 @@ medians rest on sensitive runs is reported as such instead of as a number that m
 Command line (reruns every row of a suite's runs.csv with the default config; minutes for the
 default suite)::
 
-    python -m study.sensitivity reports/suite/runs.csv --out sensitivity.csv
+    python -m study.suites.sensitivity reports/suite/runs.csv --out sensitivity.csv
 """
 
 from __future__ import annotations
@@ -33,8 +33,8 @@ import numpy as np
 import pandas as pd
 
 from . import suite
-from .config import load_config
-from .scenario import arm_named
+from study.config import load_config
+from study.scenario import arm_named
 
 EPS_RAD = 1e-12
 JOINT_SLACK = 2
@@ -115,7 +115,8 @@ def summarize(sens: pd.DataFrame) -> pd.DataFrame:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m study.sensitivity", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m study.suites.sensitivity",
+                                 description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", type=Path, help="a suite runs.csv (e.g. reports/suite/runs.csv)")
     ap.add_argument("--config", type=Path, default=None, help="the TOML the suite was run with")
     ap.add_argument("--eps", type=float, default=EPS_RAD, help="start nudge [rad] (default 1e-12)")

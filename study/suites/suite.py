@@ -23,7 +23,7 @@ one that met the tolerance).  The norm and the iteration cap are the default con
 
 Every run is one row (:data:`RUN_COLUMNS`: arm, split, scenario, system, method label, status,
 counts, path measures, final error, wall time); summaries are computed from the rows
-(:mod:`study.suite_report`).  The path measures are :func:`methods.path.path_metrics` with a
+(:mod:`study.suites.report`).  The path measures are :func:`methods.path.path_metrics` with a
 fixed ``deviation_samples`` points per joint-space segment (end points included), so a suite of
 long traces stays affordable: ``deviation_m`` the largest distance from the closed start-target
 segment (the headline measure), ``line_deviation_m`` from the infinite line, ``overshoot_m``
@@ -48,8 +48,8 @@ from methods import linalg
 from methods.base import wrap_angles
 from methods.path import arm_batch_fk, path_metrics
 
-from .config import ConfigError
-from .scenario import Scenario, arm_named
+from study.config import ConfigError
+from study.scenario import Scenario, arm_named
 
 SPLITS = ("tuning", "evaluation")
 SYSTEMS = ("known", "unknown", "broyden")

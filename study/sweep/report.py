@@ -3,16 +3,14 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
 import methods
 
-if TYPE_CHECKING:  # the runner imports this module; no import cycle at run time
-    from .sweep import MethodSpec, SweepConfig
-
+from .spec import MethodSpec, SweepConfig
 
 #: below this many targets, summary.md shows the largest value beside the median, not a p95
 #: (the 95th percentile of a few samples is about their maximum)
@@ -90,7 +88,7 @@ def plot(rows: pd.DataFrame, cfg: SweepConfig, out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .style import style
+    from study.style import style
 
     labels = list(dict.fromkeys(rows["method"]))
     budget_max = max(cfg.max_iter * (cfg.restarts + 1), 2)

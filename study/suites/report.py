@@ -1,6 +1,6 @@
 """Suite tables, head-to-head, Pareto fronts over the suite, figures and the index section.
 
-Everything here is computed from the run rows of :mod:`study.suite` (``runs.csv``), never kept
+Everything here is computed from the run rows of :mod:`study.suites.suite` (``runs.csv``), never kept
 apart.  Per (arm, split, system, method label) over all its scenarios (failed runs included:
 their counts and deviation are what the run cost and did):
 
@@ -20,7 +20,7 @@ the fraction of scenarios where both succeed and the method is at least as strai
 <= 1/10 of the joint and <= 1/20 of the Jacobian updates.
 
 Standalone (a larger suite, e.g. the 200-scenario evidence run):
-``python -m study.suite_report --config study/suite_large.toml --out reports/suite_large``.
+``python -m study.suites.report --config study/suite_large.toml --out reports/suite_large``.
 """
 
 from __future__ import annotations
@@ -41,8 +41,9 @@ import pandas as pd  # noqa: E402
 import methods  # noqa: E402
 
 from . import shifted  # noqa: E402
-from .report import write_table  # noqa: E402
-from .style import style  # noqa: E402
+from study.report import write_table  # noqa: E402
+from study.section import Section  # noqa: E402
+from study.style import style  # noqa: E402
 from .suite import run_count as suite_run_count  # noqa: E402
 from .suite import run_suite  # noqa: E402
 
@@ -219,7 +220,7 @@ def goal_table(summary: pd.DataFrame, method: str, split: str = "evaluation",
     deviation <= 2x the known system's, and each real arm of the suite (success >= 95 % and
     >= the reference's, p90 deviation <= its).  From the suite ``runs``: converged runs of
     ``method`` that overshoot the target by more than their tol (bound 0).  From the
-    ``shifted`` family table (:func:`study.shifted.shifted_table`), when given: on the paper
+    ``shifted`` family table (:func:`study.suites.shifted.shifted_table`), when given: on the paper
     arm's families (known system) success >= the reference's and median deviation <= its; on
     each real arm's ``band`` and ``long`` families the real-arm criteria; and its converged
     runs that overshoot.
@@ -302,7 +303,7 @@ def past_target_counts(runs: pd.DataFrame, split: str = "evaluation") -> dict[tu
     return {k: int(v) for k, v in r.groupby(["arm", "system", "label"]).size().items()}
 
 
-def section(summary: pd.DataFrame, h2h: pd.DataFrame, goal: pd.DataFrame, suite: dict[str, Any],
+def markdown(summary: pd.DataFrame, h2h: pd.DataFrame, goal: pd.DataFrame, suite: dict[str, Any],
             method: str, folder: str = "suite", past_target: dict[tuple, int] | None = None) -> str:
     """The index section (Markdown) computed from the tables: evaluation split first."""
     ev = summary[summary.split == "evaluation"]
@@ -318,7 +319,7 @@ def section(summary: pd.DataFrame, h2h: pd.DataFrame, goal: pd.DataFrame, suite:
              f"Tables: [summary]({folder}/summary.md), [head-to-head]({folder}/head_to_head.md), "
              f"[runs]({folder}/runs.csv). A small suite keeps `python -m study run` quick; medians "
              "over a few dozen scenarios move by a few units between seeds (see the intervals in the "
-             "summary). The larger evidence run: `python -m study.suite_report --config "
+             "summary). The larger evidence run: `python -m study.suites.report --config "
              "study/suite_large.toml --out reports/suite_large` (200 evaluation scenarios per arm).", ""]
     hdr = ("| arm | system | method | success | joint upd. (median) | Jacobian upd. (median) "
            "| observations (median) | deviation median | deviation p90 | overshoot p90 "
@@ -386,7 +387,7 @@ def write_suite(cfg: dict[str, Any], out: Path, log=None, progress=None
                 ) -> tuple[list[Path], str, dict]:
     """Run the configured suite, write ``out`` (runs, summary, head-to-head, Pareto table and
     figure); returns (files written, the index section text, the tables by name).
-    ``progress(i)``: called after every run (:func:`study.suite.run_suite`)."""
+    ``progress(i)``: called after every run (:func:`study.suites.suite.run_suite`)."""
     suite = cfg["suite"]
     out.mkdir(parents=True, exist_ok=True)
     runs, par = run_suite(cfg, log=log, progress=progress)
@@ -411,7 +412,7 @@ def write_suite(cfg: dict[str, Any], out: Path, log=None, progress=None
     goal = goal_table(summary, method, runs=runs, shifted=fam)
     written += write_table(goal, out, "goal", f"The goal for {method}")
     tables["suite_goal"] = goal
-    text = section(summary, h2h, goal, suite, method, folder=out.name,
+    text = markdown(summary, h2h, goal, suite, method, folder=out.name,
                    past_target=past_target_counts(runs))
     committed = cfg["shifted"]["committed"]
     if fam is not None:
@@ -424,15 +425,28 @@ def write_suite(cfg: dict[str, Any], out: Path, log=None, progress=None
                                             linked=False)
         tables["suite_shifted"] = fam
     else:
-        text += ("\nShifted scenario families: not generated (`python -m study.shifted --config "
+        text += ("\nShifted scenario families: not generated (`python -m study.suites.shifted --config "
                  f"study/shifted.toml --out {Path(committed).parent}`).\n")
     return written, text, tables
 
 
-def main(argv: list[str] | None = None) -> int:
-    from .config import ConfigError, load_config
+def section(cfg: dict[str, Any], out: Path, progress: bool = False) -> Section:
+    """The scenario suites into ``out`` (:func:`write_suite`) with a progress line of runs;
+    the index section's Markdown is the table ``suite_section``."""
+    from study.progress import Progress
 
-    p = argparse.ArgumentParser(prog="python -m study.suite_report",
+    t = time.perf_counter()
+    bar = Progress("scenario suites", run_count(cfg), "runs", enabled=progress)
+    files, text, tables = write_suite(cfg, out, progress=lambda _i: bar.step())
+    bar.close()
+    return Section("suites", {"suite_section": text, **tables}, files,
+                   {"scenario suites": time.perf_counter() - t})
+
+
+def main(argv: list[str] | None = None) -> int:
+    from study.config import ConfigError, load_config
+
+    p = argparse.ArgumentParser(prog="python -m study.suites.report",
                                 description="run a scenario suite and write its tables")
     p.add_argument("--config", help="TOML overriding study/default.toml (e.g. study/suite_large.toml)")
     p.add_argument("--out", default="reports/suite", help="output folder")

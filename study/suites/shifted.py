@@ -1,9 +1,9 @@
 """Shifted scenario families: the suite's generator moved off its band, one family at a time.
 
 A family (``[shifted.families.GROUP.NAME]``; an arm reads the group its ``[shifted.arm.ARM]``
-names) changes what the suite draws (:mod:`study.suite`):
+names) changes what the suite draws (:mod:`study.suites.suite`):
 
-- ``band_m`` [m] or ``band_reach`` (fractions of the arm's reach, :func:`study.suite.arm_reach`):
+- ``band_m`` [m] or ``band_reach`` (fractions of the arm's reach, :func:`study.suites.suite.arm_reach`):
   the straight-line length ||r_d - g(q0)|| (short and long lines);
 - ``target_reach`` [lo, hi]: the target's distance from the first joint's origin, as a
   fraction of the reach (targets near the workspace boundary: [0.9, 1]);
@@ -20,10 +20,10 @@ arm, family and condition).  Every other setting (norm, stop test, limits, itera
 The seeds are the suite's evaluation range, but the family in the generator's key makes the
 scenarios fresh: nothing was tuned on them.
 
-Runs are rows of :data:`study.suite.RUN_COLUMNS` plus ``family``; :func:`shifted_table`
+Runs are rows of :data:`study.suites.suite.RUN_COLUMNS` plus ``family``; :func:`shifted_table`
 summarises them per (arm, family, system, label) with success, medians and p90 and the
 comparison with ``newton-adaptive`` on the same scenarios.  Regenerate the committed run:
-``python -m study.shifted --config study/shifted.toml --out reports/suite_shifted``.
+``python -m study.suites.shifted --config study/shifted.toml --out reports/suite_shifted``.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ import pandas as pd
 import methods
 
 from .suite import SuiteError, SuiteScenario, arm_reach, method_specs, run_runs
-from .scenario import arm_named
+from study.scenario import arm_named
 
 REFERENCE = "newton-adaptive"
 TARGETS_PER_START = 50
@@ -49,7 +49,7 @@ KEYS = ["arm", "family", "system", "label"]
 
 
 #: the repository (the folder holding study/), which ``[shifted].committed`` is relative to
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 def _base(arm: str) -> np.ndarray:
     a = arm_named(arm)
@@ -205,7 +205,7 @@ def section(tab: pd.DataFrame, method: str, source: str, linked: bool = True) ->
     where = (f"[{source}]({source})" if linked
              else f"`{source}` in the repository (the committed run, not written by this run)")
     lines = ["## Shifted scenario families (evaluation seeds, fresh draws)", "",
-             f"Each family moves one thing of the suite's generator (`study/shifted.py`); "
+             f"Each family moves one thing of the suite's generator (`study/suites/shifted.py`); "
              f"{int(tab.scenarios.max()) if len(tab) else 0} scenarios per family, success and "
              "segment deviation (median / p90, failures included) against `newton-adaptive` on the "
              f"same scenarios. Table: {where}.", "",
@@ -231,7 +231,7 @@ def section(tab: pd.DataFrame, method: str, source: str, linked: bool = True) ->
 
 def write_shifted(cfg: dict[str, Any], out: Path, log=None) -> tuple[list[Path], pd.DataFrame]:
     """Run every family, write ``out/shifted_runs.csv``, ``out/shifted.csv`` and ``.md``."""
-    from .report import write_table
+    from study.report import write_table
 
     out.mkdir(parents=True, exist_ok=True)
     runs = run_shifted(cfg, log=log)
@@ -251,9 +251,9 @@ def read_committed(cfg: dict[str, Any], root: Path | None = None) -> pd.DataFram
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .config import ConfigError, load_config
+    from study.config import ConfigError, load_config
 
-    p = argparse.ArgumentParser(prog="python -m study.shifted",
+    p = argparse.ArgumentParser(prog="python -m study.suites.shifted",
                                 description="run the shifted scenario families and write their table")
     p.add_argument("--config", help="TOML overriding study/default.toml (e.g. study/shifted.toml)")
     p.add_argument("--out", default="reports/suite_shifted", help="output folder")

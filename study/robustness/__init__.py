@@ -64,11 +64,11 @@ import models
 from methods import linalg
 from methods.system import NOISE_FLOOR_K
 
-from .config import ConfigError
-from .index import IndexContext, register_section
-from .report import markdown_table, write_table
-from .style import style
-from .sweep import MethodSpec
+from study.config import ConfigError
+from study.report import markdown_table, write_table
+from study.section import Section
+from study.style import style
+from study.sweep import MethodSpec
 
 #: one marker per Jacobian source (the method's colour comes from study.style)
 SOURCE_MARKERS = {"fd-paper": "v", "fd-1e-3": "^", "fd-forward-opt": "s", "fd-central-opt": "D",
@@ -528,7 +528,7 @@ def verdict(summary: pd.DataFrame, spec: Spec) -> str:
     return "\n".join(lines) + "\n"
 
 
-def section(summary: pd.DataFrame, spec: Spec, rel: str = "robustness",
+def markdown(summary: pd.DataFrame, spec: Spec, rel: str = "robustness",
             evidence: dict[str, Any] | None = None) -> str:
     """The index section: the verdict, the figure and a compact table at the goal point.
 
@@ -585,12 +585,12 @@ EVIDENCE_COMMAND = ("python -m study.robustness --config study/robustness_large.
                     "--into reports/robustness_large --jobs 2")
 #: keys of ``[robustness]`` a larger run may differ in and still stand for this config
 EVIDENCE_FREE_KEYS = ("targets", "evidence", "enabled")
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
 
 
 def _spec_record(cfg: dict[str, Any]) -> dict[str, Any]:
     """What a run of this section depends on: its config section, the probe and the code."""
-    from .engine import code_version
+    from study.engine import code_version
 
     r = {k: v for k, v in cfg["robustness"].items() if k not in EVIDENCE_FREE_KEYS}
     return {"robustness": r, "probe": cfg["unknown"]["probe"], "code_version": code_version(),
@@ -680,6 +680,24 @@ def run_robustness(cfg: dict[str, Any], out: Path, log=print, progress: Any = No
     return {"spec": spec, "rows": rows, "summary": summary, "written": written}
 
 
+def task(cfg: dict[str, Any], out: str, progress: bool = False, here: bool = True
+         ) -> dict[str, Any]:
+    """The robustness section into ``out/robustness`` (a :mod:`study.helper` task)."""
+    from study.progress import Progress
+
+    bar = Progress("robustness", solve_count(Spec.from_config(cfg)), "solves",
+                   enabled=progress, live=None if here else False)
+    res = run_robustness(cfg, Path(out) / "robustness", progress=bar)
+    bar.close()
+    return res
+
+
+def section(res: dict[str, Any], cfg: dict[str, Any], out: Path) -> Section:
+    """The result of :func:`task` with the committed larger run it names (``evidence``)."""
+    res = {**res, "evidence": load_evidence(cfg, out)}
+    return Section("robustness", {"robustness": res}, list(res["written"]))
+
+
 def solve_count(spec: Spec) -> int:
     """How many target solves :func:`run_rows` makes (the progress line's total)."""
     return sum(len(plan[5]) for plan in _plan(spec)) * spec.targets
@@ -688,21 +706,14 @@ def solve_count(spec: Spec) -> int:
 def index_section(tables: dict[str, Any]) -> str:
     """The index's robustness section ('' when the stage did not run)."""
     res = tables.get("robustness")
-    return section(res["summary"], res["spec"], evidence=res.get("evidence")) if res else ""
-
-
-def _index_slot(ctx: IndexContext) -> str:
-    return index_section(ctx.tables)
-
-
-register_section("robustness", _index_slot)
+    return markdown(res["summary"], res["spec"], evidence=res.get("evidence")) if res else ""
 
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m study.robustness [--config FILE] [--out DIR | --into DIR]``: this section alone."""
     import argparse
 
-    from .config import load_config
+    from study.config import load_config
 
     p = argparse.ArgumentParser(prog="python -m study.robustness", description=main.__doc__)
     p.add_argument("--config", help="TOML file overriding study/default.toml")
@@ -717,7 +728,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = load_config(args.config)
         t = time.perf_counter()
-        from .progress import Progress
+        from study.progress import Progress
 
         bar = Progress("robustness", solve_count(Spec.from_config(cfg)), "solves")
         res = run_robustness(cfg, folder, progress=bar, jobs=args.jobs)

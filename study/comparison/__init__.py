@@ -1,10 +1,12 @@
 """Every registered method on the same work: the paper's scenario, both systems.
 
 The parameter sweeps (Pareto fronts) are computed over the scenario suite instead
-(:mod:`study.suite_report`)."""
+(:mod:`study.suites.report`)."""
 
 from __future__ import annotations
 
+import time
+from pathlib import Path
 from typing import Any
 
 import pandas as pd
@@ -12,7 +14,9 @@ import pandas as pd
 import methods
 from methods.path import path_deviation
 
-from .scenario import Scenario
+from study.paper import is_paper_scenario as cfg_is_paper
+from study.scenario import Scenario
+from study.section import Section
 
 
 def comparison_methods(cfg: dict[str, Any], only: list[str] | None = None) -> list[str]:
@@ -57,7 +61,38 @@ def run_comparison(sc: Scenario, cfg: dict[str, Any], names: list[str]
 
 def run_pareto(sc: Scenario, cfg: dict[str, Any], names: list[str]) -> pd.DataFrame:
     """Replaced by the Pareto fronts over the scenario suite's evaluation split
-    (:mod:`study.suite_report`, ``reports/suite/pareto.png``): a front on the one scenario the
+    (:mod:`study.suites.report`, ``reports/suite/pareto.png``): a front on the one scenario the
     defaults were tuned on says nothing about fresh scenarios.  Returns an empty table, so the
     one-scenario Pareto figure is no longer written."""
     return pd.DataFrame()
+
+
+def section(sc: Scenario, cfg: dict[str, Any], names: list[str], out: Path,
+            progress: bool = False) -> Section:
+    """Every method in ``names`` on the scenario, into ``out``: comparison.csv/md, the orbit
+    figure of the known-system runs, and the parameter sweeps behind pareto.png."""
+    from study import figures
+    from study.progress import Progress
+    from study.report import write_table
+
+    t = time.perf_counter()
+    paper = cfg_is_paper(cfg)
+    bar = Progress("comparison", len(names), "methods", enabled=progress)
+    comp, results = run_comparison(sc, cfg, names)
+    bar.step(len(names))
+    tables: dict[str, Any] = {"comparison": comp}
+    written = write_table(comp, out, "comparison",
+                          "Every method on the paper's scenario" if paper
+                          else "Every method on the scenario of this run")
+    target = sc.problem().target
+    known = [r for (n, k), r in results.items() if k == "known"]
+    if known:
+        written.append(figures.comparison_orbits_figure(sc.arm, known, target,
+                                                        out / "comparison_orbits.png"))
+    pareto = run_pareto(sc, cfg, names)
+    tables["pareto"] = pareto
+    if len(pareto):
+        written += write_table(pareto, out, "pareto", "Parameter sweeps behind pareto.png")
+        written.append(figures.pareto_figure(pareto, out / "pareto.png"))
+    bar.close()
+    return Section("comparison", tables, written, {"comparison": time.perf_counter() - t})
