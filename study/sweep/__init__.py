@@ -372,54 +372,116 @@ def resolve_methods(names: Iterable[str] | None, task: str, system: str, arm: mo
     return specs, skipped
 
 
-def run_sweep(
-    arm: str, task: str = "position", targets: int = 20, seed: int = 0,
-    methods_: Iterable[str] | None = None, out: str | Path = "sweep-out", *,
-    end_frame: str | None = None, locked_joints: Iterable[str] | None = None,
-    system: str = "known", restarts: int = DEFAULT_RESTARTS, tol: float = 1e-4,
-    rot_tol: float = 1e-3, max_iter: int = DEFAULT_MAX_ITER, jobs: int | None = None,
-    scheduler: str | None = None, fresh: bool = False, chunk_size: int | None = None,
-    connect_timeout: float = engine.CONNECT_TIMEOUT_S, max_rows: int | None = None,
-    progress: bool = False, figures: bool = True, keep_store: bool = True, **kwargs: Any,
-) -> pd.DataFrame:
-    """Run (or resume) a sweep into ``out``; returns the per-target rows as a DataFrame in key
-    order (its ``attrs["engine"]`` holds the run's :class:`study.engine.RunStats` figures).
+@dataclass(frozen=True)
+class Sweep:
+    """A sweep: the arguments that fix its numbers (:attr:`config`), the methods and targets,
+    where it writes (``out``) and how it runs.
 
-    ``methods_`` (alias keyword ``methods``) are method specs ``name[:param=value...]``;
-    None runs every available method that supports the task, system and arm.
-    ``jobs``: 1 in this process, N > 1 on a Dask LocalCluster of N processes, None every core;
-    ``scheduler``: the address of a running Dask cluster instead.  ``fresh`` starts over in a
-    folder that holds another sweep.  ``chunk_size``: jobs per task (default sized by the
-    engine).  ``max_rows`` stops after that many new rows (for tests of resuming); the summary
-    and figures are written only once every (method, target) row is present.
+    ``methods`` are method specs ``name[:param=value...]`` (a comma-separated string is split);
+    None runs every available method that supports the task, system and arm.  ``jobs``: 1 in
+    this process, N > 1 on a Dask LocalCluster of N processes, None every core; ``scheduler``:
+    the address of a running Dask cluster instead.  ``fresh`` starts over in a folder that
+    holds another sweep.  ``chunk_size``: jobs per task (default sized by the engine).
+    ``max_rows`` stops after that many new rows (for tests of resuming); the summary and
+    figures are written only once every (method, target) row is present.
     ``keep_store=False`` deletes ``sweep.sqlite`` once the sweep is complete (for reports).
+    Bad values raise :class:`SweepError` when the sweep is made, before anything runs.
+    """
+
+    arm: str
+    task: str = "position"
+    targets: int = 20
+    seed: int = 0
+    methods: tuple[str, ...] | None = None
+    out: Path = Path("sweep-out")
+    end_frame: str | None = None
+    locked_joints: tuple[str, ...] | None = None
+    system: str = "known"
+    restarts: int = DEFAULT_RESTARTS
+    tol: float = 1e-4
+    rot_tol: float = 1e-3
+    max_iter: int = DEFAULT_MAX_ITER
+    jobs: int | None = None
+    scheduler: str | None = None
+    fresh: bool = False
+    chunk_size: int | None = None
+    connect_timeout: float = engine.CONNECT_TIMEOUT_S
+    max_rows: int | None = None
+    progress: bool = False
+    figures: bool = True
+    keep_store: bool = True
+
+    def __post_init__(self) -> None:
+        names = self.methods
+        if isinstance(names, str):
+            names = [m.strip() for m in names.split(",") if m.strip()]
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731  (frozen)
+        set_("methods", None if names is None else tuple(names))
+        set_("out", Path(self.out))
+        if self.locked_joints is not None:
+            set_("locked_joints", tuple(self.locked_joints))
+        check_sizes(self.targets, self.seed, self.restarts, self.max_iter, self.tol, self.rot_tol,
+                    self.chunk_size)
+        if self.task not in TASKS:
+            raise SweepError(f"task {self.task!r} is not one of {list(TASKS)}")
+        try:
+            engine.check_jobs(self.jobs, self.scheduler)
+        except EngineError as exc:
+            raise SweepError(str(exc)) from exc
+
+    @property
+    def config(self) -> SweepConfig:
+        """The arguments that fix the sweep's numbers (kept in its store)."""
+        return SweepConfig(str(self.arm), self.end_frame, self.locked_joints, self.task,
+                           self.system, int(self.seed), float(self.tol), float(self.rot_tol),
+                           int(self.max_iter), int(self.restarts))
+
+
+#: the largest joint-update cap and restart count a sweep takes (the kernel counts in int64)
+MAX_COUNT = 2 ** 31 - 1
+
+
+def _whole(v: Any) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+
+def check_sizes(targets: Any, seed: Any, restarts: Any, max_iter: Any, tol: Any, rot_tol: Any,
+                chunk_size: Any = None) -> None:
+    """Each size an integer in its range and each tolerance a positive finite number, else a
+    :class:`SweepError` naming it."""
+    for name, v, lo in (("targets", targets, 1), ("seed", seed, 0), ("restarts", restarts, 0),
+                        ("max_iter", max_iter, 1)):
+        if not _whole(v) or not lo <= v <= MAX_COUNT:
+            what = "a positive integer" if lo == 1 else "an integer >= 0"
+            raise SweepError(f"{name} must be {what} (at most {MAX_COUNT}), got {v!r}")
+    if chunk_size is not None and (not _whole(chunk_size) or chunk_size < 1):
+        raise SweepError(f"chunk size must be a positive integer, got {chunk_size!r}")
+    for name, v in (("tol", tol), ("rot_tol", rot_tol)):
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) \
+                or not (np.isfinite(v) and v > 0):
+            raise SweepError(f"{name} must be a positive finite number, got {v!r}")
+
+
+def run_sweep(*args: Any, **fields: Any) -> pd.DataFrame:
+    """``execute(Sweep(*args, **fields))`` (or ``run_sweep(sweep)`` of a :class:`Sweep`):
+    run or resume the sweep; returns the per-target rows as a DataFrame in key order (its
+    ``attrs["engine"]`` holds the run's :class:`study.engine.RunStats` figures)."""
+    if len(args) == 1 and isinstance(args[0], Sweep) and not fields:
+        return execute(args[0])
+    return execute(Sweep(*args, **fields))
+
+
+def execute(sweep: Sweep) -> pd.DataFrame:
+    """Run (or resume) ``sweep`` into ``sweep.out`` (:func:`run_sweep`).
+
     Raises :class:`SweepError` for bad input, an unusable store or cluster (nothing is
     written into a new folder then), ``models.ModelError`` for a bad arm.
     """
-    if "methods" in kwargs:
-        methods_ = kwargs.pop("methods")
-    if kwargs:
-        raise TypeError(f"run_sweep() got unexpected keyword(s) {sorted(kwargs)}")
-    if isinstance(methods_, str):
-        methods_ = [m for m in methods_.split(",") if m.strip()]
-    if int(targets) < 1:
-        raise SweepError(f"targets must be a positive number, got {targets}")
-    if task not in TASKS:
-        raise SweepError(f"task {task!r} is not one of {list(TASKS)}")
-    if int(restarts) < 0 or int(max_iter) < 1 or not (tol > 0 and rot_tol > 0):
-        raise SweepError("restarts must be >= 0, max_iter >= 1, tol and rot_tol > 0")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise SweepError(f"seed must be an integer >= 0, got {seed!r}")
-    if chunk_size is not None and int(chunk_size) < 1:
-        raise SweepError(f"chunk size must be a positive integer, got {chunk_size}")
-    try:
-        engine.check_jobs(jobs, scheduler)
-    except EngineError as exc:
-        raise SweepError(str(exc)) from exc
-    cfg = SweepConfig(str(arm), end_frame, None if locked_joints is None else tuple(locked_joints),
-                      task, system, int(seed), float(tol), float(rot_tol), int(max_iter),
-                      int(restarts))
-    out = Path(out)
+    sw = sweep
+    methods_, out, jobs, scheduler = sw.methods, sw.out, sw.jobs, sw.scheduler
+    task, system, fresh, progress = sw.task, sw.system, sw.fresh, sw.progress
+    connect_timeout, chunk_size, max_rows = sw.connect_timeout, sw.chunk_size, sw.max_rows
+    cfg = sw.config
     arm_model = cfg.load_arm()
     for raw in methods_ or ():  # unknown names fail now, before any cluster starts
         name = MethodSpec.parse(raw).name
@@ -438,7 +500,7 @@ def run_sweep(
     try:
         specs, skipped = resolve_methods(methods_, task, system, arm_model, methods_ is not None)
         labels = [s.label for s in specs]
-        n_targets = int(targets)
+        n_targets = int(sw.targets)
         version = engine.code_version()
         have = _open_store(out / STORE, cfg, version, fresh)
         # target-major order: every method meets a slow spell of the machine on the same
@@ -489,9 +551,9 @@ def run_sweep(
         summary = summarize(df)
         summary.to_csv(out / "summary.csv", index=False)
         (out / "summary.md").write_text(summary_markdown(summary, cfg, n_targets, specs, skipped))
-        if figures:
+        if sw.figures:
             plot(df, cfg, out)
-        if not keep_store:
+        if not sw.keep_store:
             (out / STORE).unlink()
     df.attrs["engine"] = stats.as_dict() if stats is not None else {}
     return df
