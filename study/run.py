@@ -60,6 +60,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "not written (default: run them)")
     p.add_argument("--no-arms", action="store_true",
                    help="skip the per-arm random-target sweeps (default: run them)")
+    p.add_argument("--only", metavar="SECTIONS",
+                   help=f"comma-separated sections to run, of {', '.join(STAGES)} (the paper runs "
+                        "always run: every section reads them) (default: all)")
+    p.add_argument("--skip", metavar="SECTIONS",
+                   help="comma-separated sections to leave out, of the same names (default: none)")
     p.add_argument("--quiet", action="store_true",
                    help="no progress lines on stderr (default: progress per stage)")
     p.add_argument("--serial", action="store_true",
@@ -96,15 +101,23 @@ def _where(name: str, where: str) -> str:
     return name + (" (helper process, overlapped)" if where == "helper" else "")
 
 
-def check_stages(names: Iterable[str], option: str) -> list[str]:
-    """``names`` if each is one of :data:`STAGES`, else a :class:`ConfigError` naming ``option``."""
+def check_stages(names: Iterable[str], option: str, empty: bool = False) -> list[str]:
+    """``names`` if each is one of :data:`STAGES` (and there is one, unless ``empty``), else a
+    :class:`ConfigError` naming ``option``."""
     names = [n.strip() for n in names if n.strip()]
     bad = [n for n in names if n not in STAGES]
-    if bad or not names:
+    if bad or not (names or empty):
         raise ConfigError(f"{option}: {', '.join(map(repr, bad)) or 'nothing'} given; the "
                           f"sections are {', '.join(STAGES)} (the paper runs always run: every "
                           "section reads them)")
     return names
+
+
+def chosen_stages(only: str | None, skip: str | None) -> list[str]:
+    """The sections ``--only`` and ``--skip`` leave (each validated; both may be given)."""
+    stages = check_stages(only.split(","), "--only") if only is not None else list(STAGES)
+    left_out = set(check_stages(skip.split(","), "--skip")) if skip is not None else set()
+    return [s for s in stages if s not in left_out]
 
 
 def run_study(cfg: dict[str, Any], out: Path, only: list[str] | None = None,
@@ -122,7 +135,7 @@ def run_study(cfg: dict[str, Any], out: Path, only: list[str] | None = None,
     at the end, beside ``config.toml``, the resolved config.  ``helper``: the compile,
     calibration and robustness in a second process (module docstring); the same numbers.
     """
-    chosen = set(STAGES if stages is None else check_stages(stages, "stages"))
+    chosen = set(STAGES if stages is None else check_stages(stages, "stages", empty=True))
     if not calibrate:
         chosen.discard("calibration")
     if not arms:
@@ -200,6 +213,7 @@ def main(args: argparse.Namespace) -> int:
         cfg = load_config(args.config)
         only = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else None
         out = Path(args.out)
+        stages = chosen_stages(args.only, args.skip)
         print(f"ikreform study -> {out}/")
         source = (f"the config `{Path(args.config).name}` over the embedded default"
                   if args.config else "the embedded default config (`study/default.toml`)")
@@ -207,7 +221,7 @@ def main(args: argparse.Namespace) -> int:
             source += f" with `--methods {args.methods}`"
         tables = run_study(cfg, out, only, calibrate=not args.no_calibration,
                            arms=not args.no_arms, progress=not args.quiet, source=source,
-                           helper=not args.serial)
+                           helper=not args.serial, stages=stages)
     except (ConfigError, methods.MethodError, models.ModelError, SweepError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
