@@ -292,7 +292,7 @@ def test_cli_bad_input_exits_2(tmp_path, capsys, argv, message):
 
 def test_a_negative_seed_is_named(tmp_path):
     """--seed -1 (or seed=-1 in Python) is a clear error, not numpy's traceback."""
-    with pytest.raises(SweepError, match="seed must be an integer >= 0 \(at most 2147483647\), got -1"):
+    with pytest.raises(SweepError, match=r"seed must be an integer >= 0 \(at most 2147483647\), got -1"):
         run_sweep("panda", "position", 2, -1, ["lm"], tmp_path / "s", jobs=1)
     from study.__main__ import main
     with pytest.raises(SystemExit):
