@@ -18,6 +18,7 @@ Every error names the file, the key, the expected type and the value.
 from __future__ import annotations
 
 import copy
+import importlib
 import sys
 from pathlib import Path
 from typing import Any
@@ -31,6 +32,10 @@ import methods
 import methods.problem
 
 DEFAULT_CONFIG = Path(__file__).with_name("default.toml")
+#: each experiment's own checks of its section, ``check_config(cfg, source)``, named by import
+#: path (imported when a config is validated, so this module imports none of them)
+SECTION_CHECKS = {"robustness": "study.robustness:check_config",
+                  "suite": "study.suites.suite:check_config"}
 
 
 class ConfigError(ValueError):
@@ -237,6 +242,10 @@ def validate(cfg: dict[str, Any], source: str, default: dict[str, Any] | None = 
             )
     _validate_calibration(cfg.get("calibration", {}), source)
     _validate_arms(cfg.get("arms", {}), source)
+    for section, where in SECTION_CHECKS.items():
+        module, _, name = where.partition(":")
+        if section in cfg:
+            getattr(importlib.import_module(module), name)(cfg, source)
 
 
 def _method(name: str, params: dict[str, Any], where: str, source: str) -> None:
@@ -265,7 +274,7 @@ def _validate_calibration(cal: dict[str, Any], source: str) -> None:
 def _validate_arms(spec: dict[str, Any], source: str) -> None:
     import models
 
-    from .sweep import MethodSpec, SweepError
+    from study.sweep.spec import MethodSpec, SweepError
 
     for name in spec.get("names", []):
         if name not in models.CATALOG:

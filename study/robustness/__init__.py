@@ -51,6 +51,7 @@ from __future__ import annotations
 import copy
 import math
 import os
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -68,7 +69,7 @@ from study.config import ConfigError
 from study.report import markdown_table, write_table
 from study.section import Section
 from study.style import style
-from study.sweep import MethodSpec
+from study.sweep import MethodSpec, SweepError
 
 #: one marker per Jacobian source (the method's colour comes from study.style)
 SOURCE_MARKERS = {"fd-paper": "v", "fd-1e-3": "^", "fd-forward-opt": "s", "fd-central-opt": "D",
@@ -152,6 +153,67 @@ class Spec:
         cells += [(s, self.goal_model_error) for s in self.noise_m]
         cells += [(self.goal_noise_m, e) for e in self.model_errors]
         return list(dict.fromkeys(cells))
+
+
+def check_config(cfg: dict[str, Any], source: str = "config") -> Spec:
+    """``[robustness]`` checked before anything runs: every value's range and every name,
+    each a :class:`ConfigError` naming the key; returns the :class:`Spec`."""
+    r = cfg["robustness"]
+
+    def bad(key: str, what: str) -> ConfigError:
+        return ConfigError(f"{source}: robustness.{key} must be {what}, got {r[key]!r}")
+
+    def finite(v: Any, lo: float = 0.0, strict: bool = False) -> bool:
+        return (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                and (v > lo if strict else v >= lo))
+
+    for key in ("targets", "max_iter", "attempts"):
+        v = r[key]
+        if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 100_000:
+            raise bad(key, "an integer in [1, 100000]")
+    for key in ("seed", "tuning_seed", "model_seed"):
+        if isinstance(r[key], bool) or not isinstance(r[key], int) or r[key] < 0:
+            raise bad(key, "an integer >= 0")
+    if not finite(r["accuracy_m"], strict=True):
+        raise bad("accuracy_m", "a positive finite number [m]")
+    if not (finite(r["tol_fraction"], strict=True) and r["tol_fraction"] <= 1):
+        raise bad("tol_fraction", "a number in (0, 1] (the stop threshold's share of accuracy_m)")
+    if not finite(r["goal_noise_mm"]):
+        raise bad("goal_noise_mm", "a finite number >= 0 [mm]")
+    for key in ("noise_mm", "paper_break_noise_m"):
+        if not all(finite(v) for v in r[key]):
+            raise bad(key, "a list of finite numbers >= 0")
+    def pair(e: Any) -> bool:
+        return isinstance(e, list) and len(e) == 2 and all(finite(v) for v in e)
+
+    if not all(pair(e) for e in r["model_errors_mm_deg"]):
+        raise bad("model_errors_mm_deg", "a list of [length sigma mm, joint-zero sigma deg] "
+                                         "pairs of finite numbers >= 0")
+    if not pair(r["goal_model_error_mm_deg"]):
+        raise bad("goal_model_error_mm_deg", "[length sigma mm, joint-zero sigma deg], finite >= 0")
+    for key in ("arms", "goal_arms"):
+        for name in r[key]:
+            if name not in models.CATALOG:
+                raise ConfigError(f"{source}: robustness.{key} has {name!r}; catalog arms are: "
+                                  f"{', '.join(sorted(models.CATALOG))}")
+    outside = [a for a in r["goal_arms"] if a not in r["arms"]]
+    if outside:
+        raise ConfigError(f"{source}: robustness.goal_arms has {outside} that are not in "
+                          f"robustness.arms {r['arms']}")
+    if not r["arms"]:
+        raise bad("arms", "a non-empty list of catalog arms")
+    for key in ("methods", "goal_methods", "goal_methods_every_arm"):
+        for m in r.get(key, []):
+            try:
+                MethodSpec.parse(m).make()
+            except (methods.MethodError, SweepError) as exc:
+                raise ConfigError(f"{source}: robustness.{key} has {m!r}: {exc}") from exc
+    try:
+        return Spec.from_config(cfg)
+    except methods.MethodError as exc:
+        raise ConfigError(f"{source}: [robustness]: {exc}") from exc
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from exc
 
 
 def _budgets(table: Any) -> tuple[tuple[str, int, int], ...]:
@@ -734,7 +796,7 @@ def main(argv: list[str] | None = None) -> int:
         res = run_robustness(cfg, folder, progress=bar, jobs=args.jobs)
         bar.close()
     except (ConfigError, methods.MethodError, models.ModelError) as exc:
-        print(f"error: {exc}")
+        print(f"error: {exc}", file=sys.stderr)
         return 2
     print(verdict(res["summary"], res["spec"]))
     print(f"wrote {folder} in {time.perf_counter() - t:.1f} s")

@@ -134,7 +134,9 @@ def head_to_head(runs: pd.DataFrame, reference: str = REFERENCE) -> pd.DataFrame
             row[f"{name}_ratio_p10"] = float(np.quantile(r, 0.1))
             row[f"{name}_ratio_p90"] = float(np.quantile(r, 0.9))
         rows.append(row)
-    return pd.DataFrame(rows)
+    columns = GROUP + ["scenarios", "fraction_straighter_and_cheaper"] + [
+        f"{n}_ratio_{q}" for n in ("joint", "jacobian", "deviation") for q in ("median", "p10", "p90")]
+    return pd.DataFrame(rows, columns=columns)   # no rows without the reference: the columns still
 
 
 # ---------------------------------------------------------------------------- Pareto

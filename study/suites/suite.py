@@ -34,6 +34,7 @@ within the limits (1e-9 slack), judged here on the arm, not by the method.
 
 from __future__ import annotations
 
+import math
 import time
 import zlib
 from dataclasses import dataclass
@@ -44,6 +45,8 @@ import numpy as np
 import pandas as pd
 
 import methods
+import methods.problem
+import models
 from methods import linalg
 from methods.base import wrap_angles
 from methods.path import arm_batch_fk, path_metrics
@@ -135,6 +138,75 @@ def check_splits(suite: dict[str, Any]) -> None:
     if a & b:
         raise SuiteError(f"suite: tuning seeds {min(a)}..{max(a)} and evaluation seeds "
                          f"{min(b)}..{max(b)} overlap; the splits must be disjoint")
+
+
+def check_config(cfg: dict[str, Any], source: str = "config") -> None:
+    """``[suite]`` checked before anything runs: sizes, seeds, arm tables and their bands,
+    systems and method names, each a :class:`SuiteError` naming the key."""
+    s = cfg["suite"]
+
+    def fail(key: str, what: str, value: Any) -> SuiteError:
+        return SuiteError(f"{source}: suite.{key} must be {what}, got {value!r}")
+
+    def whole(v: Any) -> bool:
+        return isinstance(v, int) and not isinstance(v, bool)
+
+    for key in ("tuning", "evaluation", "max_draws", "deviation_samples", "bootstrap"):
+        if not whole(s[key]) or not 1 <= s[key] <= 10_000_000:
+            raise fail(key, "an integer >= 1", s[key])
+    for key in ("tuning_seed", "evaluation_seed", "bootstrap_seed"):
+        if not whole(s[key]) or s[key] < 0:
+            raise fail(key, "an integer >= 0", s[key])
+    try:
+        check_splits(s)
+    except SuiteError as exc:
+        raise SuiteError(f"{source}: {exc}") from exc
+    tables = s.get("arm", {})
+    if not s["arms"]:
+        raise fail("arms", "a non-empty list of arms with a [suite.arm.NAME] table", s["arms"])
+    for arm in s["arms"]:
+        if arm not in tables:
+            raise SuiteError(f"{source}: suite.arms has {arm!r}, which has no [suite.arm.{arm}] "
+                             f"table; tables: {', '.join(sorted(tables))}")
+    if s.get("pareto", True) and s["pareto_arm"] not in tables:
+        raise SuiteError(f"{source}: suite.pareto_arm {s['pareto_arm']!r} has no "
+                         f"[suite.arm.{s['pareto_arm']}] table; tables: {', '.join(sorted(tables))}")
+    for bad in [k for k in s["systems"] if k not in SYSTEMS]:
+        raise SuiteError(f"{source}: suite.systems has {bad!r}; valid: {', '.join(SYSTEMS)}")
+    for name, spec in tables.items():
+        where = f"arm.{name}"
+        if name not in models.CATALOG:
+            raise SuiteError(f"{source}: suite.{where}: {name!r} is not a catalog arm "
+                             f"({', '.join(sorted(models.CATALOG))})")
+        for bad in [k for k in spec.get("systems", []) if k not in SYSTEMS]:
+            raise SuiteError(f"{source}: suite.{where}.systems has {bad!r}; valid: "
+                             f"{', '.join(SYSTEMS)}")
+        for key in ("band_m", "band_reach"):
+            band = spec.get(key, [])
+            if band and not (len(band) == 2 and all(isinstance(v, (int, float))
+                                                    and math.isfinite(v) for v in band)
+                             and 0 <= band[0] < band[1]):
+                raise fail(f"{where}.{key}", "[low, high] with 0 <= low < high (or [] for none)",
+                           band)
+        if not spec.get("band_m") and not spec.get("band_reach"):
+            raise SuiteError(f"{source}: suite.{where}: give band_m [m] or band_reach "
+                             "(fractions of the reach)")
+        tol = spec.get("tol", 1.0)
+        if not (isinstance(tol, (int, float)) and math.isfinite(tol) and tol > 0):
+            raise fail(f"{where}.tol", "a positive number [m]", tol)
+        stop = spec.get("stop_test", "")
+        if stop and stop not in methods.problem.STOP_TESTS:
+            raise fail(f"{where}.stop_test", f"empty or one of {list(methods.problem.STOP_TESTS)}",
+                       stop)
+    for key in ("methods", "pareto_methods"):
+        for name in s.get(key, []):
+            try:
+                methods.entry(name)
+            except methods.MethodError as exc:
+                raise SuiteError(f"{source}: suite.{key} has {name!r}: {exc}") from exc
+    if s["goal_method"] not in s["methods"]:
+        raise SuiteError(f"{source}: suite.goal_method {s['goal_method']!r} is not one of "
+                         f"suite.methods {s['methods']}")
 
 
 def draw_scenario(arm: str, seed: int, band: tuple[float, float], max_draws: int,
