@@ -22,7 +22,7 @@ import math
 import os
 import sqlite3
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -32,8 +32,32 @@ BUSY_TIMEOUT_S = 30.0
 
 
 class StoreError(Exception):
-    """A store file that cannot be used (not SQLite, not a store, other key, bad row); the
-    message names the file."""
+    """A store file that cannot be used (not SQLite, not a store, other key, bad row, a full
+    disk, a read-only folder); the message names the file."""
+
+
+class StoreFull(StoreError):
+    """The disk (or SQLite's page limit) is full: the rows written so far are kept."""
+
+
+class StoreUnwritable(StoreError):
+    """The file or its folder cannot be written (read-only, missing)."""
+
+
+def _explain(path: Path, exc: sqlite3.Error, doing: str) -> StoreError:
+    """A :class:`StoreError` that says what SQLite's error means for ``path``."""
+    text = str(exc)
+    code = getattr(exc, "sqlite_errorname", "")
+    if code == "SQLITE_FULL" or "full" in text:
+        return StoreFull(f"{path}: the disk is full ({text}) while {doing}; every row written "
+                         "before is kept: free some space and rerun the same command to resume")
+    if code.startswith("SQLITE_READONLY") or "readonly" in text or "read-only" in text:
+        return StoreUnwritable(f"{path}: cannot write ({text}) while {doing}: the file or its folder "
+                          "is read-only; make it writable or use another --out folder")
+    if code.startswith("SQLITE_CANTOPEN") or "unable to open" in text:
+        return StoreUnwritable(f"{path}: cannot open ({text}): its folder is missing or not writable; "
+                          "use another --out folder")
+    return StoreError(f"{path} is not a readable store ({text}) while {doing}")
 
 
 def _jsonable(value: Any) -> Any:
@@ -58,6 +82,10 @@ class Store:
     :class:`StoreError` naming the file.
     """
 
+    #: SQLite's page limit for every connection (None: SQLite's own); a small one makes the
+    #: store "full" for tests of a full disk
+    max_page_count: int | None = None
+
     def __init__(self, path: str | Path, key: Sequence[str]):
         self.path = Path(path)
         self.key = tuple(key)
@@ -66,9 +94,11 @@ class Store:
         try:
             self.conn = sqlite3.connect(self.path, isolation_level=None, timeout=BUSY_TIMEOUT_S)
         except sqlite3.Error as exc:
-            raise StoreError(f"{self.path}: cannot open ({exc})") from exc
+            raise _explain(self.path, exc, "opening it") from exc
         try:
             self.conn.execute("PRAGMA synchronous = FULL")
+            if self.max_page_count is not None:
+                self.conn.execute(f"PRAGMA max_page_count = {int(self.max_page_count)}")
             tables = {r[0] for r in self.conn.execute(
                 "SELECT name FROM sqlite_master WHERE type = 'table'")}
             if not tables:
@@ -83,32 +113,51 @@ class Store:
             if tuple(meta.get("key", ())) != self.key:
                 raise StoreError(f"{self.path} is keyed by {meta.get('key')}, expected "
                                  f"{list(self.key)}")
-        except sqlite3.DatabaseError as exc:
+        except sqlite3.Error as exc:
             self.conn.close()
-            raise StoreError(f"{self.path} is not a readable store: {exc}") from exc
+            raise _explain(self.path, exc, "opening it") from exc
         except StoreError:
             self.conn.close()
             raise
 
+    def _transaction(self, doing: str, work: Callable[[], Any]) -> Any:
+        """``work()`` in one transaction: committed whole or rolled back whole (SQLite may
+        have rolled back itself, e.g. on a full disk); SQLite errors as :class:`StoreError`."""
+        try:
+            self.conn.execute("BEGIN IMMEDIATE")
+            try:
+                out = work()
+                self.conn.execute("COMMIT")
+            except BaseException:
+                if self.conn.in_transaction:
+                    self.conn.execute("ROLLBACK")
+                raise
+        except sqlite3.Error as exc:
+            raise _explain(self.path, exc, doing) from exc
+        return out
+
+    def _read(self, doing: str, sql: str) -> list[tuple]:
+        try:
+            return self.conn.execute(sql).fetchall()
+        except sqlite3.Error as exc:
+            raise _explain(self.path, exc, doing) from exc
+
     def _create(self) -> None:
         cols = ", ".join(f'"{k}"' for k in self.key)
-        self.conn.execute("BEGIN IMMEDIATE")
-        try:
+
+        def create() -> None:
             self.conn.execute("CREATE TABLE meta (name TEXT PRIMARY KEY, value TEXT NOT NULL)")
             self.conn.execute(f"CREATE TABLE rows ({cols}, data TEXT NOT NULL, "
                               f"PRIMARY KEY ({cols})) WITHOUT ROWID")
             self.conn.executemany("INSERT INTO meta VALUES (?, ?)",
                                   [("schema", json.dumps(SCHEMA)),
                                    ("key", json.dumps(list(self.key)))])
-            self.conn.execute("COMMIT")
-        except BaseException:
-            self.conn.execute("ROLLBACK")
-            raise
+        self._transaction("creating it", create)
 
     # ------------------------------------------------------------------ meta
     def meta(self) -> dict[str, Any]:
         out = {}
-        for name, value in self.conn.execute("SELECT name, value FROM meta"):
+        for name, value in self._read("reading its meta table", "SELECT name, value FROM meta"):
             try:
                 out[name] = json.loads(value)
             except json.JSONDecodeError as exc:
@@ -117,22 +166,17 @@ class Store:
 
     def set_meta(self, **items: Any) -> None:
         """Record named JSON values (replacing earlier ones), in one transaction."""
-        self.conn.execute("BEGIN IMMEDIATE")
-        try:
-            self.conn.executemany("INSERT OR REPLACE INTO meta VALUES (?, ?)",
-                                  [(k, json.dumps(v)) for k, v in items.items()])
-            self.conn.execute("COMMIT")
-        except BaseException:
-            self.conn.execute("ROLLBACK")
-            raise
+        self._transaction("writing its meta table", lambda: self.conn.executemany(
+            "INSERT OR REPLACE INTO meta VALUES (?, ?)",
+            [(k, json.dumps(v)) for k, v in items.items()]))
 
     # ------------------------------------------------------------------ rows
     def keys(self) -> set[tuple]:
         cols = ", ".join(f'"{k}"' for k in self.key)
-        return {tuple(r) for r in self.conn.execute(f"SELECT {cols} FROM rows")}
+        return {tuple(r) for r in self._read("reading its keys", f"SELECT {cols} FROM rows")}
 
     def __len__(self) -> int:
-        return int(self.conn.execute("SELECT COUNT(*) FROM rows").fetchone()[0])
+        return int(self._read("counting its rows", "SELECT COUNT(*) FROM rows")[0][0])
 
     def write(self, rows: Iterable[dict[str, Any]]) -> tuple[int, int]:
         """Insert ``rows`` in one transaction; returns (inserted, ignored as already present).
@@ -148,32 +192,32 @@ class Store:
         marks = ", ".join("?" * (len(self.key) + 1))
         cols = ", ".join(f'"{k}"' for k in self.key)
         params = ((*(r[k] for k in self.key), _encode(r)) for r in rows)
-        self.conn.execute("BEGIN IMMEDIATE")
-        try:
-            cur = self.conn.executemany(
-                f"INSERT OR IGNORE INTO rows ({cols}, data) VALUES ({marks})", params)
-            inserted = cur.rowcount
-            self.conn.execute("COMMIT")
-        except BaseException:
-            self.conn.execute("ROLLBACK")
-            raise
+        inserted = self._transaction(f"writing {len(rows)} row(s)", lambda: self.conn.executemany(
+            f"INSERT OR IGNORE INTO rows ({cols}, data) VALUES ({marks})", params).rowcount)
         return inserted, len(rows) - inserted
 
     def rows(self) -> list[dict[str, Any]]:
-        """Every row, in the order of the key columns."""
+        """Every row, in the order of the key columns; a row whose JSON disagrees with its key
+        columns (an edited file) raises :class:`StoreError` naming the key."""
         cols = ", ".join(f'"{k}"' for k in self.key)
         out = []
-        for *key, data in self.conn.execute(f"SELECT {cols}, data FROM rows ORDER BY {cols}"):
+        for *key, data in self._read("reading its rows",
+                                     f"SELECT {cols}, data FROM rows ORDER BY {cols}"):
             try:
-                out.append(json.loads(data))
+                row = json.loads(data)
             except json.JSONDecodeError as exc:
                 raise StoreError(f"{self.path}: the row keyed {tuple(key)} is not JSON "
                                  f"({exc})") from exc
+            inside = tuple(row.get(k) for k in self.key) if isinstance(row, dict) else None
+            if inside != tuple(key):
+                raise StoreError(f"{self.path}: the row keyed {tuple(key)} holds the key "
+                                 f"{inside} in its data: the file was edited or is damaged")
+            out.append(row)
         return out
 
     def integrity(self) -> str:
         """SQLite's own check of the file: ``"ok"`` or the first problem found."""
-        return str(self.conn.execute("PRAGMA integrity_check").fetchone()[0])
+        return str(self._read("checking it", "PRAGMA integrity_check")[0][0])
 
     def close(self) -> None:
         self.conn.close()

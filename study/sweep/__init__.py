@@ -53,7 +53,7 @@ import models
 
 from study import engine
 from study.engine import EngineError
-from study.engine.store import Store, StoreError, write_csv
+from study.engine.store import Store, StoreError, StoreFull, StoreUnwritable, write_csv
 from .report import plot, summarize, summary_markdown
 from .spec import (  # noqa: F401  (the sweep's public names)
     DEFAULT_MAX_ITER, DEFAULT_RESTARTS, ONE_CALL, TASKS, MethodSpec, OneCall, SweepConfig, SweepError,
@@ -309,9 +309,13 @@ def _open_store(path: Path, cfg: SweepConfig, version: str, fresh: bool) -> set[
             raise SweepError(f"{csv_path} has no store {path.name} beside it (a sweep of an older "
                              "version); rerun with --fresh to start over, or use another --out")
         return set()
+    if path.stat().st_size == 0:   # what a crash while creating it leaves: a new store
+        return set()
     try:
         with Store(path, KEY) as store:
             meta = store.meta()
+            if "config" not in meta and len(store) == 0:  # created, never written: a new store
+                return set()
             want = cfg.as_json()
             have = meta.get("config", {})
             if have != want:
@@ -324,8 +328,11 @@ def _open_store(path: Path, cfg: SweepConfig, version: str, fresh: bool) -> set[
                     f"{version}; its rows would mix two versions: rerun with --fresh to start "
                     "over, or use another --out folder")
             return store.keys()
-    except StoreError as exc:
+    except (StoreFull, StoreUnwritable) as exc:
         raise SweepError(str(exc)) from exc
+    except StoreError as exc:
+        raise SweepError(f"{exc}; rerun with --fresh to start over (the folder's sweep files are "
+                         "removed), or use another --out folder") from exc
 
 
 # ----------------------------------------------------------------------------- run
@@ -482,6 +489,8 @@ def execute(sweep: Sweep) -> pd.DataFrame:
     task, system, fresh, progress = sw.task, sw.system, sw.fresh, sw.progress
     connect_timeout, chunk_size, max_rows = sw.connect_timeout, sw.chunk_size, sw.max_rows
     cfg = sw.config
+    if out.exists() and not out.is_dir():
+        raise SweepError(f"--out {out} is a file, not a folder; give a folder (new or a sweep's)")
     arm_model = cfg.load_arm()
     for raw in methods_ or ():  # unknown names fail now, before any cluster starts
         name = MethodSpec.parse(raw).name
@@ -538,23 +547,38 @@ def execute(sweep: Sweep) -> pd.DataFrame:
                                  arm_model.name, chunk_size, progress)
                 store.set_meta(last_run=stats.as_dict())  # for benchmarks and the curious
             rows = _store_rows(store, arm_model.name, task, labels, n_targets)
-    except (StoreError, EngineError) as exc:
+    except (StoreFull, StoreUnwritable) as exc:  # their message says what to do
         raise SweepError(str(exc)) from exc
+    except StoreError as exc:
+        raise SweepError(f"{exc}; rerun with --fresh to start over (the folder's sweep files are "
+                         "removed), or use another --out folder") from exc
+    except EngineError as exc:
+        raise SweepError(str(exc)) from exc
+    except OSError as exc:  # the folder or sweep.json cannot be written
+        raise SweepError(f"{out}: cannot write ({exc}); make the folder writable or use another "
+                         "--out folder") from exc
     finally:
         if starting is not None:  # started for nothing (bad input, nothing to do)
             starting.close()
         if executor is not None:
             executor.close()
-    write_csv(out / "sweep.csv", COLUMNS, rows)
-    df = _typed(pd.DataFrame(rows, columns=COLUMNS))
-    if len(df) == total:
-        summary = summarize(df)
-        summary.to_csv(out / "summary.csv", index=False)
-        (out / "summary.md").write_text(summary_markdown(summary, cfg, n_targets, specs, skipped))
-        if sw.figures:
-            plot(df, cfg, out)
-        if not sw.keep_store:
-            (out / STORE).unlink()
+    try:
+        write_csv(out / "sweep.csv", COLUMNS, rows)
+        df = _typed(pd.DataFrame(rows, columns=COLUMNS))
+        if len(df) == total:
+            summary = summarize(df)
+            summary.to_csv(out / "summary.csv", index=False)
+            (out / "summary.md").write_text(summary_markdown(summary, cfg, n_targets, specs,
+                                                             skipped))
+            if sw.figures:
+                plot(df, cfg, out)
+            if not sw.keep_store:
+                (out / STORE).unlink()
+    except OSError as exc:
+        raise SweepError(f"{out}: cannot write the exports ({exc}); the rows are kept in "
+                         f"{out / STORE}: free space or make the folder writable and rerun") from exc
+    except ValueError as exc:   # a stored value of the wrong type (an edited store)
+        raise SweepError(f"{out / STORE}: {exc}; rerun with --fresh to start over") from exc
     df.attrs["engine"] = stats.as_dict() if stats is not None else {}
     return df
 
@@ -576,6 +600,11 @@ def _store_rows(store: Store, arm: str, task: str, labels: list[str],
                 targets: int) -> list[dict[str, Any]]:
     """The sweep's rows in key order (method as listed, then target)."""
     rank = {m: k for k, m in enumerate(labels)}
+    for r in store.rows():
+        if isinstance(r.get("target"), bool) or not isinstance(r.get("target"), int):
+            raise StoreError(f"{store.path}: the row keyed {tuple(r.get(k) for k in KEY)} has "
+                             f"target {r.get('target')!r}, not an integer: the file was edited "
+                             "or is damaged")
     rows = [r for r in store.rows() if r.get("arm") == arm and r.get("task") == task
             and r.get("method") in rank and 0 <= int(r.get("target", -1)) < targets]
     rows.sort(key=lambda r: (rank[r["method"]], r["target"]))
