@@ -487,7 +487,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="comma-separated catalog names (pose task); '' for none")
     p.add_argument("--targets", type=_positive_int, default=100)
     p.add_argument("--repeats", type=_positive_int, default=3, help="passes over the targets (spread)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_nonnegative_int, default=0)
     p.add_argument("--methods", default=DEFAULT_METHODS,
                    help=f"comma-separated specs name[:param=value...] for methods.solve "
                         f"(default: {DEFAULT_METHODS}); a spec ending in '/bare' times the compiled "
@@ -504,16 +504,49 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="write every target ik_LM solves and a row misses to this JSON file")
 
 
+class BenchError(ValueError):
+    """Bad bench arguments (no arm, no method, an output file that cannot be written)."""
+
+
+def check_outputs(*paths: str | None) -> None:
+    """Each output file's folder exists and the path is not a folder, checked before the bench
+    runs (minutes), so that its table is never lost at the end."""
+    import os
+    from pathlib import Path
+
+    for path in paths:
+        if path is None:
+            continue
+        p = Path(path)
+        if p.is_dir():
+            raise BenchError(f"{p} is a folder; give a file name")
+        folder = p.parent if str(p.parent) else Path(".")
+        if not folder.is_dir():
+            raise BenchError(f"{p}: the folder {folder} does not exist; create it first")
+        if not os.access(folder, os.W_OK):
+            raise BenchError(f"{p}: the folder {folder} is not writable")
+
+
 def main(args: argparse.Namespace) -> int:
-    arms = [a for a in args.arms.split(",") if a]
-    pose_arms = [a for a in args.pose_arms.split(",") if a]
-    specs = [m for m in args.methods.split(",") if m]
+    arms = [a.strip() for a in args.arms.split(",") if a.strip()]
+    pose_arms = [a.strip() for a in args.pose_arms.split(",") if a.strip()]
+    specs = [m.strip() for m in args.methods.split(",") if m.strip()]
     misses: list[dict[str, Any]] = []
     try:
+        if not arms and not pose_arms:
+            raise BenchError(f"--arms {args.arms!r} and --pose-arms {args.pose_arms!r} name no "
+                             f"arm; catalog arms: {', '.join(sorted(models.CATALOG))}")
+        for a in arms + pose_arms:
+            if a not in models.CATALOG:
+                raise BenchError(f"--arms / --pose-arms: {a!r} is not a catalog arm "
+                                 f"({', '.join(sorted(models.CATALOG))})")
+        if not specs:
+            raise BenchError(f"--methods {args.methods!r} names no method")
+        check_outputs(args.csv, args.misses)
         sets = parse_sets(args.sets)
         df = bench(arms, specs, pose_arms, args.targets, args.repeats, args.seed, args.restarts,
                    args.max_iter, args.tol, args.rot_tol, progress=True, sets=sets, misses=misses)
-    except (models.ModelError, methods.MethodError, UnknownTargetSet) as exc:
+    except (models.ModelError, methods.MethodError, UnknownTargetSet, BenchError) as exc:
         print(f"python -m study bench: error: {exc}", file=sys.stderr)
         return 2
     print(f"machine: {machine()}")

@@ -152,6 +152,10 @@ def arms(base: Path, targets: int, methods: str, jobs: int, seed: int, log=print
             f"{GOAL_TARGETS / targets:g}): {projected / 60:.2f} min")
 
 
+#: the parts of the command, in run order (``--skip`` chooses from them)
+PARTS = ("scaling", "startup", "arms")
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--targets", type=_positive_int, default=2000,
                    help="panda targets of the scaling run (default 2000)")
@@ -161,13 +165,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--arms-methods", default=FAST_METHODS,
                    help=f"methods of the 4-arm run (default {FAST_METHODS})")
     p.add_argument("--skip", default="",
-                   help="comma-separated parts to skip: scaling, startup, arms")
+                   help=f"comma-separated parts to skip, of {', '.join(PARTS)} (default: none)")
     p.add_argument("--seed", type=_nonnegative_int, default=0, help="seed of the targets (default 0)")
     p.add_argument("--out", default=None, help="keep the sweep folders here (default: a temp dir)")
 
 
 def main(args: argparse.Namespace) -> int:
     skip = {s.strip() for s in args.skip.split(",") if s.strip()}
+    bad = sorted(skip - set(PARTS))
+    if bad:
+        print(f"python -m study scaling: error: --skip {args.skip!r}: {', '.join(map(repr, bad))} "
+              f"is not a part; the parts are {', '.join(PARTS)}", file=sys.stderr)
+        return 2
+    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
+        print(f"python -m study scaling: error: --out {args.out} is a file, not a folder",
+              file=sys.stderr)
+        return 2
     log = lambda text: print(text, flush=True)  # noqa: E731
     log(f"python -m study scaling on {os.cpu_count()} core(s), load average "
         f"{', '.join(f'{x:.1f}' for x in os.getloadavg())} (timings drift on a busy machine)")

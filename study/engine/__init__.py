@@ -342,6 +342,38 @@ def check_jobs(jobs: int | None, scheduler: str | None) -> int:
     return jobs
 
 
+#: the address schemes a scheduler may be reached by
+SCHEMES = ("tcp", "tls")
+
+
+def check_scheduler(scheduler: str, connect_timeout: float = CONNECT_TIMEOUT_S) -> str:
+    """The full address of ``scheduler`` (``HOST:PORT`` means ``tcp://HOST:PORT``), once a
+    socket opens to it within ``connect_timeout`` seconds; else an :class:`EngineError` naming
+    the address.  Checked before a Dask client exists, so that a failed connection leaves no
+    half-made client behind (its clean-up printed a traceback seconds later)."""
+    import socket
+    from urllib.parse import urlsplit
+
+    address = scheduler if "://" in scheduler else f"tcp://{scheduler}"
+    parts = urlsplit(address)
+    if parts.scheme not in SCHEMES:
+        raise EngineError(f"--scheduler {scheduler}: the scheme {parts.scheme!r} is not supported "
+                          f"here; give {' or '.join(s + '://HOST:PORT' for s in SCHEMES)}")
+    try:
+        host, port = parts.hostname, parts.port
+    except ValueError as exc:
+        raise EngineError(f"--scheduler {scheduler}: {exc}") from exc
+    if not host or port is None:
+        raise EngineError(f"--scheduler {scheduler}: give HOST:PORT, e.g. tcp://127.0.0.1:8786")
+    try:
+        with socket.create_connection((host, port), timeout=connect_timeout):
+            pass
+    except OSError as exc:
+        raise EngineError(f"cannot connect to {address} within {connect_timeout:g} s: {exc} "
+                          "(is `dask scheduler` running there?)") from exc
+    return address
+
+
 def _forkserver(preload: Sequence[str]) -> dict[str, str | None]:
     """Local workers fork from a server process that imported ``preload`` once, instead of
     each importing everything (Python's ``forkserver``; Dask's default ``spawn`` would also
@@ -411,12 +443,12 @@ def open_executor(jobs: int | None = None, scheduler: str | None = None, *,
             raise
         ex = DaskExecutor(client, cluster)
     else:
-        address = scheduler if "://" in scheduler else f"tcp://{scheduler}"
+        address = check_scheduler(scheduler, connect_timeout)
         try:
             client = Client(address, timeout=connect_timeout, set_as_default=False)
-        except (OSError, TimeoutError, ValueError) as exc:
+        except Exception as exc:  # noqa: BLE001 - whatever distributed raises, named here
             raise EngineError(f"cannot connect to {address} within {connect_timeout:g} s: "
-                              f"{exc}") from exc
+                              f"{type(exc).__name__}: {exc}") from exc
         ex = DaskExecutor(client)
     try:
         _check_workers(ex, worker_timeout)

@@ -668,7 +668,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"catalog name ({', '.join(sorted(models.CATALOG))}) or a URDF path")
     p.add_argument("--end-frame", help="end frame (required for a URDF path)")
     p.add_argument("--lock", default=None,
-                   help="comma-separated joints to lock at their neutral value")
+                   help="comma-separated joints to lock at their neutral value, added to the "
+                        "arm's own locks (panda: its finger joints) (default: the arm's own)")
     p.add_argument("--task", choices=TASKS, default="position",
                    help="position, or pose (position and orientation) (default position)")
     p.add_argument("--system", choices=("known", "unknown", "broyden"), default="known",
@@ -706,6 +707,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                           "code version): its files are removed")
 
 
+def cli_locks(arm: str, lock: str | None) -> list[str] | None:
+    """``--lock`` added to the catalog arm's own locked joints (None: the arm's own)."""
+    if lock is None:
+        return None
+    extra = [j.strip() for j in lock.split(",") if j.strip()]
+    own = list(models.CATALOG[arm].locked_joints) if arm in models.CATALOG else []
+    return list(dict.fromkeys(own + extra))
+
+
 def main(args: argparse.Namespace) -> int:
     arm_tag = Path(args.arm).stem if args.arm not in models.CATALOG else args.arm
     out = args.out or f"sweep-out/{arm_tag}_{args.task}_s{args.seed}"
@@ -713,7 +723,7 @@ def main(args: argparse.Namespace) -> int:
         rows = run_sweep(
             args.arm, args.task, args.targets, args.seed, args.methods, out,
             end_frame=args.end_frame,
-            locked_joints=None if args.lock is None else [j for j in args.lock.split(",") if j],
+            locked_joints=cli_locks(args.arm, args.lock),
             system=args.system, restarts=args.restarts, tol=args.tol, rot_tol=args.rot_tol,
             max_iter=args.max_iter, jobs=args.jobs, scheduler=args.scheduler,
             fresh=args.fresh, chunk_size=args.chunk_size, connect_timeout=args.connect_timeout,
