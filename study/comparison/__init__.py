@@ -40,9 +40,10 @@ def _row(sc: Scenario, res: methods.IKResult) -> dict[str, Any]:
             "message": res.message}
 
 
-def run_comparison(sc: Scenario, cfg: dict[str, Any], names: list[str]
+def run_comparison(sc: Scenario, cfg: dict[str, Any], names: list[str], progress: Any = None
                    ) -> tuple[pd.DataFrame, dict[tuple[str, str], methods.IKResult]]:
-    """One row per (method, system) with counts, accuracy, straightness and wall time."""
+    """One row per (method, system) with counts, accuracy, straightness and wall time;
+    ``progress.step()`` after each method (a :class:`study.progress.Progress`, optional)."""
     rows, results = [], {}
     params_of = cfg["comparison"].get("params", {})
     for name in names:
@@ -53,6 +54,8 @@ def run_comparison(sc: Scenario, cfg: dict[str, Any], names: list[str]
             res = sc.solve(name, dict(params_of.get(name, {})), kind)
             results[name, kind] = res
             rows.append(_row(sc, res))
+        if progress is not None:
+            progress.step()
     cols = ["method", "system", "status", "joint_updates", "jacobian_updates", "observations",
             "secant_updates", "solver_calls", "solver_iterations", "final_error",
             "max_iterate_deviation", "max_path_deviation", "wall_time_s", "message"]
@@ -78,8 +81,7 @@ def section(sc: Scenario, cfg: dict[str, Any], names: list[str], out: Path,
     t = time.perf_counter()
     paper = cfg_is_paper(cfg)
     bar = Progress("comparison", len(names), "methods", enabled=progress)
-    comp, results = run_comparison(sc, cfg, names)
-    bar.step(len(names))
+    comp, results = run_comparison(sc, cfg, names, bar)
     tables: dict[str, Any] = {"comparison": comp}
     written = write_table(comp, out, "comparison",
                           "Every method on the paper's scenario" if paper

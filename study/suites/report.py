@@ -456,7 +456,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = load_config(args.config)
         t = time.perf_counter()
-        files, text, _ = write_suite(cfg, Path(args.out), log=print)
+        from study.progress import Progress
+
+        bar = Progress("scenario suites", run_count(cfg), "runs")
+        files, text, _ = write_suite(cfg, Path(args.out), log=print,
+                                     progress=lambda _i: bar.step())
+        bar.close()
     except (ConfigError, methods.MethodError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

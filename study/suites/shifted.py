@@ -157,14 +157,13 @@ def run_shifted(cfg: dict[str, Any], log: Callable[[str], None] | None = None) -
     """The run rows of every family (the family is the row's ``split`` and ``family``)."""
     for name in cfg["shifted"]["methods"]:
         methods.entry(name)
+    from study.progress import Progress
+
     jobs = shifted_jobs(cfg)
-    t, step = time.perf_counter(), max(1, len(jobs) // 20)
-
-    def progress(i: int) -> None:
-        if log and (i + 1) % step == 0:
-            log(f"  shifted: {i + 1}/{len(jobs)} runs, {time.perf_counter() - t:.0f} s")
-
-    runs = run_runs(jobs, dict(cfg["unknown"]), int(cfg["suite"]["deviation_samples"]), progress)
+    bar = Progress("shifted families", len(jobs), "runs", enabled=log is not None)
+    runs = run_runs(jobs, dict(cfg["unknown"]), int(cfg["suite"]["deviation_samples"]),
+                    lambda _i: bar.step())
+    bar.close()
     runs.insert(2, "family", runs["split"])
     return runs
 

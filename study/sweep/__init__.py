@@ -153,12 +153,38 @@ class SweepWorkload:
         ctx = _Context(self.cfg, arm, self.cfg.load_arm(), methods.make_system(arm, self.cfg.system))
         for spec in self.specs:
             ctx.solver(spec)
+            warm_up(self.cfg, spec)
         return ctx
 
     def run(self, ctx: _Context, job: tuple[str, int]) -> dict[str, Any]:
         label, i = job
         spec = next(s for s in self.specs if s.label == label)
         return solve_target(ctx, spec, int(i))
+
+
+#: joint updates of the warm-up solve (enough to run every code path of one update)
+WARM_UP_ITER = 3
+
+
+def warm_up(cfg: SweepConfig, spec: MethodSpec) -> None:
+    """One untimed solve of a throwaway problem (from a generator the targets and starts never
+    use) by a fresh solver on a fresh arm and system, so that what the first call of a method
+    costs once per process (a compile, a cache load, a solver build) is not counted in the
+    first target's time; nothing it touches is used by the rows."""
+    arm = cfg.load_arm()
+    rng = np.random.default_rng([cfg.seed, 2])
+    q0, q_t = arm.random_configuration(rng), arm.random_configuration(rng)
+    T = arm.placement(q_t)
+    problem = methods.Problem(q0, T.translation.copy(), tol=cfg.tol, max_iter=WARM_UP_ITER,
+                              enforce_limits=True, rot_tol=cfg.rot_tol,
+                              target_rotation=T.rotation.copy() if cfg.task == "pose" else None)
+    try:
+        solver = spec.make()
+        if hasattr(solver, "check_arm"):
+            solver.check_arm(arm)
+        solver.solve(problem, methods.make_system(arm, cfg.system), cfg.task)
+    except methods.MethodError:  # the rows meet (and report) it on their own
+        pass
 
 
 def _c_srand() -> Any:
@@ -569,7 +595,7 @@ def execute(sweep: Sweep) -> pd.DataFrame:
             summary = summarize(df)
             summary.to_csv(out / "summary.csv", index=False)
             (out / "summary.md").write_text(summary_markdown(summary, cfg, n_targets, specs,
-                                                             skipped))
+                                                             skipped, df))
             if sw.figures:
                 plot(df, cfg, out)
             if not sw.keep_store:

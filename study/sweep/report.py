@@ -36,8 +36,37 @@ def summarize(rows: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
+def why_none(label: str, rows: pd.DataFrame, cfg: SweepConfig, params: dict[str, Any]) -> str:
+    """Why a method solved no target, read from its rows: how its attempts ended and, when
+    they ran out of updates, its budget; for a step scaled by ``h`` (a linearised update
+    closes about h of the remaining error), the share 1 - (1 - h)^max_iter that
+    ``max_iter`` updates can close."""
+    g = rows[rows["method"] == label]
+    ends = g["status"].value_counts()
+    text = (f"`{label}` solved none of its {len(g)} targets; the last attempt ended "
+            + ", ".join(f"`{s}` on {n}" for s, n in ends.items()))
+    if ends.index[0] == "max_iter":
+        text += (f": each target's {cfg.restarts + 1} attempt(s) of at most {cfg.max_iter} "
+                 "joint updates ran out")
+        h = params.get("h")
+        if isinstance(h, (int, float)) and 0 < h < 1:
+            text += (f"; its step is scaled by h = {h:g}, which closes about h of the remaining "
+                     f"error per update, so {cfg.max_iter} updates leave at least "
+                     f"(1 - h)^{cfg.max_iter} = {(1 - h) ** cfg.max_iter:.3g} of the starting "
+                     f"error, against a tolerance of {cfg.tol:g} m (a larger h, e.g. `:h=1`, "
+                     "or a larger --max-iter)")
+        elif isinstance(params.get("h_min"), (int, float)):
+            text += (f"; its step starts at h_min = {params['h_min']:g} of the remaining error "
+                     "and grows only while the path stays on its orbit")
+    elif "error" in ends.index:
+        msg = g[g["status"] == "error"]["message"].iloc[0]
+        text += f"; the first error: {msg}"
+    return text + "."
+
+
 def summary_markdown(summary: pd.DataFrame, cfg: SweepConfig, targets: int,
-                     specs: list[MethodSpec], skipped: dict[str, str]) -> str:
+                     specs: list[MethodSpec], skipped: dict[str, str],
+                     rows: pd.DataFrame | None = None) -> str:
     spread = "p95" if targets >= P95_MIN_TARGETS else "max"
     lines = [
         f"# Sweep: {cfg.arm}, {cfg.task} targets",
@@ -65,8 +94,12 @@ def summary_markdown(summary: pd.DataFrame, cfg: SweepConfig, targets: int,
             f"| {1e3 * s['wall_time_s_median']:.3g} / {1e3 * s[f'wall_time_s_{spread}']:.3g} "
             f"| {s['limit_violations']} |"
         )
-    lines += ["", "Parameters: " + "; ".join(
-        f"`{s.label}` = {methods.get(s.name, **dict(s.params)).params()}" for s in specs)]
+    params = {s.label: methods.get(s.name, **dict(s.params)).params() for s in specs}
+    lines += ["", "Parameters: " + "; ".join(f"`{k}` = {v}" for k, v in params.items())]
+    none = [m for m, r in zip(summary["method"], summary["success_rate"]) if r == 0]
+    if rows is not None and none:
+        lines += ["", "Why 0 %:", ""] + [f"- {why_none(m, rows, cfg, params.get(m, {}))}"
+                                         for m in none]
     if skipped:
         lines += ["", "Not run:", ""] + [f"- `{k}`: {v}" for k, v in skipped.items()]
     lines += ["", "Figures: `success_vs_budget.png`, `wall_time.png`.", ""]
