@@ -29,8 +29,9 @@ CAL_CLIP = 60.0
 SYSTEM_DASH = {"known": "-", "unknown": (0, (5, 3)), "broyden": ":"}
 
 
-def _save(fig: plt.Figure, path: Path) -> Path:
-    fig.tight_layout()
+def _save(fig: plt.Figure, path: Path, rect: tuple[float, float, float, float] | None = None
+          ) -> Path:
+    fig.tight_layout(rect=rect)
     fig.savefig(path, dpi=DPI, metadata={"Software": None})
     plt.close(fig)
     return path
@@ -73,9 +74,10 @@ def _same_trace(a: np.ndarray, b: np.ndarray) -> bool:
 
 def orbit_figure(arm: Arm, res: methods.IKResult, target: np.ndarray, title: str,
                  path: Path, path_deviation: float, orbit_tol: float | None = None) -> Path:
-    """Left: 3D orbit of the end point, the straight start-target line (drawn over the orbit),
-    the arm at start and end.  Right: the orbit's distance from that line [mm] against
-    progress along it [m]; with ``orbit_tol`` [m] (controllable h) the band |d| <= orbit_tol
+    """Left: 3D orbit of the end point drawn over the straight start-target line (thin, so an
+    orbit millimetres from it still shows), the arm at start and end; its title gives the
+    largest distance.  Right: the orbit's distance from that line [mm] against progress
+    along it [m]; with ``orbit_tol`` [m] (controllable h) the band |d| <= orbit_tol
     in which the held Jacobian is kept is shaded."""
     st = style(res.method)
     fig = plt.figure(figsize=(11, 5))
@@ -85,16 +87,18 @@ def orbit_figure(arm: Arm, res: methods.IKResult, target: np.ndarray, title: str
     start, end = arm.skeleton(res.trace_q[0]), arm.skeleton(res.q)
     ax.plot(*start.T, "-o", color="0.65", lw=3, ms=4, label="arm at start", zorder=1)
     ax.plot(*end.T, "-o", color="0.25", lw=3, ms=4, label="arm at end", zorder=1)
-    ax.plot(*r.T, color=st["color"], lw=2.2, label=f"orbit of the end point ({res.method})",
-            zorder=2)
-    ax.plot(*np.array([r[0], target]).T, label="straight line start-target", zorder=3, **LINE)
+    ax.plot(*np.array([r[0], target]).T, label="straight line start-target", zorder=2,
+            **{**LINE, "linewidth": 0.9})
+    ax.plot(*r.T, color=st["color"], lw=2.6, alpha=0.8,
+            label=f"orbit of the end point ({res.method})", zorder=3)
     ax.scatter(*r[0], label="start r_0", **START)
     ax.scatter(*target, label="target r_d", **TARGET)
     _equal_3d(ax, np.vstack([start, end, r, target]))
     _label_3d(ax)
     ax.legend(loc="upper left", fontsize=7)
     c = res.counts
-    ax.set_title(f"{c.joint_updates} joint / {c.jacobian_updates} Jacobian updates", fontsize=10)
+    ax.set_title(f"{c.joint_updates} joint / {c.jacobian_updates} Jacobian updates; largest "
+                 f"distance from the line {path_deviation * 1e3:.2f} mm (right)", fontsize=9)
 
     ax2 = fig.add_subplot(1, 2, 2)
     along, dist = line_deviation(r, r[0], target)
@@ -123,7 +127,7 @@ def convergence_figure(runs: dict[str, methods.IKResult], target: np.ndarray, to
     """Error ||r_d - g(q_k)|| [m] and step coefficient h against joint update k, one line per
     run (colour = method, dash = system).  A run whose trace equals an earlier one exactly is
     drawn and labelled as such ("same as ...") instead of hiding under it."""
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7.5, 6.5), sharex=True)
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True)
     drawn: list[tuple[str, methods.IKResult]] = []
     for label, res in runs.items():
         twin = next((lab for lab, other in drawn if _same_trace(other.trace_r, res.trace_r)), None)
@@ -139,13 +143,13 @@ def convergence_figure(runs: dict[str, methods.IKResult], target: np.ndarray, to
         ax2.plot(np.arange(len(res.trace_h)), res.trace_h, label=text, **kw)
     ax1.axhline(tol, color="k", ls=":", lw=1, label=f"stop threshold {tol:g} m")
     ax1.set_ylabel("error ||r_d - g(q_k)|| [m]")
-    ax1.legend(fontsize=7)
+    ax1.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))   # beside, never on a curve
     ax1.grid(alpha=0.3, which="both")
     ax2.set_ylabel("step coefficient h of step k [1]")
     ax2.set_xlabel("joint update k [1]")
     if any(np.any(np.asarray(r.trace_h) > 0) for r in runs.values()):  # none: e.g. no step taken
         ax2.set_yscale("log")
-    ax2.legend(fontsize=7)
+    ax2.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax2.grid(alpha=0.3, which="both")
     return _save(fig, path)
 
@@ -224,16 +228,18 @@ def comparison_orbits_figure(arm: Arm, results: Iterable[methods.IKResult],
     _equal_3d(ax, np.vstack(pts))
     _label_3d(ax)
     ax.set_title("orbits of the end point (legend: joint / Jacobian updates)", fontsize=10)
-    ax.legend(fontsize=7, loc="upper left")
     ax2.set_yscale("log")
     ax2.set_xlabel("progress along the straight line [m]")
     ax2.set_ylabel(f"distance from the start-target segment [mm] (log; floor {floor:g} mm)")
     ax2.set_title("deviation from the start-target segment, per method", fontsize=10)
     ax2.grid(alpha=0.3, which="both")
-    ax2.legend(fontsize=7)
+    handles, labels = ax.get_legend_handles_labels()   # one legend for both, below: on no trace
+    ncol = 3
+    fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize=7, frameon=False)
     kinds = sorted({r.system for r in results})
     fig.suptitle(f"every method on the paper's scenario, {', '.join(kinds)} system")
-    return _save(fig, path)
+    rows = -(-len(labels) // ncol)
+    return _save(fig, path, rect=(0, min(0.4, 0.035 * rows + 0.02), 1, 1))
 
 
 def pareto_figure(sweep: pd.DataFrame, path: Path) -> Path:

@@ -154,7 +154,8 @@ def _color(artist) -> str:
     if isinstance(artist, Line2D):
         return mcolors.to_hex(artist.get_color())
     if isinstance(artist, PathCollection):
-        return mcolors.to_hex(artist.get_facecolor()[0])
+        face = artist.get_facecolor()   # a hollow marker has none: its edge has the colour
+        return mcolors.to_hex(face[0] if len(face) else artist.get_edgecolor()[0])
     return mcolors.to_hex(artist.get_facecolor())
 
 
@@ -173,3 +174,57 @@ def test_one_colour_per_method_across_figures(rendered):
     assert len(where["lm"]) >= 3, where["lm"]     # orbits, pareto, the two sweep figures
     for label, colours in seen.items():
         assert colours == {mcolors.to_hex(style(label)["color"])}, (label, colours)
+
+
+def _legends(fig: Figure) -> list:
+    out = list(fig.legends)
+    for ax in fig.axes:
+        if ax.get_legend() is not None:
+            out.append(ax.get_legend())
+    return out
+
+
+def _covered_points(fig: Figure) -> list[tuple[str, str]]:
+    """(legend's first label, line label) for every 2-D line a legend box covers (its markers,
+    and its segments sampled at 20 points each)."""
+    fig.canvas.draw()
+    hits = []
+    for legend in _legends(fig):
+        box = legend.get_window_extent()
+        first = legend.get_texts()[0].get_text() if legend.get_texts() else ""
+        for ax in fig.axes:
+            if ax.name == "3d":
+                continue
+            for line in ax.lines:
+                xy = np.asarray(line.get_xydata(), float)
+                xy = xy[np.isfinite(xy).all(axis=1)]
+                if not len(xy) or line.get_label().startswith("_"):
+                    continue
+                pts = ax.transData.transform(xy)
+                if line.get_linestyle() not in ("None", "", " ") and len(pts) > 1:
+                    s = np.linspace(0, 1, 20)[:, None, None]      # points along each segment
+                    pts = (pts[:-1] + s * (pts[1:] - pts[:-1])).reshape(-1, 2)
+                inside = ((pts[:, 0] > box.x0) & (pts[:, 0] < box.x1)
+                          & (pts[:, 1] > box.y0) & (pts[:, 1] < box.y1))
+                if inside.any():
+                    hits.append((first, line.get_label()))
+    return hits
+
+
+@pytest.mark.parametrize("name", ["convergence.png", "comparison_orbits.png"])
+def test_the_legends_cover_no_curve(rendered, name):
+    fig = rendered[name]
+    assert _covered_points(fig) == []
+    boxes = [legend.get_window_extent() for legend in _legends(fig)]
+    assert boxes and all(b.width > 10 and b.height > 10 for b in boxes)   # the check looked
+
+
+def test_the_legend_check_can_fail():
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = Figure()
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    ax.plot([0, 1], [0, 1], label="diagonal")
+    ax.legend(loc="center")
+    assert _covered_points(fig) == [("diagonal", "diagonal")]

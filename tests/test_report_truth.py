@@ -83,7 +83,7 @@ def test_custom_config_no_calibration_states_the_config_and_no_unrun_section(tmp
 
 
 def test_paper_scenario_without_calibration_compares_with_the_paper_only(tmp_path):
-    _, out = _run(tmp_path, PAPER_SMALL, "--no-calibration", "--no-arms")
+    _, out = _run(tmp_path, PAPER_SMALL, "--only", "comparison")
     index = (out / "index.md").read_text()
     assert "paper 823 / 823" in index and "this run is on its Section 4 scenario" in index
     assert "calibrat" not in index.lower()
@@ -93,7 +93,7 @@ def test_paper_scenario_without_calibration_compares_with_the_paper_only(tmp_pat
 
 
 def test_run_methods_accepts_name_param_value_and_reports_progress_on_stderr(tmp_path, capsys):
-    _, out = _run(tmp_path, PAPER_SMALL, "--no-calibration", "--no-arms",
+    _, out = _run(tmp_path, PAPER_SMALL, "--only", "comparison",
                   "--methods", "lm:w=0.1,newton-const", quiet=False)
     captured = capsys.readouterr()
     assert "[comparison]" in captured.err and "[comparison]" not in captured.out

@@ -93,7 +93,8 @@ def test_tables_have_the_columns_and_the_paper_numbers(small_run):
 
 def test_rerun_gives_identical_numbers(tmp_path, small_config, small_run):
     cfg = load_config(small_config)
-    run_study(cfg, tmp_path, log=lambda *_: None)
+    # the sections whose tables are compared (the suites, robustness and arms have their own)
+    run_study(cfg, tmp_path, log=lambda *_: None, stages=["calibration", "comparison"])
     for name in ("table1.csv", "table2.csv", "table3.csv", "calibration_grid.csv"):
         assert (tmp_path / name).read_text() == (small_run / name).read_text()
     a = pd.read_csv(tmp_path / "comparison.csv").drop(columns="wall_time_s")
@@ -160,10 +161,10 @@ def test_index_quotes_the_tables(small_run):
 
 def test_a_rerun_removes_what_it_no_longer_writes(tmp_path, small_config):
     cfg = load_config(small_config)
-    run_study(cfg, tmp_path, arms=False, log=lambda *_: None)
+    run_study(cfg, tmp_path, log=lambda *_: None, stages=["calibration"])
     assert (tmp_path / "calibration_grid.csv").is_file()
     (tmp_path / "notes.txt").write_text("mine")          # not the study's: must survive
-    run_study(cfg, tmp_path, calibrate=False, arms=False, log=lambda *_: None)
+    run_study(cfg, tmp_path, log=lambda *_: None, stages=[])
     assert not (tmp_path / "calibration_grid.csv").exists()
     assert "calibration_grid" not in (tmp_path / "index.md").read_text()
     assert (tmp_path / "notes.txt").read_text() == "mine"

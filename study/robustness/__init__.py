@@ -462,12 +462,17 @@ def accuracy_figure(summary: pd.DataFrame, spec: Spec, path: Path) -> Path:
     for a, arm in enumerate(arms):
         for n, sigma in enumerate(noises):
             ax = axes[a][n]
-            for r in s[(s.arm == arm) & (s.noise_m == sigma)].itertuples():
-                ax.scatter(r.observations_median, max(r.final_error_true_median_m, 1e-9),
-                           color=style(r.method)["color"],
-                           marker=SOURCE_MARKERS.get(r.jacobian, "x"), s=40,
-                           alpha=1.0 if r.success_low >= GOAL_SUCCESS else 0.35,
-                           label=f"{r.method} / {r.jacobian}")
+            cell = list(s[(s.arm == arm) & (s.noise_m == sigma)].itertuples())
+            at: dict[tuple[float, float], int] = {}
+            for r in cell:
+                x, y = r.observations_median, max(r.final_error_true_median_m, 1e-9)
+                k = at.setdefault((x, y), 0)      # markers on the same point fan out sideways
+                at[x, y] += 1
+                met = r.success_low >= GOAL_SUCCESS
+                colour = style(r.method)["color"]
+                ax.scatter(x * 1.06 ** k, y, marker=SOURCE_MARKERS.get(r.jacobian, "x"), s=44,
+                           facecolors=colour if met else "none", edgecolors=colour,
+                           linewidths=1.3, label=f"{r.method} / {r.jacobian}")
             ax.axhline(spec.accuracy_m, color="0.5", lw=0.8, ls="--")
             ax.set_xscale("log")
             ax.set_yscale("log")
@@ -487,8 +492,9 @@ def accuracy_figure(summary: pd.DataFrame, spec: Spec, path: Path) -> Path:
                    frameon=False)
     e = spec.goal_model_error
     fig.suptitle(f"Accuracy against observations, model error {e[0] * 1e3:g} mm / {e[1]:g} deg "
-                 f"(faded: success >= {GOAL_SUCCESS:.0%} not shown by its Wilson interval at "
-                 f"{int(summary.targets.max())} targets; dashed: {spec.accuracy_m * 1e3:g} mm)", fontsize=10)
+                 f"(hollow: success >= {GOAL_SUCCESS:.0%} not shown by its Wilson interval at "
+                 f"{int(summary.targets.max())} targets; markers on one point set side by "
+                 f"side; dashed: {spec.accuracy_m * 1e3:g} mm)", fontsize=10)
     # fixed margins: tight_layout measured every tick label of every panel (seconds per call)
     fig.subplots_adjust(left=0.08, right=0.98, bottom=0.12 + 0.5 / (3.3 * len(arms)), top=0.9,
                         wspace=0.08, hspace=0.25)
@@ -802,6 +808,3 @@ def main(argv: list[str] | None = None) -> int:
     print(f"wrote {folder} in {time.perf_counter() - t:.1f} s")
     return 0
 
-
-if __name__ == "__main__":
-    raise SystemExit(main())

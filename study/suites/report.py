@@ -57,6 +57,9 @@ METRICS = [("joint_updates", "joint_updates", ""), ("jacobian_updates", "jacobia
            ("final_error_m", "final_error", "_m"),
            ("wall_time_s", "time", "_s")]
 CI_METRICS = ("joint_updates", "jacobian_updates", "observations", "deviation_m")
+#: swept parameter -> (scale, unit) of its label in pareto.png (lengths in mm; h a fraction)
+PARAM_UNITS = {"orbit_tol": (1e3, "mm"), "pred_tol": (1e3, "mm"), "corridor": (1e3, "mm"),
+               "rho": (1e3, "mm"), "delta": (1e3, "mm"), "h": (1.0, "of the step")}
 
 
 def _stem(col: str) -> tuple[str, str]:
@@ -182,11 +185,16 @@ def pareto_figure(points: pd.DataFrame, path: Path, split: str) -> Path:
         ring_label = "default parameter"   # on the first ring drawn in each panel
         for name, d in points.groupby("method", sort=False):
             st = style(name)
+            key = str(d.parameter.iloc[0])
+            scale, unit = PARAM_UNITS.get(key, (1.0, ""))
             ax.scatter(d[col] * 1e3, d.jacobian_updates_median, color=st["color"],
-                       marker=st["marker"], s=30, label=f"{name} ({d.parameter.iloc[0]})", zorder=3)
+                       marker=st["marker"], s=30, zorder=3,
+                       label=f"{name}, labelled by {key}" + (f" [{unit}]" if unit else ""))
             for r in d.itertuples():
-                ax.annotate(f"{r.value:g}", (getattr(r, col) * 1e3, r.jacobian_updates_median),
-                            fontsize=6, xytext=(3, 3), textcoords="offset points")
+                ax.annotate(f"{float(r.value) * scale:g}" + (f" {unit}" if unit else ""),
+                            (getattr(r, col) * 1e3, r.jacobian_updates_median),
+                            fontsize=8, color=st["color"], xytext=(4, 3),
+                            textcoords="offset points")
             dd = d[d["default"]]
             if len(dd):
                 ax.scatter(dd[col] * 1e3, dd.jacobian_updates_median, s=160, facecolors="none",
