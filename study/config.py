@@ -295,5 +295,10 @@ def _validate_arms(spec: dict[str, Any], source: str) -> None:
             m = MethodSpec.parse(raw)
             if m.name not in unavailable:
                 m.make()
+                e = methods.entry(m.name)
+                if "position" not in e.tasks or "known" not in e.systems:  # what the sweeps run
+                    raise ConfigError(f"{source}: arms.methods has {raw!r}, which does not solve "
+                                      f"position targets on the known system (tasks "
+                                      f"{list(e.tasks)}, systems {list(e.systems)})")
         except (SweepError, methods.MethodError) as exc:
             raise ConfigError(f"{source}: arms.methods has {raw!r}: {exc}") from exc

@@ -31,6 +31,10 @@ CASES = [
     ("[suite]\ntuning_seed = 2000", "overlap"),
     ("[suite.arm.paper]\ntol = 0", "suite.arm.paper.tol"),
     ("[suite]\npareto_arm = \"nope\"", "suite.pareto_arm"),
+    ("[arms]\nmethods = [\"nope\"]", "arms.methods"),
+    ("[arms]\nmethods = [\"lm:w=abc\"]", "arms.methods"),
+    ("[arms]\nmethods = [\"lm:nope=1\"]", "arms.methods"),
+    ("[arms]\nnames = [\"nope\"]", "arms.names"),
 ]
 
 
@@ -96,4 +100,5 @@ def test_a_suite_without_the_reference_method_runs(tmp_path):
     files, text, tables = write_suite(cfg, tmp_path / "suite")
     assert len(tables["suite_head_to_head"]) == 0
     assert "corridor-line" in text and "Head-to-head with `newton-adaptive` per scenario" not in text
+    assert "head_to_head.md" not in text            # not written: not linked
     assert (tmp_path / "suite" / "summary.csv").is_file()

@@ -326,7 +326,8 @@ def markdown(summary: pd.DataFrame, h2h: pd.DataFrame, goal: pd.DataFrame, suite
              "all scenarios, failures included; the path's deviation from the start-target "
              "segment is sampled at "
              f"{suite['deviation_samples']} points per joint-space segment. "
-             f"Tables: [summary]({folder}/summary.md), [head-to-head]({folder}/head_to_head.md), "
+             f"Tables: [summary]({folder}/summary.md), "
+             + (f"[head-to-head]({folder}/head_to_head.md), " if len(h2h) else "") +
              f"[runs]({folder}/runs.csv). A small suite keeps `python -m study run` quick; medians "
              "over a few dozen scenarios move by a few units between seeds (see the intervals in the "
              "summary). The larger evidence run: `python -m study.suites.report --config "
