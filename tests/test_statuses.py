@@ -280,7 +280,7 @@ def test_the_study_survives_a_singular_start(tmp_path: Path):
     cfg["comparison"]["methods"] = ["newton-const", "dls"]
     cfg["comparison"]["sweeps"] = {}
     small_stages(cfg)
-    tables = run_study(cfg, tmp_path / "out", calibrate=False, arms=False, log=lambda *a: None)
+    tables = run_study(cfg, tmp_path / "out", log=lambda *a: None, stages=["comparison"])
     assert (tmp_path / "out" / "convergence.png").is_file()
     assert (tmp_path / "out" / "index.md").is_file()
     assert len(tables["table1"])
