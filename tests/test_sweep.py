@@ -18,7 +18,7 @@ import pytest
 import methods
 from methods import registry
 from study import engine
-from study.store import Store
+from study.engine.store import Store
 from study.sweep import KEY, SweepError, read_rows, run_sweep
 
 from .conftest import wait_for_pause
@@ -71,7 +71,7 @@ def test_interrupted_sweep_resumes_to_the_uninterrupted_result(tmp_path, capsys)
 
 _KILLED_CLIENT = """
 import sys, time
-import study.store as st
+import study.engine.store as st
 flag, at = sys.argv[1], int(sys.argv[2])
 calls = [0]
 encode = st._encode
@@ -292,7 +292,7 @@ def test_cli_bad_input_exits_2(tmp_path, capsys, argv, message):
 
 def test_a_negative_seed_is_named(tmp_path):
     """--seed -1 (or seed=-1 in Python) is a clear error, not numpy's traceback."""
-    with pytest.raises(SweepError, match="seed must be an integer >= 0, got -1"):
+    with pytest.raises(SweepError, match=r"seed must be an integer >= 0 \(at most 2147483647\), got -1"):
         run_sweep("panda", "position", 2, -1, ["lm"], tmp_path / "s", jobs=1)
     from study.__main__ import main
     with pytest.raises(SystemExit):

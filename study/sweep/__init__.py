@@ -22,7 +22,7 @@ Execution (:mod:`study.engine`): ``jobs=1`` runs in this process; ``jobs=N`` on 
 ``LocalCluster`` of N worker processes; ``scheduler=ADDRESS`` on a running Dask cluster.  The
 rows are the same whatever the execution, apart from ``wall_time_s``.
 
-Output (``out``): ``sweep.sqlite``, the store (:mod:`study.store`): one row per (arm, task,
+Output (``out``): ``sweep.sqlite``, the store (:mod:`study.engine.store`): one row per (arm, task,
 method, target), written one transaction per chunk as chunks complete, with the code version
 and the sweep's arguments; a rerun with the same arguments computes only the rows it lacks
 (``resuming: N of M done``), and refuses a store written by another code version unless
@@ -39,7 +39,7 @@ import ctypes
 import json
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
 
@@ -51,12 +51,14 @@ import methods
 from methods import linalg
 import models
 
-from . import engine
-from .engine import EngineError
-from .store import Store, StoreError, write_csv
-from .sweep_report import plot, summarize, summary_markdown
+from study import engine
+from study.engine import EngineError
+from study.engine.store import Store, StoreError, StoreFull, StoreUnwritable, write_csv
+from .report import plot, summarize, summary_markdown
+from .spec import (  # noqa: F401  (the sweep's public names)
+    DEFAULT_MAX_ITER, DEFAULT_RESTARTS, ONE_CALL, TASKS, MethodSpec, OneCall, SweepConfig, SweepError,
+)
 
-TASKS = ("position", "pose")
 COUNT_FIELDS = ("joint_updates", "jacobian_updates", "observations", "secant_updates",
                 "solver_calls", "solver_iterations")
 COLUMNS = (["arm", "task", "method", "target", "attempts", "success", "status",
@@ -68,8 +70,6 @@ KEY = ("arm", "task", "method", "target")
 #: columns that differ between executions of the same sweep (everything else is identical)
 TIMING_COLUMNS = ("wall_time_s",)
 LIMIT_SLACK = 1e-9
-#: the default restart policy, ik_LM's own: many short searches from random starts
-DEFAULT_RESTARTS, DEFAULT_MAX_ITER = 20, 30
 STORE = "sweep.sqlite"
 #: slow imports of the peers, done once in the local workers' fork server (see study.engine)
 PRELOAD = {"rtb-lm": ("roboticstoolbox", "roboticstoolbox.models.URDF.URDFRobot", "xacrodoc"),
@@ -77,102 +77,6 @@ PRELOAD = {"rtb-lm": ("roboticstoolbox", "roboticstoolbox.models.URDF.URDFRobot"
 #: the files a sweep writes into its folder (``fresh`` removes exactly these)
 OUTPUTS = (STORE, "sweep.json", "sweep.csv", "summary.csv", "summary.md",
            "success_vs_budget.png", "wall_time.png")
-
-class SweepError(Exception):
-    """Bad sweep input (arm, task, methods, sizes, an out folder of another sweep)."""
-
-
-# ----------------------------------------------------------------------------- config
-#: a spec ending in this is called through :func:`methods.solve` (:class:`OneCall`)
-ONE_CALL = "/solve"
-
-
-class OneCall:
-    """A row that calls the one-call API, as a user does and as ``python -m study bench``
-    times it: ``methods.solve(arm, target, q0=q0, method=SPEC, tol=tol, max_iter=max_iter,
-    restarts=0, limits=...)`` per attempt (the sweep's restarts are outside, as for every
-    row).  For a compiled kernel method that is :func:`methods.solve`'s fast path."""
-
-    def __init__(self, spec: str):
-        self.spec, self.arm = spec, None
-
-    def check_arm(self, arm: models.Arm) -> None:
-        self.arm = arm
-
-    def solve(self, problem: methods.Problem, system: Any, task: str | None = None) -> Any:
-        if self.arm is None:
-            raise methods.InvalidProblem("OneCall.solve before check_arm(arm)")
-        return methods.solve(self.arm, problem.target, rotation=problem.target_rotation,
-                             q0=problem.q0, method=self.spec, tol=problem.tol,
-                             rot_tol=problem.rot_tol, restarts=0, max_iter=problem.max_iter,
-                             limits=problem.enforce_limits)
-
-
-@dataclass(frozen=True)
-class MethodSpec:
-    """``name`` or ``name:param=value:param=value``, optionally ending in ``/solve`` (the row
-    calls :func:`methods.solve` with that method, :class:`OneCall`); the label is the spec
-    as written."""
-
-    label: str
-    name: str
-    params: tuple[tuple[str, Any], ...] = ()
-    one_call: bool = False
-
-    @classmethod
-    def parse(cls, spec: str) -> MethodSpec:
-        text = spec.strip()
-        if text.endswith(ONE_CALL):
-            base = cls.parse(text[: -len(ONE_CALL)])
-            return cls(text, base.name, base.params, True)
-        parts = text.split(":")
-        params = []
-        for p in parts[1:]:
-            key, sep, value = p.partition("=")
-            if not sep or not key:
-                raise SweepError(f"method spec {spec!r}: expected name:param=value, got {p!r}")
-            params.append((key.strip(), _literal(value.strip())))
-        return cls(spec.strip(), parts[0].strip(), tuple(params))
-
-    def make(self) -> Any:
-        if self.one_call:
-            methods.get(self.name, **dict(self.params))   # a bad name or parameter: named here
-            return OneCall(self.label[: -len(ONE_CALL)])
-        return methods.get(self.name, **dict(self.params))
-
-
-def _literal(text: str) -> Any:
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        return {"True": True, "False": False, "None": None}.get(text, text)
-
-
-@dataclass(frozen=True)
-class SweepConfig:
-    """Everything that fixes a sweep's numbers (the methods and target count do not: rows are
-    keyed by (method, target) and target i is the same whatever the number of targets)."""
-
-    arm: str
-    end_frame: str | None = None
-    locked_joints: tuple[str, ...] | None = None
-    task: str = "position"
-    system: str = "known"
-    seed: int = 0
-    tol: float = 1e-4
-    rot_tol: float = 1e-3
-    max_iter: int = DEFAULT_MAX_ITER
-    restarts: int = DEFAULT_RESTARTS
-
-    def load_arm(self) -> models.Arm:
-        locked = None if self.locked_joints is None else list(self.locked_joints)
-        return models.load_arm(self.arm, self.end_frame, locked)
-
-    def as_json(self) -> dict[str, Any]:
-        d = asdict(self)
-        d["locked_joints"] = None if self.locked_joints is None else list(self.locked_joints)
-        return d
-
 
 def target_configuration(arm: models.Arm, seed: int, i: int) -> np.ndarray:
     return arm.random_configuration(np.random.default_rng([seed, 0, i]))
@@ -249,12 +153,38 @@ class SweepWorkload:
         ctx = _Context(self.cfg, arm, self.cfg.load_arm(), methods.make_system(arm, self.cfg.system))
         for spec in self.specs:
             ctx.solver(spec)
+            warm_up(self.cfg, spec)
         return ctx
 
     def run(self, ctx: _Context, job: tuple[str, int]) -> dict[str, Any]:
         label, i = job
         spec = next(s for s in self.specs if s.label == label)
         return solve_target(ctx, spec, int(i))
+
+
+#: joint updates of the warm-up solve (enough to run every code path of one update)
+WARM_UP_ITER = 3
+
+
+def warm_up(cfg: SweepConfig, spec: MethodSpec) -> None:
+    """One untimed solve of a throwaway problem (from a generator the targets and starts never
+    use) by a fresh solver on a fresh arm and system, so that what the first call of a method
+    costs once per process (a compile, a cache load, a solver build) is not counted in the
+    first target's time; nothing it touches is used by the rows."""
+    arm = cfg.load_arm()
+    rng = np.random.default_rng([cfg.seed, 2])
+    q0, q_t = arm.random_configuration(rng), arm.random_configuration(rng)
+    T = arm.placement(q_t)
+    problem = methods.Problem(q0, T.translation.copy(), tol=cfg.tol, max_iter=WARM_UP_ITER,
+                              enforce_limits=True, rot_tol=cfg.rot_tol,
+                              target_rotation=T.rotation.copy() if cfg.task == "pose" else None)
+    try:
+        solver = spec.make()
+        if hasattr(solver, "check_arm"):
+            solver.check_arm(arm)
+        solver.solve(problem, methods.make_system(arm, cfg.system), cfg.task)
+    except methods.MethodError:  # the rows meet (and report) it on their own
+        pass
 
 
 def _c_srand() -> Any:
@@ -405,9 +335,13 @@ def _open_store(path: Path, cfg: SweepConfig, version: str, fresh: bool) -> set[
             raise SweepError(f"{csv_path} has no store {path.name} beside it (a sweep of an older "
                              "version); rerun with --fresh to start over, or use another --out")
         return set()
+    if path.stat().st_size == 0:   # what a crash while creating it leaves: a new store
+        return set()
     try:
         with Store(path, KEY) as store:
             meta = store.meta()
+            if "config" not in meta and len(store) == 0:  # created, never written: a new store
+                return set()
             want = cfg.as_json()
             have = meta.get("config", {})
             if have != want:
@@ -420,8 +354,11 @@ def _open_store(path: Path, cfg: SweepConfig, version: str, fresh: bool) -> set[
                     f"{version}; its rows would mix two versions: rerun with --fresh to start "
                     "over, or use another --out folder")
             return store.keys()
-    except StoreError as exc:
+    except (StoreFull, StoreUnwritable) as exc:
         raise SweepError(str(exc)) from exc
+    except StoreError as exc:
+        raise SweepError(f"{exc}; rerun with --fresh to start over (the folder's sweep files are "
+                         "removed), or use another --out folder") from exc
 
 
 # ----------------------------------------------------------------------------- run
@@ -468,54 +405,118 @@ def resolve_methods(names: Iterable[str] | None, task: str, system: str, arm: mo
     return specs, skipped
 
 
-def run_sweep(
-    arm: str, task: str = "position", targets: int = 20, seed: int = 0,
-    methods_: Iterable[str] | None = None, out: str | Path = "sweep-out", *,
-    end_frame: str | None = None, locked_joints: Iterable[str] | None = None,
-    system: str = "known", restarts: int = DEFAULT_RESTARTS, tol: float = 1e-4,
-    rot_tol: float = 1e-3, max_iter: int = DEFAULT_MAX_ITER, jobs: int | None = None,
-    scheduler: str | None = None, fresh: bool = False, chunk_size: int | None = None,
-    connect_timeout: float = engine.CONNECT_TIMEOUT_S, max_rows: int | None = None,
-    progress: bool = False, figures: bool = True, keep_store: bool = True, **kwargs: Any,
-) -> pd.DataFrame:
-    """Run (or resume) a sweep into ``out``; returns the per-target rows as a DataFrame in key
-    order (its ``attrs["engine"]`` holds the run's :class:`study.engine.RunStats` figures).
+@dataclass(frozen=True)
+class Sweep:
+    """A sweep: the arguments that fix its numbers (:attr:`config`), the methods and targets,
+    where it writes (``out``) and how it runs.
 
-    ``methods_`` (alias keyword ``methods``) are method specs ``name[:param=value...]``;
-    None runs every available method that supports the task, system and arm.
-    ``jobs``: 1 in this process, N > 1 on a Dask LocalCluster of N processes, None every core;
-    ``scheduler``: the address of a running Dask cluster instead.  ``fresh`` starts over in a
-    folder that holds another sweep.  ``chunk_size``: jobs per task (default sized by the
-    engine).  ``max_rows`` stops after that many new rows (for tests of resuming); the summary
-    and figures are written only once every (method, target) row is present.
+    ``methods`` are method specs ``name[:param=value...]`` (a comma-separated string is split);
+    None runs every available method that supports the task, system and arm.  ``jobs``: 1 in
+    this process, N > 1 on a Dask LocalCluster of N processes, None every core; ``scheduler``:
+    the address of a running Dask cluster instead.  ``fresh`` starts over in a folder that
+    holds another sweep.  ``chunk_size``: jobs per task (default sized by the engine).
+    ``max_rows`` stops after that many new rows (for tests of resuming); the summary and
+    figures are written only once every (method, target) row is present.
     ``keep_store=False`` deletes ``sweep.sqlite`` once the sweep is complete (for reports).
+    Bad values raise :class:`SweepError` when the sweep is made, before anything runs.
+    """
+
+    arm: str
+    task: str = "position"
+    targets: int = 20
+    seed: int = 0
+    methods: tuple[str, ...] | None = None
+    out: Path = Path("sweep-out")
+    end_frame: str | None = None
+    locked_joints: tuple[str, ...] | None = None
+    system: str = "known"
+    restarts: int = DEFAULT_RESTARTS
+    tol: float = 1e-4
+    rot_tol: float = 1e-3
+    max_iter: int = DEFAULT_MAX_ITER
+    jobs: int | None = None
+    scheduler: str | None = None
+    fresh: bool = False
+    chunk_size: int | None = None
+    connect_timeout: float = engine.CONNECT_TIMEOUT_S
+    max_rows: int | None = None
+    progress: bool = False
+    figures: bool = True
+    keep_store: bool = True
+
+    def __post_init__(self) -> None:
+        names = self.methods
+        if isinstance(names, str):
+            names = [m.strip() for m in names.split(",") if m.strip()]
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731  (frozen)
+        set_("methods", None if names is None else tuple(names))
+        set_("out", Path(self.out))
+        if self.locked_joints is not None:
+            set_("locked_joints", tuple(self.locked_joints))
+        check_sizes(self.targets, self.seed, self.restarts, self.max_iter, self.tol, self.rot_tol,
+                    self.chunk_size)
+        if self.task not in TASKS:
+            raise SweepError(f"task {self.task!r} is not one of {list(TASKS)}")
+        try:
+            engine.check_jobs(self.jobs, self.scheduler)
+        except EngineError as exc:
+            raise SweepError(str(exc)) from exc
+
+    @property
+    def config(self) -> SweepConfig:
+        """The arguments that fix the sweep's numbers (kept in its store)."""
+        return SweepConfig(str(self.arm), self.end_frame, self.locked_joints, self.task,
+                           self.system, int(self.seed), float(self.tol), float(self.rot_tol),
+                           int(self.max_iter), int(self.restarts))
+
+
+#: the largest joint-update cap and restart count a sweep takes (the kernel counts in int64)
+MAX_COUNT = 2 ** 31 - 1
+
+
+def _whole(v: Any) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+
+def check_sizes(targets: Any, seed: Any, restarts: Any, max_iter: Any, tol: Any, rot_tol: Any,
+                chunk_size: Any = None) -> None:
+    """Each size an integer in its range and each tolerance a positive finite number, else a
+    :class:`SweepError` naming it."""
+    for name, v, lo in (("targets", targets, 1), ("seed", seed, 0), ("restarts", restarts, 0),
+                        ("max_iter", max_iter, 1)):
+        if not _whole(v) or not lo <= v <= MAX_COUNT:
+            what = "a positive integer" if lo == 1 else "an integer >= 0"
+            raise SweepError(f"{name} must be {what} (at most {MAX_COUNT}), got {v!r}")
+    if chunk_size is not None and (not _whole(chunk_size) or chunk_size < 1):
+        raise SweepError(f"chunk size must be a positive integer, got {chunk_size!r}")
+    for name, v in (("tol", tol), ("rot_tol", rot_tol)):
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) \
+                or not (np.isfinite(v) and v > 0):
+            raise SweepError(f"{name} must be a positive finite number, got {v!r}")
+
+
+def run_sweep(*args: Any, **fields: Any) -> pd.DataFrame:
+    """``execute(Sweep(*args, **fields))`` (or ``run_sweep(sweep)`` of a :class:`Sweep`):
+    run or resume the sweep; returns the per-target rows as a DataFrame in key order (its
+    ``attrs["engine"]`` holds the run's :class:`study.engine.RunStats` figures)."""
+    if len(args) == 1 and isinstance(args[0], Sweep) and not fields:
+        return execute(args[0])
+    return execute(Sweep(*args, **fields))
+
+
+def execute(sweep: Sweep) -> pd.DataFrame:
+    """Run (or resume) ``sweep`` into ``sweep.out`` (:func:`run_sweep`).
+
     Raises :class:`SweepError` for bad input, an unusable store or cluster (nothing is
     written into a new folder then), ``models.ModelError`` for a bad arm.
     """
-    if "methods" in kwargs:
-        methods_ = kwargs.pop("methods")
-    if kwargs:
-        raise TypeError(f"run_sweep() got unexpected keyword(s) {sorted(kwargs)}")
-    if isinstance(methods_, str):
-        methods_ = [m for m in methods_.split(",") if m.strip()]
-    if int(targets) < 1:
-        raise SweepError(f"targets must be a positive number, got {targets}")
-    if task not in TASKS:
-        raise SweepError(f"task {task!r} is not one of {list(TASKS)}")
-    if int(restarts) < 0 or int(max_iter) < 1 or not (tol > 0 and rot_tol > 0):
-        raise SweepError("restarts must be >= 0, max_iter >= 1, tol and rot_tol > 0")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise SweepError(f"seed must be an integer >= 0, got {seed!r}")
-    if chunk_size is not None and int(chunk_size) < 1:
-        raise SweepError(f"chunk size must be a positive integer, got {chunk_size}")
-    try:
-        engine.check_jobs(jobs, scheduler)
-    except EngineError as exc:
-        raise SweepError(str(exc)) from exc
-    cfg = SweepConfig(str(arm), end_frame, None if locked_joints is None else tuple(locked_joints),
-                      task, system, int(seed), float(tol), float(rot_tol), int(max_iter),
-                      int(restarts))
-    out = Path(out)
+    sw = sweep
+    methods_, out, jobs, scheduler = sw.methods, sw.out, sw.jobs, sw.scheduler
+    task, system, fresh, progress = sw.task, sw.system, sw.fresh, sw.progress
+    connect_timeout, chunk_size, max_rows = sw.connect_timeout, sw.chunk_size, sw.max_rows
+    cfg = sw.config
+    if out.exists() and not out.is_dir():
+        raise SweepError(f"--out {out} is a file, not a folder; give a folder (new or a sweep's)")
     arm_model = cfg.load_arm()
     for raw in methods_ or ():  # unknown names fail now, before any cluster starts
         name = MethodSpec.parse(raw).name
@@ -534,7 +535,7 @@ def run_sweep(
     try:
         specs, skipped = resolve_methods(methods_, task, system, arm_model, methods_ is not None)
         labels = [s.label for s in specs]
-        n_targets = int(targets)
+        n_targets = int(sw.targets)
         version = engine.code_version()
         have = _open_store(out / STORE, cfg, version, fresh)
         # target-major order: every method meets a slow spell of the machine on the same
@@ -572,23 +573,38 @@ def run_sweep(
                                  arm_model.name, chunk_size, progress)
                 store.set_meta(last_run=stats.as_dict())  # for benchmarks and the curious
             rows = _store_rows(store, arm_model.name, task, labels, n_targets)
-    except (StoreError, EngineError) as exc:
+    except (StoreFull, StoreUnwritable) as exc:  # their message says what to do
         raise SweepError(str(exc)) from exc
+    except StoreError as exc:
+        raise SweepError(f"{exc}; rerun with --fresh to start over (the folder's sweep files are "
+                         "removed), or use another --out folder") from exc
+    except EngineError as exc:
+        raise SweepError(str(exc)) from exc
+    except OSError as exc:  # the folder or sweep.json cannot be written
+        raise SweepError(f"{out}: cannot write ({exc}); make the folder writable or use another "
+                         "--out folder") from exc
     finally:
         if starting is not None:  # started for nothing (bad input, nothing to do)
             starting.close()
         if executor is not None:
             executor.close()
-    write_csv(out / "sweep.csv", COLUMNS, rows)
-    df = _typed(pd.DataFrame(rows, columns=COLUMNS))
-    if len(df) == total:
-        summary = summarize(df)
-        summary.to_csv(out / "summary.csv", index=False)
-        (out / "summary.md").write_text(summary_markdown(summary, cfg, n_targets, specs, skipped))
-        if figures:
-            plot(df, cfg, out)
-        if not keep_store:
-            (out / STORE).unlink()
+    try:
+        write_csv(out / "sweep.csv", COLUMNS, rows)
+        df = _typed(pd.DataFrame(rows, columns=COLUMNS))
+        if len(df) == total:
+            summary = summarize(df)
+            summary.to_csv(out / "summary.csv", index=False)
+            (out / "summary.md").write_text(summary_markdown(summary, cfg, n_targets, specs,
+                                                             skipped, df))
+            if sw.figures:
+                plot(df, cfg, out)
+            if not sw.keep_store:
+                (out / STORE).unlink()
+    except OSError as exc:
+        raise SweepError(f"{out}: cannot write the exports ({exc}); the rows are kept in "
+                         f"{out / STORE}: free space or make the folder writable and rerun") from exc
+    except ValueError as exc:   # a stored value of the wrong type (an edited store)
+        raise SweepError(f"{out / STORE}: {exc}; rerun with --fresh to start over") from exc
     df.attrs["engine"] = stats.as_dict() if stats is not None else {}
     return df
 
@@ -610,6 +626,11 @@ def _store_rows(store: Store, arm: str, task: str, labels: list[str],
                 targets: int) -> list[dict[str, Any]]:
     """The sweep's rows in key order (method as listed, then target)."""
     rank = {m: k for k, m in enumerate(labels)}
+    for r in store.rows():
+        if isinstance(r.get("target"), bool) or not isinstance(r.get("target"), int):
+            raise StoreError(f"{store.path}: the row keyed {tuple(r.get(k) for k in KEY)} has "
+                             f"target {r.get('target')!r}, not an integer: the file was edited "
+                             "or is damaged")
     rows = [r for r in store.rows() if r.get("arm") == arm and r.get("task") == task
             and r.get("method") in rank and 0 <= int(r.get("target", -1)) < targets]
     rows.sort(key=lambda r: (rank[r["method"]], r["target"]))
@@ -673,7 +694,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"catalog name ({', '.join(sorted(models.CATALOG))}) or a URDF path")
     p.add_argument("--end-frame", help="end frame (required for a URDF path)")
     p.add_argument("--lock", default=None,
-                   help="comma-separated joints to lock at their neutral value")
+                   help="comma-separated joints to lock at their neutral value, added to the "
+                        "arm's own locks (panda: its finger joints) (default: the arm's own)")
     p.add_argument("--task", choices=TASKS, default="position",
                    help="position, or pose (position and orientation) (default position)")
     p.add_argument("--system", choices=("known", "unknown", "broyden"), default="known",
@@ -711,6 +733,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                           "code version): its files are removed")
 
 
+def cli_locks(arm: str, lock: str | None) -> list[str] | None:
+    """``--lock`` added to the catalog arm's own locked joints (None: the arm's own)."""
+    if lock is None:
+        return None
+    extra = [j.strip() for j in lock.split(",") if j.strip()]
+    own = list(models.CATALOG[arm].locked_joints) if arm in models.CATALOG else []
+    return list(dict.fromkeys(own + extra))
+
+
 def main(args: argparse.Namespace) -> int:
     arm_tag = Path(args.arm).stem if args.arm not in models.CATALOG else args.arm
     out = args.out or f"sweep-out/{arm_tag}_{args.task}_s{args.seed}"
@@ -718,7 +749,7 @@ def main(args: argparse.Namespace) -> int:
         rows = run_sweep(
             args.arm, args.task, args.targets, args.seed, args.methods, out,
             end_frame=args.end_frame,
-            locked_joints=None if args.lock is None else [j for j in args.lock.split(",") if j],
+            locked_joints=cli_locks(args.arm, args.lock),
             system=args.system, restarts=args.restarts, tol=args.tol, rot_tol=args.rot_tol,
             max_iter=args.max_iter, jobs=args.jobs, scheduler=args.scheduler,
             fresh=args.fresh, chunk_size=args.chunk_size, connect_timeout=args.connect_timeout,

@@ -51,6 +51,7 @@ from __future__ import annotations
 import copy
 import math
 import os
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -64,11 +65,11 @@ import models
 from methods import linalg
 from methods.system import NOISE_FLOOR_K
 
-from .config import ConfigError
-from .index import IndexContext, register_section
-from .report import markdown_table, write_table
-from .style import style
-from .sweep import MethodSpec
+from study.config import ConfigError
+from study.report import markdown_table, write_table
+from study.section import Section
+from study.style import style
+from study.sweep import MethodSpec, SweepError
 
 #: one marker per Jacobian source (the method's colour comes from study.style)
 SOURCE_MARKERS = {"fd-paper": "v", "fd-1e-3": "^", "fd-forward-opt": "s", "fd-central-opt": "D",
@@ -152,6 +153,67 @@ class Spec:
         cells += [(s, self.goal_model_error) for s in self.noise_m]
         cells += [(self.goal_noise_m, e) for e in self.model_errors]
         return list(dict.fromkeys(cells))
+
+
+def check_config(cfg: dict[str, Any], source: str = "config") -> Spec:
+    """``[robustness]`` checked before anything runs: every value's range and every name,
+    each a :class:`ConfigError` naming the key; returns the :class:`Spec`."""
+    r = cfg["robustness"]
+
+    def bad(key: str, what: str) -> ConfigError:
+        return ConfigError(f"{source}: robustness.{key} must be {what}, got {r[key]!r}")
+
+    def finite(v: Any, lo: float = 0.0, strict: bool = False) -> bool:
+        return (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                and (v > lo if strict else v >= lo))
+
+    for key in ("targets", "max_iter", "attempts"):
+        v = r[key]
+        if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 100_000:
+            raise bad(key, "an integer in [1, 100000]")
+    for key in ("seed", "tuning_seed", "model_seed"):
+        if isinstance(r[key], bool) or not isinstance(r[key], int) or r[key] < 0:
+            raise bad(key, "an integer >= 0")
+    if not finite(r["accuracy_m"], strict=True):
+        raise bad("accuracy_m", "a positive finite number [m]")
+    if not (finite(r["tol_fraction"], strict=True) and r["tol_fraction"] <= 1):
+        raise bad("tol_fraction", "a number in (0, 1] (the stop threshold's share of accuracy_m)")
+    if not finite(r["goal_noise_mm"]):
+        raise bad("goal_noise_mm", "a finite number >= 0 [mm]")
+    for key in ("noise_mm", "paper_break_noise_m"):
+        if not all(finite(v) for v in r[key]):
+            raise bad(key, "a list of finite numbers >= 0")
+    def pair(e: Any) -> bool:
+        return isinstance(e, list) and len(e) == 2 and all(finite(v) for v in e)
+
+    if not all(pair(e) for e in r["model_errors_mm_deg"]):
+        raise bad("model_errors_mm_deg", "a list of [length sigma mm, joint-zero sigma deg] "
+                                         "pairs of finite numbers >= 0")
+    if not pair(r["goal_model_error_mm_deg"]):
+        raise bad("goal_model_error_mm_deg", "[length sigma mm, joint-zero sigma deg], finite >= 0")
+    for key in ("arms", "goal_arms"):
+        for name in r[key]:
+            if name not in models.CATALOG:
+                raise ConfigError(f"{source}: robustness.{key} has {name!r}; catalog arms are: "
+                                  f"{', '.join(sorted(models.CATALOG))}")
+    outside = [a for a in r["goal_arms"] if a not in r["arms"]]
+    if outside:
+        raise ConfigError(f"{source}: robustness.goal_arms has {outside} that are not in "
+                          f"robustness.arms {r['arms']}")
+    if not r["arms"]:
+        raise bad("arms", "a non-empty list of catalog arms")
+    for key in ("methods", "goal_methods", "goal_methods_every_arm"):
+        for m in r.get(key, []):
+            try:
+                MethodSpec.parse(m).make()
+            except (methods.MethodError, SweepError) as exc:
+                raise ConfigError(f"{source}: robustness.{key} has {m!r}: {exc}") from exc
+    try:
+        return Spec.from_config(cfg)
+    except methods.MethodError as exc:
+        raise ConfigError(f"{source}: [robustness]: {exc}") from exc
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from exc
 
 
 def _budgets(table: Any) -> tuple[tuple[str, int, int], ...]:
@@ -400,12 +462,17 @@ def accuracy_figure(summary: pd.DataFrame, spec: Spec, path: Path) -> Path:
     for a, arm in enumerate(arms):
         for n, sigma in enumerate(noises):
             ax = axes[a][n]
-            for r in s[(s.arm == arm) & (s.noise_m == sigma)].itertuples():
-                ax.scatter(r.observations_median, max(r.final_error_true_median_m, 1e-9),
-                           color=style(r.method)["color"],
-                           marker=SOURCE_MARKERS.get(r.jacobian, "x"), s=40,
-                           alpha=1.0 if r.success_low >= GOAL_SUCCESS else 0.35,
-                           label=f"{r.method} / {r.jacobian}")
+            cell = list(s[(s.arm == arm) & (s.noise_m == sigma)].itertuples())
+            at: dict[tuple[float, float], int] = {}
+            for r in cell:
+                x, y = r.observations_median, max(r.final_error_true_median_m, 1e-9)
+                k = at.setdefault((x, y), 0)      # markers on the same point fan out sideways
+                at[x, y] += 1
+                met = r.success_low >= GOAL_SUCCESS
+                colour = style(r.method)["color"]
+                ax.scatter(x * 1.06 ** k, y, marker=SOURCE_MARKERS.get(r.jacobian, "x"), s=44,
+                           facecolors=colour if met else "none", edgecolors=colour,
+                           linewidths=1.3, label=f"{r.method} / {r.jacobian}")
             ax.axhline(spec.accuracy_m, color="0.5", lw=0.8, ls="--")
             ax.set_xscale("log")
             ax.set_yscale("log")
@@ -425,8 +492,9 @@ def accuracy_figure(summary: pd.DataFrame, spec: Spec, path: Path) -> Path:
                    frameon=False)
     e = spec.goal_model_error
     fig.suptitle(f"Accuracy against observations, model error {e[0] * 1e3:g} mm / {e[1]:g} deg "
-                 f"(faded: success >= {GOAL_SUCCESS:.0%} not shown by its Wilson interval at "
-                 f"{int(summary.targets.max())} targets; dashed: {spec.accuracy_m * 1e3:g} mm)", fontsize=10)
+                 f"(hollow: success >= {GOAL_SUCCESS:.0%} not shown by its Wilson interval at "
+                 f"{int(summary.targets.max())} targets; markers on one point set side by "
+                 f"side; dashed: {spec.accuracy_m * 1e3:g} mm)", fontsize=10)
     # fixed margins: tight_layout measured every tick label of every panel (seconds per call)
     fig.subplots_adjust(left=0.08, right=0.98, bottom=0.12 + 0.5 / (3.3 * len(arms)), top=0.9,
                         wspace=0.08, hspace=0.25)
@@ -528,7 +596,7 @@ def verdict(summary: pd.DataFrame, spec: Spec) -> str:
     return "\n".join(lines) + "\n"
 
 
-def section(summary: pd.DataFrame, spec: Spec, rel: str = "robustness",
+def markdown(summary: pd.DataFrame, spec: Spec, rel: str = "robustness",
             evidence: dict[str, Any] | None = None) -> str:
     """The index section: the verdict, the figure and a compact table at the goal point.
 
@@ -585,12 +653,12 @@ EVIDENCE_COMMAND = ("python -m study.robustness --config study/robustness_large.
                     "--into reports/robustness_large --jobs 2")
 #: keys of ``[robustness]`` a larger run may differ in and still stand for this config
 EVIDENCE_FREE_KEYS = ("targets", "evidence", "enabled")
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
 
 
 def _spec_record(cfg: dict[str, Any]) -> dict[str, Any]:
     """What a run of this section depends on: its config section, the probe and the code."""
-    from .engine import code_version
+    from study.engine import code_version
 
     r = {k: v for k, v in cfg["robustness"].items() if k not in EVIDENCE_FREE_KEYS}
     return {"robustness": r, "probe": cfg["unknown"]["probe"], "code_version": code_version(),
@@ -680,6 +748,24 @@ def run_robustness(cfg: dict[str, Any], out: Path, log=print, progress: Any = No
     return {"spec": spec, "rows": rows, "summary": summary, "written": written}
 
 
+def task(cfg: dict[str, Any], out: str, progress: bool = False, here: bool = True
+         ) -> dict[str, Any]:
+    """The robustness section into ``out/robustness`` (a :mod:`study.helper` task)."""
+    from study.progress import Progress
+
+    bar = Progress("robustness", solve_count(Spec.from_config(cfg)), "solves",
+                   enabled=progress, live=None if here else False)
+    res = run_robustness(cfg, Path(out) / "robustness", progress=bar)
+    bar.close()
+    return res
+
+
+def section(res: dict[str, Any], cfg: dict[str, Any], out: Path) -> Section:
+    """The result of :func:`task` with the committed larger run it names (``evidence``)."""
+    res = {**res, "evidence": load_evidence(cfg, out)}
+    return Section("robustness", {"robustness": res}, list(res["written"]))
+
+
 def solve_count(spec: Spec) -> int:
     """How many target solves :func:`run_rows` makes (the progress line's total)."""
     return sum(len(plan[5]) for plan in _plan(spec)) * spec.targets
@@ -688,21 +774,14 @@ def solve_count(spec: Spec) -> int:
 def index_section(tables: dict[str, Any]) -> str:
     """The index's robustness section ('' when the stage did not run)."""
     res = tables.get("robustness")
-    return section(res["summary"], res["spec"], evidence=res.get("evidence")) if res else ""
-
-
-def _index_slot(ctx: IndexContext) -> str:
-    return index_section(ctx.tables)
-
-
-register_section("robustness", _index_slot)
+    return markdown(res["summary"], res["spec"], evidence=res.get("evidence")) if res else ""
 
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m study.robustness [--config FILE] [--out DIR | --into DIR]``: this section alone."""
     import argparse
 
-    from .config import load_config
+    from study.config import load_config
 
     p = argparse.ArgumentParser(prog="python -m study.robustness", description=main.__doc__)
     p.add_argument("--config", help="TOML file overriding study/default.toml")
@@ -717,18 +796,15 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = load_config(args.config)
         t = time.perf_counter()
-        from .progress import Progress
+        from study.progress import Progress
 
         bar = Progress("robustness", solve_count(Spec.from_config(cfg)), "solves")
         res = run_robustness(cfg, folder, progress=bar, jobs=args.jobs)
         bar.close()
     except (ConfigError, methods.MethodError, models.ModelError) as exc:
-        print(f"error: {exc}")
+        print(f"error: {exc}", file=sys.stderr)
         return 2
     print(verdict(res["summary"], res["spec"]))
     print(f"wrote {folder} in {time.perf_counter() - t:.1f} s")
     return 0
 
-
-if __name__ == "__main__":
-    raise SystemExit(main())
