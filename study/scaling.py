@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from . import engine
-from .store import Store
+from .engine.store import Store
 from .sweep import (
     KEY, PRELOAD, STORE, MethodSpec, SweepConfig, SweepWorkload, _nonnegative_int, _positive_int,
     read_rows,

@@ -135,3 +135,20 @@ def test_sections_render_in_the_declared_order(tmp_path):
     assert text == "<c>\n\n<a>\n\n<run>\n"
     assert SLOTS.index("title") == 0 and SLOTS.index("suite") == 1
     assert SLOTS.index("robustness") < SLOTS.index("redundancy") < SLOTS.index("arms")
+
+
+def test_every_module_imports_in_a_fresh_interpreter():
+    """A module that imports one that moved (``from .store import Store`` after the store went
+    to study/engine/) fails here, even when no test runs it."""
+    import subprocess
+    import sys
+
+    names = sorted(n for n, p in _modules().items() if p.name != "__main__.py")
+    code = ("import importlib, sys\nbad = []\nfor n in sys.argv[1:]:\n    try:\n"
+            "        importlib.import_module(n)\n    except Exception as e:\n"
+            "        bad.append(f'{n}: {type(e).__name__}: {e}')\nprint('\\n'.join(bad))\n")
+    out = subprocess.run([sys.executable, "-c", code, *names], capture_output=True, text=True,
+                         cwd=ROOT, env={**__import__("os").environ, "PYTHONPATH": str(ROOT),
+                                        "MPLBACKEND": "Agg"}, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "", out.stdout
