@@ -12,6 +12,7 @@ Pinocchio; unknown: Jacobian estimated from observations) and returns an
 from . import (  # noqa: F401  (registration)
     corridor_line, corridor_qp, dls, lm, newton_adaptive, newton_const, nlp_casadi, qp_casadi, qp_osqp,
 )
+from . import hqp, nullspace, pink_posture, qp_posture, sns, task_priority  # noqa: F401,E402  (redundancy)
 from . import peers  # noqa: F401,E402  (external peers: pink, rtb-lm)
 from . import kernel  # noqa: F401,E402  (compiled kernel methods, or unavailable with the reason)
 from .base import Method, pinv_step
@@ -22,6 +23,7 @@ from .errors import (
 from .problem import Problem
 from .registry import available, entry, get, parameters, register, register_unavailable, unavailable
 from .result import IKResult, Status
+from .secondary import Secondary
 from .solve import solve
 from .system import (
     Counts, InvalidObservation, KnownSystem, NominalSystem, PlantSystem, System, ToleranceBelowNoise,
@@ -34,5 +36,5 @@ __all__ = [
     "UnknownSystem", "NominalSystem", "PlantSystem", "InvalidObservation", "ToleranceBelowNoise",
     "make_system", "pinv_step", "MethodError", "UnknownMethod",
     "UnknownParameter", "InvalidParameter", "InvalidProblem", "UnsupportedTask",
-    "MethodUnavailable", "OutOfReach", "solve",
+    "MethodUnavailable", "OutOfReach", "solve", "Secondary",
 ]

@@ -317,7 +317,7 @@ class Method:
                 f"{r0.shape} at q0; expected (3,)")
         rec = Recorder(problem.q0, r0, t0)
         e0 = problem.error_norm(problem.target - r0)
-        if task == "position" and e0 < problem.tol:
+        if task == "position" and e0 < problem.tol and problem.secondary is None:
             status, message = Status.CONVERGED, ""  # no step needed: 0 joint updates
         else:
             try:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -80,6 +81,10 @@ class Problem:
     target_rotation : target orientation R_d of the end frame (3 x 3, world frame) for the
         ``pose`` task; None for the position task.
     rot_tol : stop threshold [rad] on the orientation error ||log(R_d R(q)^T)|| (pose task).
+    secondary : a :class:`methods.secondary.Secondary` objective to minimise with the free
+        joints (None: none).  The redundancy formulations (:mod:`methods.redundant`) use it;
+        a start that meets tol is then not returned at once (the secondary phase still runs).
+        :meth:`check_start` checks it against the arm (q_ref's length and limits).
     """
 
     q0: np.ndarray
@@ -94,6 +99,7 @@ class Problem:
     time_limit: float | None = None
     progress_window: int | None = 100
     progress_ratio: float = 0.999
+    secondary: Any = None
 
     def __post_init__(self) -> None:
         def fix(name: str, value: object) -> None:   # normalise a field of the frozen object
@@ -138,6 +144,11 @@ class Problem:
         if not isinstance(self.enforce_limits, (bool, np.bool_)):
             raise InvalidProblem(f"enforce_limits must be True or False, got {self.enforce_limits!r}")
         fix("enforce_limits", bool(self.enforce_limits))
+        if self.secondary is not None:
+            from .secondary import Secondary
+            if not isinstance(self.secondary, Secondary):
+                raise InvalidProblem(f"secondary must be a methods.secondary.Secondary or None, "
+                                     f"got {type(self.secondary).__name__}")
 
     def met(self, e: float, e_before: float | None) -> bool:
         """The stop rule on the position error e = ||f(q_k)|| (the q that would be returned).
@@ -160,6 +171,8 @@ class Problem:
         """With limits enforced, a start outside them is an error naming the joints."""
         if self.q0.shape != lower.shape:
             raise InvalidProblem(f"q0 has {self.q0.size} entries, the arm has {lower.size} joints")
+        if self.secondary is not None:
+            self.secondary.check(lower, upper)
         if self.enforce_limits:
             outside = (self.q0 < lower - 1e-12) | (self.q0 > upper + 1e-12)
             if outside.any():
