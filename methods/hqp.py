@@ -9,7 +9,9 @@ Level 2, the secondary objective subject to keeping level 1's task motion:
 
     dq = argmin_{dq in B}  1/2 ||dq - k d(q)||^2   s.t.  |G dq - G dq_1| <= delta
 
-(delta = ``slack`` [m]: the equality up to OSQP's accuracy).  When OSQP does not solve level 2 the
+(delta = min(``slack``, SLACK_FRACTION ||G dq_1||_inf) [m]: the equality up to OSQP's accuracy,
+and never more than a small fraction of level 1's task motion, so that level 2 cannot stall the
+task near its tolerance).  When OSQP does not solve level 2 the
 step is level 1's optimum (the secondary objective waits a step).  Level 1 is taken in closed form,
 G^T (G G^T + lambda I)^-1 h f (the same minimiser), when that lies in B; OSQP otherwise.
 d(q) is the secondary direction
@@ -32,6 +34,10 @@ from .qp_posture import box
 from .redundant import RedundancyMethod, check_common
 from .registry import register
 from .system import System
+
+
+#: level 2 may give up at most this fraction of level 1's task motion (see the module docstring)
+SLACK_FRACTION = 0.01
 
 
 @register("hqp", description="hierarchical QP: task optimum, then the secondary objective keeping it "
@@ -91,9 +97,10 @@ class Hqp(RedundancyMethod):
         if d is None:
             return dq1
         t = linalg.matvec(G, dq1)
+        delta = min(self.slack, SLACK_FRACTION * float(np.max(np.abs(t)))) + 1e-12
         A = np.vstack([G, eye])
-        lo2 = np.concatenate([t - self.slack, lo])
-        hi2 = np.concatenate([t + self.slack, hi])
+        lo2 = np.concatenate([t - delta, lo])
+        hi2 = np.concatenate([t + delta, hi])
         try:
             return self._qp(cache, 2, n, m + n, system).solve(eye.copy(), -self.gain * d, A, lo2, hi2)
         except StepFailed:   # level 2 unsolved (OSQP on the thin slab): keep level 1's optimum
