@@ -31,7 +31,7 @@ from .base import StepFailed, nonnegative, positive, spd_step
 from .problem import Problem
 from .qp_osqp import OsqpQP, check_osqp_settings
 from .qp_posture import box
-from .redundant import RedundancyMethod, check_common
+from .redundant import FADE, RedundancyMethod, check_common
 from .registry import register
 from .system import System
 
@@ -53,6 +53,7 @@ class Hqp(RedundancyMethod):
     dq_max : bound on every |dq_i| [rad].
     eps_abs, eps_rel, solver_max_iter : OSQP's tolerances and iteration cap (both levels).
     step_tol, secondary_iter : the secondary phase's stop rule (:mod:`methods.redundant`).
+    fade : the secondary term's fade-in over the task error (0: none until the task is met).
     """
 
     h: float = 1.0
@@ -65,6 +66,7 @@ class Hqp(RedundancyMethod):
     solver_max_iter: int = 20000
     step_tol: float = 1e-4
     secondary_iter: int = 200
+    fade: float = FADE
 
     def __post_init__(self) -> None:
         positive("h", self.h, at_most=1.0)
@@ -73,7 +75,7 @@ class Hqp(RedundancyMethod):
         positive("dq_max", self.dq_max)
         check_osqp_settings(eps_abs=self.eps_abs, eps_rel=self.eps_rel, polish=False,
                             max_iter=self.solver_max_iter)
-        check_common(self.gain, self.step_tol, self.secondary_iter)
+        check_common(self.gain, self.step_tol, self.secondary_iter, self.fade)
 
     def prepare(self, problem: Problem, system: System) -> dict[int, OsqpQP]:
         return {}

@@ -20,7 +20,7 @@ import numpy as np
 
 from .base import nonnegative, positive, spd_step
 from .problem import Problem
-from .redundant import RedundancyMethod, check_common, fit_secondary, null_project
+from .redundant import FADE, RedundancyMethod, check_common, fit_secondary, null_project
 from .registry import register
 from .system import System
 
@@ -42,6 +42,7 @@ class Nullspace(RedundancyMethod):
     damping : lambda [m^2/rad^2] in G^+ (>= 0; 0 is the paper's pseudo-inverse).
     dq_max : bound on every |dq_i| of a step [rad].
     step_tol, secondary_iter : the secondary phase's stop rule (:mod:`methods.redundant`).
+    fade : the secondary term's fade-in over the task error (0: none until the task is met).
     """
 
     h: float = 1.0
@@ -50,12 +51,13 @@ class Nullspace(RedundancyMethod):
     dq_max: float = 0.5
     step_tol: float = 1e-4
     secondary_iter: int = 200
+    fade: float = FADE
 
     def __post_init__(self) -> None:
         positive("h", self.h, at_most=1.0)
         nonnegative("damping", self.damping)
         positive("dq_max", self.dq_max)
-        check_common(self.gain, self.step_tol, self.secondary_iter)
+        check_common(self.gain, self.step_tol, self.secondary_iter, self.fade)
 
     def step(self, state, problem: Problem, system: System, q: np.ndarray, G: np.ndarray,
              f: np.ndarray, d: np.ndarray | None) -> np.ndarray:

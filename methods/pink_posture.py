@@ -26,7 +26,7 @@ from .base import StepFailed, continuous_mask, joint_step, nonnegative, positive
 from .errors import InvalidProblem, UnsupportedTask
 from .peers import _missing
 from .problem import Problem
-from .redundant import RedundancyMethod, check_common
+from .redundant import FADE, RedundancyMethod, check_common
 from .registry import register, register_unavailable
 from .result import Status
 from .system import KnownSystem, System
@@ -50,6 +50,7 @@ else:
         gain : k, the posture task's gain, unitless (> 0).
         damping : pink's tangent-space regularisation mu (>= 0).
         step_tol, secondary_iter : the secondary phase's stop rule (:mod:`methods.redundant`).
+        fade : the secondary term's fade-in over the task error (0: none until the task is met).
         """
 
         posture_cost: float = MATCHED_COST
@@ -57,11 +58,12 @@ else:
         damping: float = 1e-8
         step_tol: float = 1e-4
         secondary_iter: int = 200
+        fade: float = FADE
 
         def __post_init__(self) -> None:
             positive("posture_cost", self.posture_cost)
             nonnegative("damping", self.damping)
-            check_common(self.gain, self.step_tol, self.secondary_iter)
+            check_common(self.gain, self.step_tol, self.secondary_iter, self.fade)
 
         def prepare(self, problem: Problem, system: System) -> Any:
             if not isinstance(system, KnownSystem):

@@ -25,7 +25,7 @@ from . import linalg
 from .base import StepFailed, nonnegative, positive
 from .problem import Problem
 from .qp_osqp import InfeasibleStep, OsqpQP, check_osqp_settings, step_bounds
-from .redundant import RedundancyMethod, check_common
+from .redundant import FADE, RedundancyMethod, check_common
 from .registry import register
 from .result import Status
 from .system import System
@@ -53,6 +53,7 @@ class QpPosture(RedundancyMethod):
     dq_max : bound on every |dq_i| [rad].
     eps_abs, eps_rel, solver_max_iter : OSQP's tolerances and iteration cap.
     step_tol, secondary_iter : the secondary phase's stop rule (:mod:`methods.redundant`).
+    fade : the secondary term's fade-in over the task error (0: none until the task is met).
     """
 
     h: float = 1.0
@@ -66,6 +67,7 @@ class QpPosture(RedundancyMethod):
     solver_max_iter: int = 4000
     step_tol: float = 1e-4
     secondary_iter: int = 200
+    fade: float = FADE
 
     def __post_init__(self) -> None:
         positive("h", self.h, at_most=1.0)
@@ -75,7 +77,7 @@ class QpPosture(RedundancyMethod):
         positive("dq_max", self.dq_max)
         check_osqp_settings(eps_abs=self.eps_abs, eps_rel=self.eps_rel, polish=False,
                             max_iter=self.solver_max_iter)
-        check_common(self.gain, self.step_tol, self.secondary_iter)
+        check_common(self.gain, self.step_tol, self.secondary_iter, self.fade)
 
     def prepare(self, problem: Problem, system: System) -> OsqpQP:
         n = system.dof

@@ -20,7 +20,8 @@ Stop rule (the problem's ``secondary`` None: the plain task loop of
   back to the last iterate that did (one more joint update, recorded).
 
 Descent direction d(q) (unitless gain ``gain`` k scales it in every formulation; until the task
-is first met it is faded in, scaled by min(1, FADE / u) with u the task error over its tol):
+is first met it is faded in, scaled by min(1, fade / u) with u the task error over its tol;
+fade = 0 leaves it out until then):
 
 - posture, limits: the Newton direction of phi, -H^-1 grad phi (constant diagonal H):
   posture q_ref - q; limits a - q (to mid-range);
@@ -38,16 +39,20 @@ import pinocchio as pin
 
 from . import linalg
 from .base import (Method, Progress, SingularJacobian, StepFailed, continuous_mask, integer,
-                   pose_progress_error, positive, spd_step, step_limits)
+                   nonnegative, pose_progress_error, positive, spd_step, step_limits)
 from .problem import Problem
 from .result import Recorder, Status
 from .secondary import GRADIENT_STEP, UNKNOWN_GRADIENT_STEP, Secondary, _limit_parts, manipulability
 from .system import System
 
-#: until the task is first met, d is scaled by min(1, FADE / u), u the task error in units of
-#: its tolerance (max(e / tol, w / rot_tol) on the pose task): the secondary objective is faded
-#: in as the task converges, and does not steer the first, large steps
-FADE = 10.0
+#: until the task is first met, d is scaled by min(1, fade / u), u the task error in units of
+#: its tolerance (max(e / tol, w / rot_tol) on the pose task): with fade > 0 the secondary
+#: objective is faded in as the task converges.  A method's ``fade`` parameter, default FADE = 0:
+#: no secondary term until the task is met, so the task phase is the method's plain loop step for
+#: step and no success can be lost to the secondary term (on the tuning split, 10 scenarios of
+#: xarm7 and kinova, posture: fade = 10 lost 1 of 10 successes on each arm for both task-priority
+#: and hqp; median posture distance 3.56 vs 3.98 rad on kinova, 2.46 vs 2.28 on xarm7)
+FADE = 0.0
 #: the largest |d_i| [rad] of the manipulability direction
 DIRECTION_MAX = 0.2
 
@@ -110,8 +115,9 @@ def fit_secondary(problem: Problem, system: System, q: np.ndarray, primary: np.n
     return primary + max(alpha, 0.0) * null
 
 
-def check_common(gain: float, step_tol: float, secondary_iter: int) -> None:
-    """:class:`InvalidParameter` unless gain > 0, step_tol > 0, secondary_iter >= 0."""
+def check_common(gain: float, step_tol: float, secondary_iter: int, fade: float = FADE) -> None:
+    """:class:`InvalidParameter` unless gain > 0, step_tol > 0, secondary_iter >= 0, fade >= 0."""
+    nonnegative("fade", fade)
     positive("gain", gain)
     positive("step_tol", step_tol)
     integer("secondary_iter", secondary_iter, at_least=0)
@@ -201,8 +207,9 @@ class RedundancyMethod(Method):
                 rec.mark_renewed(system.last_jacobian)
                 d = None if sec is None else direction(sec, q, system, pose, G)
                 if d is not None and first_met is None:   # faded in as the task error falls
+                    fade = getattr(self, "fade", FADE)
                     u = pose_progress_error(problem, e, w) if pose else e / problem.tol
-                    d = d * min(1.0, FADE / u)
+                    d = d * min(1.0, fade / u) if fade > 0 else None
                 dq = self.step(state, problem, system, q, G, f, d)
             except (StepFailed, SingularJacobian) as exc:
                 if met:

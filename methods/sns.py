@@ -33,7 +33,7 @@ from . import linalg
 from .base import positive, spd_step
 from .problem import Problem
 from .qp_posture import box
-from .redundant import RedundancyMethod, check_common
+from .redundant import FADE, RedundancyMethod, check_common
 from .registry import register
 from .system import System
 
@@ -95,6 +95,7 @@ class Sns(RedundancyMethod):
     mu : damping of (G W)^# [m^2/rad^2] (> 0).
     dq_max : bound on every |dq_i| [rad].
     step_tol, secondary_iter : the secondary phase's stop rule (:mod:`methods.redundant`).
+    fade : the secondary term's fade-in over the task error (0: none until the task is met).
     """
 
     h: float = 1.0
@@ -103,12 +104,13 @@ class Sns(RedundancyMethod):
     dq_max: float = 0.5
     step_tol: float = 1e-4
     secondary_iter: int = 200
+    fade: float = FADE
 
     def __post_init__(self) -> None:
         positive("h", self.h, at_most=1.0)
         positive("mu", self.mu)
         positive("dq_max", self.dq_max)
-        check_common(self.gain, self.step_tol, self.secondary_iter)
+        check_common(self.gain, self.step_tol, self.secondary_iter, self.fade)
 
     def step(self, state, problem: Problem, system: System, q: np.ndarray, G: np.ndarray,
              f: np.ndarray, d: np.ndarray | None) -> np.ndarray:

@@ -63,12 +63,15 @@ from . import kernel
 from .cache import LRU, ArmCache
 from .errors import InvalidParameter, InvalidProblem, OutOfReach, UnsupportedTask
 from .problem import Problem
-from .registry import entry, get, parse_spec
+from .registry import available, entry, get, parse_spec
 from .result import IKResult, Status
 from .system import Counts, KnownSystem
 from .targets import fast_target, parse_target, real_array
 
 DEFAULT_METHOD = "kernel-lm:w=0.1:clamp=true"
+#: the formulation a call with ``posture=`` or ``secondary=`` uses unless ``method`` names one
+#: (off the fast path; see reports/redundancy)
+REDUNDANCY_METHOD = "task-priority"
 LIMIT_SLACK = 1e-9
 
 _ARMS: dict[str, Arm] = {}
@@ -230,7 +233,8 @@ def _limits(arm: Arm) -> tuple[list[float], list[float]]:
 
 def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
           method: str | None = None, tol: float = 1e-4, rot_tol: float = 1e-3, restarts: int = 20,
-          max_iter: int = 30, seed: int = 0, limits: bool = True) -> IKResult:
+          max_iter: int = 30, seed: int = 0, limits: bool = True, posture: Any = None,
+          secondary: Any = None) -> IKResult:
     """Joint coordinates q that put ``arm``'s end frame at ``target`` (see the module docstring).
 
     arm : catalog name (loaded once, cached) or a :class:`models.Arm`.
@@ -247,8 +251,15 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
     for a target farther than the arm reaches), the same whichever path the call takes.
     The result's ``rot_error`` is the check's rotation error [rad] (pose task; None for
     position).
+    posture : a reference posture q_ref [rad] (n,): spend the free joints on the weighted
+        distance to it (:class:`methods.secondary.Secondary` "posture"); secondary : a
+        :class:`methods.secondary.Secondary`, or the name of an objective ("limits",
+        "manipulability"; "posture" with ``posture=``).  Either routes the call off the fast
+        path to a redundancy formulation (:mod:`methods.redundant`; default
+        ``REDUNDANCY_METHOD``, or ``method`` if it is one); ``max_iter`` then bounds the task
+        phase and the secondary phase together (give it room, e.g. 300).
     """
-    if method is None or type(method) is str:   # the fast path (see the module docstring)
+    if posture is None and secondary is None and (method is None or type(method) is str):   # fast path
         # arrays, the common case, checked here (for the position task the fast call checks
         # the dtype and layout, the compiled call the length); other forms by fast_target
         if type(target) is ndarray and rotation is None and target.ndim == 1:
@@ -291,7 +302,17 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
     if limits is not True and limits is not False and not isinstance(limits, np.bool_):
         raise InvalidProblem(f"limits must be True or False, got {limits!r}")
     check_reach(a, p, tol)
-    m = _method(method)
+    sec = _secondary(posture, secondary)
+    if sec is not None:
+        m = _method(REDUNDANCY_METHOD if method is None else method)
+        from .redundant import RedundancyMethod
+        if not isinstance(m, RedundancyMethod):
+            raise InvalidProblem(
+                f"method {m.name!r} takes no secondary objective; use a redundancy formulation "
+                f"({', '.join(sorted(n for n in available() if _redundant(n)))}) or leave method None")
+        sec.check(a.lower, a.upper)
+    else:
+        m = _method(method)
     task = "pose" if R_t is not None else "position"
     if task not in m.tasks:
         raise UnsupportedTask(f"method {m.name!r} supports task(s) {list(m.tasks)}, not {task!r}")
@@ -314,7 +335,7 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
             _remember(arm, a, m, method, tol, rot_tol, restarts, max_iter, limits, R_t is not None)
     else:
         res = _solve_python(m, a, p, R_t, q_start, *_box(a), tol, rot_tol, restarts, max_iter, seed,
-                            limits, task)
+                            limits, task, sec)
     ok, pos, rot, viol = check(a, res.q, p, R_t, tol, rot_tol, limits)
     res.error = pos
     res.rot_error = rot if R_t is not None else None
@@ -325,6 +346,34 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
         res.message = (f"the method reported convergence but the check refutes it: position error "
                        f"{pos:.3g} m, rotation error {rot:.3g} rad, limit violation {viol:.3g}")
     return res
+
+
+def _redundant(name: str) -> bool:
+    from .redundant import RedundancyMethod
+    cls = entry(name).cls
+    return isinstance(cls, type) and issubclass(cls, RedundancyMethod) and not entry(name).external
+
+
+def _secondary(posture: Any, secondary: Any) -> Any:
+    """The :class:`methods.secondary.Secondary` of ``posture=`` / ``secondary=`` (None: none)."""
+    from .secondary import OBJECTIVES, Secondary
+    if secondary is None and posture is None:
+        return None
+    if isinstance(secondary, Secondary):
+        if posture is not None:
+            raise InvalidProblem("give posture= or a Secondary objective, not both")
+        return secondary
+    if secondary is None or secondary == "posture":
+        if posture is None:
+            raise InvalidProblem("secondary='posture' needs posture=q_ref, the reference posture")
+        return Secondary("posture", q_ref=real_array("posture", posture))
+    if isinstance(secondary, str) and secondary in OBJECTIVES:
+        if posture is not None:
+            raise InvalidProblem(f"posture= is the posture objective's q_ref; secondary={secondary!r} "
+                                 f"takes none (one objective at a time)")
+        return Secondary(secondary)
+    raise InvalidProblem(f"secondary must be a methods.secondary.Secondary or one of {list(OBJECTIVES)}, "
+                         f"got {secondary!r}")
 
 
 def _remember(arm: str | Arm, a: Arm, m: Any, method: str | None, tol: float, rot_tol: float,
@@ -372,7 +421,7 @@ def _solve_kernel(m: Any, a: Arm, p: np.ndarray, R_t: np.ndarray | None, q_start
 
 def _solve_python(m: Any, a: Arm, p: np.ndarray, R_t: np.ndarray | None, q_start: np.ndarray,
                   lo: np.ndarray, hi: np.ndarray, tol: float, rot_tol: float, restarts: int,
-                  max_iter: int, seed: int, limits: bool, task: str) -> IKResult:
+                  max_iter: int, seed: int, limits: bool, task: str, secondary: Any = None) -> IKResult:
     system = KnownSystem(a)   # per call: a system keeps the counts of its solve (threads)
     window = kernel.methods.POSE_STALL_WINDOW if R_t is not None else kernel.methods.STALL_WINDOW
     extra = {"progress_window": window, "progress_ratio": kernel.methods.STALL_RATIO}
@@ -382,7 +431,7 @@ def _solve_python(m: Any, a: Arm, p: np.ndarray, R_t: np.ndarray | None, q_start
     for k in range(restarts + 1):
         q_k = q_start if k == 0 else kernel.starts.start(seed, k, lo, hi)
         problem = Problem(q_k, p, tol=tol, max_iter=max_iter, enforce_limits=limits,
-                          target_rotation=R_t, rot_tol=rot_tol, **extra)
+                          target_rotation=R_t, rot_tol=rot_tol, secondary=secondary, **extra)
         res = m.solve(problem, system, task)
         wall += res.wall_time_s
         for f in dataclasses.fields(Counts):

@@ -27,7 +27,7 @@ from . import linalg
 from .base import choice, positive, spd_step
 from .nullspace import bounded
 from .problem import Problem
-from .redundant import RedundancyMethod, check_common, fit_secondary, null_project
+from .redundant import FADE, RedundancyMethod, check_common, fit_secondary, null_project
 from .registry import register
 from .system import System
 
@@ -46,6 +46,7 @@ class TaskPriority(RedundancyMethod):
     gain : k, unitless (> 0).
     dq_max : bound on every |dq_i| of a step [rad].
     step_tol, secondary_iter : the secondary phase's stop rule (:mod:`methods.redundant`).
+    fade : the secondary term's fade-in over the task error (0: none until the task is met).
     """
 
     variant: str = "chiaverini"
@@ -55,13 +56,14 @@ class TaskPriority(RedundancyMethod):
     dq_max: float = 0.5
     step_tol: float = 1e-4
     secondary_iter: int = 200
+    fade: float = FADE
 
     def __post_init__(self) -> None:
         choice("variant", self.variant, VARIANTS)
         positive("w", self.w)
         positive("w_n", self.w_n)
         positive("dq_max", self.dq_max)
-        check_common(self.gain, self.step_tol, self.secondary_iter)
+        check_common(self.gain, self.step_tol, self.secondary_iter, self.fade)
 
     def step(self, state, problem: Problem, system: System, q: np.ndarray, G: np.ndarray,
              f: np.ndarray, d: np.ndarray | None) -> np.ndarray:

@@ -68,10 +68,11 @@ def _pose_draw(arm: str, seed: int, band: tuple[float, float], max_draws: int):
     raise SuiteError(f"redundancy: no pose scenario of {arm} in the band {band} in {max_draws} draws")
 
 
-def cases(arm: str, task: str, n: int, fraction: float, cfg: dict[str, Any] | None = None) -> list[Case]:
-    """The first ``n`` evaluation scenarios of ``arm`` for ``task`` ("position" or "pose")."""
+def cases(arm: str, task: str, n: int, fraction: float, cfg: dict[str, Any] | None = None,
+          split: str = "evaluation") -> list[Case]:
+    """The first ``n`` scenarios of ``split`` of ``arm`` for ``task`` ("position" or "pose")."""
     cfg = cfg or load_config()
-    base = suite_scenarios(cfg, arm, "evaluation")[:n]
+    base = suite_scenarios(cfg, arm, split)[:n]
     if len(base) < n:
         raise SuiteError(f"redundancy: {n} scenarios asked of {arm}, the suite's evaluation split has "
                          f"{len(base)}")
