@@ -12,7 +12,7 @@ Pinocchio; unknown: Jacobian estimated from observations) and returns an
 from . import (  # noqa: F401  (registration)
     corridor_line, corridor_qp, dls, lm, newton_adaptive, newton_const, nlp_casadi, qp_casadi, qp_osqp,
 )
-from . import hqp, nullspace, pink_posture, qp_posture, sns, task_priority  # noqa: F401,E402  (redundancy)
+from . import hqp, nlp_secondary, nullspace, pink_posture, qp_posture, sns, task_priority  # noqa: F401,E402
 from . import peers  # noqa: F401,E402  (external peers: pink, rtb-lm)
 from . import kernel  # noqa: F401,E402  (compiled kernel methods, or unavailable with the reason)
 from .base import Method, pinv_step

@@ -95,7 +95,7 @@ def _self_motion(arm, q, target, steps, ds):
     return np.array(pts)
 
 
-@pytest.mark.parametrize("name", HIERARCHICAL)
+@pytest.mark.parametrize("name", HIERARCHICAL + ["nlp-secondary"])
 def test_hierarchical_formulations_find_the_scanned_optimum(paper_arm, name):
     """The paper arm's one redundant DoF scanned: along the self-motion curve through a
     solution, the posture distance to q_ref has its minimum at a point the scan finds; every
@@ -115,7 +115,8 @@ def test_hierarchical_formulations_find_the_scanned_optimum(paper_arm, name):
     assert np.all(np.diff(phi[i - 30:i + 1]) < 0)   # one basin from the start to the minimum
     problem = methods.Problem(q0, target, tol=1e-6, max_iter=2000,
                               secondary=Secondary("posture", q_ref=q_ref))
-    res = methods.get(name, step_tol=1e-9, secondary_iter=1500).solve(problem, methods.KnownSystem(paper_arm))
+    params = {} if name == "nlp-secondary" else {"step_tol": 1e-9, "secondary_iter": 1500}
+    res = methods.get(name, **params).solve(problem, methods.KnownSystem(paper_arm))
     assert res.converged, res.message
     assert res.error < 1e-6
     assert posture_distance(res.q, q_ref) == pytest.approx(phi[i], abs=2e-4)
@@ -224,6 +225,24 @@ def test_bad_secondary_inputs_are_named_errors(panda):
             methods.get(name, gain=-1.0)
         with pytest.raises(methods.InvalidParameter, match="secondary_iter"):
             methods.get(name, secondary_iter=2.5)
+
+
+@pytest.mark.parametrize("kind", ["posture", "limits", "manipulability"])
+def test_nlp_secondary_improves_on_lm_and_keeps_the_task(panda, kind):
+    """The NLP's objective at its answer is no worse than at lm's (both meet the task)."""
+    rng = np.random.default_rng(12)
+    for _ in range(10):   # a case lm solves
+        q0, q1, q_ref = (panda.random_configuration(rng) for _ in range(3))
+        kw = dict(q0=q0, target=panda.fk(q1), tol=1e-4, enforce_limits=True, max_iter=300)
+        base = methods.get("lm").solve(methods.Problem(**kw), methods.KnownSystem(panda))
+        if base.converged:
+            break
+    sec = Secondary(kind, q_ref=q_ref) if kind == "posture" else Secondary(kind)
+    res = methods.get("nlp-secondary").solve(methods.Problem(**kw, secondary=sec), methods.KnownSystem(panda))
+    assert base.converged and res.converged, res.message
+    assert panda.within_limits(res.q) and np.linalg.norm(panda.fk(res.q) - kw["target"]) < 1e-4
+    value = lambda q: sec.value(q, panda.lower, panda.upper, panda.jacobian)  # noqa: E731
+    assert value(res.q) <= value(base.q) + 1e-9
 
 
 def test_pink_posture_refuses_other_objectives(panda):

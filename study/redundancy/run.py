@@ -1,7 +1,8 @@
 """Run the section: every formulation x objective on every scenario, one row per solve.
 
 Per case (:mod:`study.redundancy.scenarios`): the baseline (``lm``, no secondary term), every
-formulation without a secondary term (the priority check's reference), every formulation with
+formulation that takes the case's task (``nlp-secondary``: position only) without a secondary
+term (the priority check's reference), every formulation with
 each objective, and the peer (``pink-posture``) with the posture objective, all on the known
 system.  Every row carries every secondary measure, judged on the arm after the solve:
 
@@ -91,6 +92,8 @@ def jobs(cfg: dict[str, Any]) -> list[tuple[Case, str, dict[str, Any], str]]:
         for case in cases(arm, task, n, frac):
             out.append((case, cfg["baseline"], {}, NONE))
             for name, params in cfg["formulations"].items():
+                if task not in methods.entry(name).tasks:
+                    continue
                 for objective in [NONE] + list(cfg["objectives"]):
                     out.append((case, name, dict(params), objective))
             if cfg.get("peer") and "posture" in cfg["objectives"]:

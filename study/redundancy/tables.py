@@ -24,6 +24,8 @@ from .run import NONE
 MEASURE = {"posture": ("posture_rad", False), "limits": ("margin_path", True),
            "manipulability": ("manipulability", True)}
 REAL = ("panda", "xarm7", "ur5", "kinova")
+#: the lexicographic formulations (the task never traded): the "no loss" goal is theirs
+HIERARCHICAL = ("nullspace", "task-priority", "hqp", "sns", "nlp-secondary")
 
 
 def _paired(df: pd.DataFrame, base: pd.DataFrame, col: str) -> tuple[float, float, int]:
@@ -106,12 +108,13 @@ def goal_table(summary: pd.DataFrame, cfg: dict[str, Any]) -> pd.DataFrame:
                              f"real arm (position), success >= min({g['success_min']:g}, best plain)",
                      "formulation": m, "value": f"worst-arm ratio {worst:.3g}, lowest success {smin:.3g}",
                      "met": "yes" if met else "no"})
-    hier = summary[summary.method.isin(["hqp", "sns"]) & (summary.objective != NONE)]
+    hier = summary[summary.method.isin(HIERARCHICAL) & (summary.objective != NONE)]
     lost = int(hier.lost_vs_plain.sum())
     worst_err = float(hier.max_error_over_tol.max())
-    rows.append({"goal": "hierarchical (hqp, sns): no success lost against the same method without "
-                         "a secondary term, final task error within tol",
-                 "formulation": "hqp, sns", "value": f"{lost} lost, largest error/tol {worst_err:.3g}",
+    rows.append({"goal": "hierarchical (" + ", ".join(HIERARCHICAL) + "): no success lost against "
+                         "the same method without a secondary term, final task error within tol",
+                 "formulation": ", ".join(HIERARCHICAL),
+                 "value": f"{lost} lost, largest error/tol {worst_err:.3g}",
                  "met": "yes" if lost == 0 and worst_err <= 1 else "no"})
     weighted = summary[summary.method.isin(["qp-posture"]) & (summary.objective != NONE)]
     rows.append({"goal": "weighted (qp-posture): what it trades (successes lost, largest error/tol)",
