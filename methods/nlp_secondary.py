@@ -10,13 +10,19 @@ algorithmic derivative of the symbolic g); without a secondary objective phi = 1
 derivative is CasADi's algorithmic differentiation, so the known system only, position task only.
 The task is a hard constraint, not a cost: IPOPT returns a point with g(q) = r_d to its
 tolerance or reports failure -- the lexicographic order of the task and the objective is exact.
+Two stages, task first as in :mod:`methods.redundant`: IPOPT on phi = 1/2 ||q - q0||^2 (the
+solution closest to the start, which is the whole method without a secondary objective), then,
+from that solution, IPOPT on the secondary phi; if the second run does not end within tol, q
+returns to the first's solution (one recorded joint update), so no success is lost to the
+secondary objective.
 
-Counting (as ``nlp-casadi``): every accepted IPOPT iterate that changes q is one joint update;
-Jacobian updates = IPOPT's constraint-Jacobian evaluations (``n_call_nlp_jac_g``, the Jacobian
-of g); observations = the start's plus IPOPT's constraint evaluations (``n_call_nlp_g``);
-solver calls = 1, solver iterations = IPOPT's ``iter_count``.  Status: converged when the
-returned q meets tol; IPOPT's own convergence elsewhere is ``infeasible``; its iteration cap
-``max_iter``; anything else ``solver_failed`` with IPOPT's return status.
+Counting (as ``nlp-casadi``, summed over the stages): every accepted IPOPT iterate that changes
+q is one joint update; Jacobian updates = IPOPT's constraint-Jacobian evaluations
+(``n_call_nlp_jac_g``, the Jacobian of g); observations = the start's plus IPOPT's constraint
+evaluations (``n_call_nlp_g``); solver calls = the IPOPT runs (1 or 2), solver iterations =
+IPOPT's ``iter_count``.  Status: converged when the returned q meets tol; IPOPT's own
+convergence elsewhere is ``infeasible``; its iteration cap ``max_iter``; anything else
+``solver_failed`` with IPOPT's return status.
 """
 
 from __future__ import annotations
@@ -88,7 +94,8 @@ class NlpSecondary(Method):
 
     def _solver(self, arm: Any, kind: str, max_iter: int) -> tuple:
         opts = {"print_level": 0, "tol": self.ipopt_tol, "max_iter": max_iter, "sb": "yes",
-                "bound_relax_factor": 0.0}
+                # gradient-based scaling would evaluate one more Jacobian at q0
+                "nlp_scaling_method": "none", "bound_relax_factor": 0.0}
         key = (id(arm.model), arm.source, arm.end_frame, tuple(arm.joint_names), kind,
                tuple(sorted(opts.items())))
         hit = _CACHE.get(key)
@@ -104,14 +111,27 @@ class NlpSecondary(Method):
         if arm is None:
             raise UnsupportedSystem(f"nlp-secondary needs the arm's model for its symbolic g(q); "
                                     f"system kind {system.kind!r} exposes only observations")
+        rec.mark_renewed()
+        n = arm.dof
+        status, message = self._stage(problem, system, rec, arm, "none", rec.q[0], np.ones(n))
         sec = problem.secondary
-        kind = "none" if sec is None else sec.kind
+        if sec is None or status is not Status.CONVERGED:
+            return status, message
+        ok = (rec.q[-1], rec.r[-1])
+        q_ref = rec.q[0] if sec.q_ref is None else sec.q_ref
+        status, message = self._stage(problem, system, rec, arm, sec.kind, q_ref, sec.w(n))
+        if status is Status.CONVERGED:
+            return status, message
+        rec.step(ok[0], ok[1])   # back to stage 1's solution, which met the task
+        return Status.CONVERGED, (f"the secondary NLP ended with {status} ({message}); returned to the "
+                                  f"task's solution")
+
+    def _stage(self, problem: Problem, system: System, rec: Recorder, arm: Any, kind: str,
+               q_ref: np.ndarray, w: np.ndarray) -> tuple[Status, str]:
+        """One IPOPT run of objective ``kind`` from the last recorded q."""
         n = arm.dof
         fk, callback, solver = self._solver(arm, kind, min(int(problem.max_iter), 2**31 - 1))
-        q0 = rec.q[0]
-        q_ref = q0 if sec is None or sec.q_ref is None else sec.q_ref
-        w = np.ones(n) if sec is None else sec.w(n)
-        rec.mark_renewed()
+        q_start = rec.q[-1]
 
         def visit(qk: np.ndarray) -> bool:
             if not np.array_equal(qk, rec.q[-1]):
@@ -123,7 +143,7 @@ class NlpSecondary(Method):
         ubx = system.upper if problem.enforce_limits else np.full(n, np.inf)
         callback.visit = visit
         try:
-            out = solver(x0=q0, p=np.concatenate([q_ref, w, problem.target]), lbx=lbx, ubx=ubx,
+            out = solver(x0=q_start, p=np.concatenate([q_ref, w, problem.target]), lbx=lbx, ubx=ubx,
                          lbg=np.zeros(3), ubg=np.zeros(3))
             st = solver.stats()
         except Exception as exc:  # noqa: BLE001 - CasADi/IPOPT raise RuntimeError on bad numbers
@@ -135,7 +155,7 @@ class NlpSecondary(Method):
         c.solver_calls += 1
         c.solver_iterations += int(st.get("iter_count", 0))
         c.observations += int(st.get("n_call_nlp_g", 0))
-        c.jacobian_updates = int(st.get("n_call_nlp_jac_g", 0))
+        c.jacobian_updates += int(st.get("n_call_nlp_jac_g", 0))
         q_final = np.asarray(out["x"], float).ravel()
         if np.all(np.isfinite(q_final)) and not np.array_equal(q_final, rec.q[-1]):
             rec.step(q_final, np.asarray(fk(q_final), float).ravel())
