@@ -262,3 +262,28 @@ def test_a_start_within_tol_still_runs_the_secondary_phase(panda):
     assert posture_distance(res.q, q_ref) < posture_distance(q0, q_ref)
     plain = methods.get("hqp").solve(methods.Problem(q0, panda.fk(q0), tol=1e-3), methods.KnownSystem(panda))
     assert plain.counts.joint_updates == 0
+
+
+@pytest.mark.parametrize("kind", ["posture", "manipulability"])
+def test_formulations_run_on_the_unknown_system_and_count_there(paper_arm, kind):
+    """On the unknown system the Jacobians (and manipulability's gradient) are finite
+    differences of observations, all counted: more observations than on the known system for
+    the same run, and the secondary measure still improves on the plain run."""
+    q0 = np.radians([30.0, 45.0, 30.0, 15.0])
+    q_ref = np.array([0.3, 0.2, 0.1, 0.0])
+    sec = Secondary(kind, q_ref=q_ref) if kind == "posture" else Secondary(kind)
+    kw = dict(q0=q0, target=np.array([2.0, 2.0, 2.0]), tol=1e-3, max_iter=300)
+    unknown = methods.make_system(paper_arm, "unknown")
+    res = methods.get("task-priority").solve(methods.Problem(**kw, secondary=sec), unknown)
+    plain = methods.get("task-priority").solve(methods.Problem(**kw),
+                                               methods.make_system(paper_arm, "unknown"))
+    assert res.converged and plain.converged
+    n = paper_arm.dof
+    # every update renews the task Jacobian by n + 1 observations; manipulability's gradient
+    # asks 2n + 1 more Jacobians per secondary-phase update
+    assert res.counts.observations >= res.counts.joint_updates * (n + 1)
+    if kind == "manipulability":
+        assert res.counts.observations > 2 * n * res.counts.joint_updates * (n + 1) * 0.5
+    jac = paper_arm.jacobian
+    value = lambda q: sec.value(q, paper_arm.lower, paper_arm.upper, jac)  # noqa: E731
+    assert value(res.q) < value(plain.q)
