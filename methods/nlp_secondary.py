@@ -22,11 +22,14 @@ q is one joint update; Jacobian updates = IPOPT's constraint-Jacobian evaluation
 evaluations (``n_call_nlp_g``); solver calls = the IPOPT runs (1 or 2), solver iterations =
 IPOPT's ``iter_count``.  Status: converged when the returned q meets tol; IPOPT's own
 convergence elsewhere is ``infeasible``; its iteration cap ``max_iter``; anything else
-``solver_failed`` with IPOPT's return status.
+``solver_failed`` with IPOPT's return status.  The problem's no-progress test and time limit
+stop stage 1 (on the task error at the accepted iterates, IPOPT told to stop), the time limit
+stage 2.
 """
 
 from __future__ import annotations
 
+import time
 from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any
@@ -34,7 +37,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .base import Method, positive
+from .base import Method, Progress, positive
 from .errors import MethodUnavailable
 from .nlp_casadi import UnsupportedSystem, _Iterates
 from .problem import Problem
@@ -113,13 +116,14 @@ class NlpSecondary(Method):
                                     f"system kind {system.kind!r} exposes only observations")
         rec.mark_renewed()
         n = arm.dof
-        status, message = self._stage(problem, system, rec, arm, "none", rec.q[0], np.ones(n))
+        watch = Progress(problem, problem.error_norm(problem.target - rec.r[0]), rec.t0)
+        status, message = self._stage(problem, system, rec, arm, "none", rec.q[0], np.ones(n), watch)
         sec = problem.secondary
         if sec is None or status is not Status.CONVERGED:
             return status, message
         ok = (rec.q[-1], rec.r[-1])
         q_ref = rec.q[0] if sec.q_ref is None else sec.q_ref
-        status, message = self._stage(problem, system, rec, arm, sec.kind, q_ref, sec.w(n))
+        status, message = self._stage(problem, system, rec, arm, sec.kind, q_ref, sec.w(n), None)
         if status is Status.CONVERGED:
             return status, message
         rec.step(ok[0], ok[1])   # back to stage 1's solution, which met the task
@@ -127,17 +131,27 @@ class NlpSecondary(Method):
                                   f"task's solution")
 
     def _stage(self, problem: Problem, system: System, rec: Recorder, arm: Any, kind: str,
-               q_ref: np.ndarray, w: np.ndarray) -> tuple[Status, str]:
-        """One IPOPT run of objective ``kind`` from the last recorded q."""
+               q_ref: np.ndarray, w: np.ndarray, watch: Progress | None) -> tuple[Status, str]:
+        """One IPOPT run of objective ``kind`` from the last recorded q; ``watch``: the problem's
+        no-progress test and time limit on the task error (stage 1), None: the time limit only."""
+        deadline = None if problem.time_limit is None else rec.t0 + problem.time_limit
+        end: list = []
         n = arm.dof
         fk, callback, solver = self._solver(arm, kind, min(int(problem.max_iter), 2**31 - 1))
         q_start = rec.q[-1]
 
         def visit(qk: np.ndarray) -> bool:
             if not np.array_equal(qk, rec.q[-1]):
-                rec.step(qk, np.asarray(fk(qk), float).ravel())
+                rk = np.asarray(fk(qk), float).ravel()
+                rec.step(qk, rk)
                 rec.mark_renewed()
-            return rec.joint_updates >= problem.max_iter
+                if watch is not None:
+                    stop = watch.update(problem.error_norm(problem.target - rk))
+                    if stop is not None:
+                        end.append(stop)
+                elif deadline is not None and time.perf_counter() >= deadline:
+                    end.append((Status.TIME_LIMIT, f"time limit {problem.time_limit:g} s reached"))
+            return bool(end) or rec.joint_updates >= problem.max_iter
 
         lbx = system.lower if problem.enforce_limits else np.full(n, -np.inf)
         ubx = system.upper if problem.enforce_limits else np.full(n, np.inf)
@@ -165,6 +179,8 @@ class NlpSecondary(Method):
                 rec.q[-1], rec.r[-1] = q_last, np.asarray(fk(q_last), float).ravel()
         ret = str(st.get("return_status", ""))
         e = problem.error_norm(problem.target - rec.r[-1])
+        if end and not (e < problem.tol and end[0][0] is Status.NO_PROGRESS):
+            return end[0]
         if e < problem.tol:
             return Status.CONVERGED, "" if ret == "Solve_Succeeded" else f"IPOPT: {ret}"
         if ret in ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Infeasible_Problem_Detected"):

@@ -33,7 +33,7 @@ def _check(res: methods.IKResult, problem: methods.Problem, arm_name: str, exter
         return
     moves = int(np.sum(np.any(np.diff(res.trace_q, axis=0) != 0, axis=1)))
     assert res.counts.joint_updates == len(res.trace_q) - 1 == moves
-    if res.method != "nlp-casadi":   # IPOPT's gradient count is its own (its docstring)
+    if res.method not in ("nlp-casadi", "nlp-secondary"):   # IPOPT's count is its own (docstrings)
         assert res.counts.jacobian_updates == int(res.trace_renewed.sum())
     assert res.counts.secant_updates == int(res.trace_secant.sum())
     assert res.counts.observations >= 1 + res.counts.joint_updates

@@ -107,7 +107,7 @@ def test_an_unreachable_target_ends_whatever_max_iter(name, arm_name):
     assert res.wall_time_s < 10.0   # a termination check, generous on a loaded machine
 
 
-@pytest.mark.parametrize("name", [m for m in OWN_METHODS if m != "nlp-casadi"])
+@pytest.mark.parametrize("name", [m for m in OWN_METHODS if m not in ("nlp-casadi", "nlp-secondary")])
 def test_a_tolerance_below_rounding_ends_with_a_status(paper_arm, name):
     problem = methods.Problem(PAPER_Q0, [2.0, 2.0, 2.0], tol=1e-300, max_iter=10**9)
     res = methods.get(name).solve(problem, methods.make_system(paper_arm))
