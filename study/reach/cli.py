@@ -57,6 +57,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--fresh", action="store_true", help="discard OUT/work and start over")
     p.add_argument("--keep-work", action="store_true", help="keep OUT/work after the run")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--no-figures", action="store_true", help="tables only (no PNG figures)")
     return p
 
 
@@ -83,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
                    BatchFK(arm))
     m.timings["recall_check_s"] = time.perf_counter() - t1
     remove_previous_outputs(out)
-    written = output.write(m, out, check, cfg.check_samples)
+    written = output.write(m, out, check, cfg.check_samples, figures=not args.no_figures)
     write_manifest(out, written)
     if not args.keep_work:
         import shutil

@@ -61,6 +61,8 @@ SAMPLE_CHUNK = 1 << 16
 #: the orientation stage goes to Dask workers (jobs="auto") past this many pose solves
 LARGE = 400_000
 SLACK = 1e-9
+#: found (voxel, orientation) pairs re-checked by Pinocchio at the end (a seeded sample)
+PAIR_CHECKS = 5000
 
 
 @dataclass(frozen=True)
@@ -452,6 +454,9 @@ class ReachMap:
     manipulability: np.ndarray   # (V,), NaN where not reachable
     orient_ok: np.ndarray        # (V, K) bool
     orient_stage: np.ndarray     # (V, K) 0 not found, 3 stage C, 4 stage D
+    orient_q: np.ndarray | None = None   # (V, K, n): the q found per pair (NaN: none)
+    pairs_checked: int = 0       # found pairs re-checked by Pinocchio (a seeded sample)
+    pairs_refuted: int = 0       # of them, refuted (removed from the map)
     verified: int = 0            # reachable voxels whose stored q FK re-checked
     dropped: int = 0             # reachable voxels whose stored q did not (removed)
     executor: str = ""
@@ -471,6 +476,23 @@ def verify(arm: models.Arm, grid: Grid, active: np.ndarray, Q: np.ndarray) -> np
     inside = grid.contains(active, P, SLACK)
     lim = np.all((Q >= arm.lower - SLACK) & (Q <= arm.upper + SLACK), axis=1)
     return inside & lim
+
+
+def verify_pairs(arm: models.Arm, grid: Grid, rotations: np.ndarray, v: np.ndarray, k: np.ndarray,
+                 Q: np.ndarray, tol: float, rot_tol: float) -> np.ndarray:
+    """Whether Pinocchio puts the end frame at each Q[i] within ``tol`` of voxel v[i]'s centre
+    with rotation error ||log(R_k R(q)^T)|| < ``rot_tol``, q within the limits."""
+    import pinocchio as pin
+    c = grid.centres(v) if len(v) else np.zeros((0, 3))
+    out = np.zeros(len(v), bool)
+    for i in range(len(v)):
+        q = Q[i]
+        if not np.all((q >= arm.lower - SLACK) & (q <= arm.upper + SLACK)):
+            continue
+        T = arm.placement(q)
+        rot = float(np.linalg.norm(pin.log3(rotations[k[i]] @ T.rotation.T)))
+        out[i] = np.linalg.norm(T.translation - c[i]) < tol and rot < rot_tol
+    return out
 
 
 def build(cfg: ReachConfig, folder: Path, *, jobs: int | str | None = "auto", progress: bool = True,
@@ -519,10 +541,20 @@ def build(cfg: ReachConfig, folder: Path, *, jobs: int | str | None = "auto", pr
     stage[rv] = np.where(ok, 3, np.where(found, 4, 0))
     orient_ok[~reachable] = False
     stage[~reachable] = 0
+    orient_q = np.full((V, K, n), np.nan)
+    orient_q[rv] = qk2
+    orient_q[~orient_ok] = np.nan
+    v, k = np.nonzero(orient_ok)
+    pick = np.sort(np.random.default_rng([cfg.seed, 11]).permutation(len(v))[:PAIR_CHECKS])
+    bad = ~verify_pairs(ctx.arm, ctx.grid, ctx.rotations, v[pick], k[pick], orient_q[v[pick], k[pick]],
+                        cfg.voxel / 2, cfg.rot_tol)
+    orient_ok[v[pick[bad]], k[pick[bad]]] = False
+    stage[v[pick[bad]], k[pick[bad]]] = 0
     t["finish_s"] = time.perf_counter() - t1
     t["total_s"] = time.perf_counter() - t0
     m = ReachMap(cfg, ctx.grid, reachable, np.where(reachable, pos["evidence"], 0), pos["tried"], q,
-                 wp, orient_ok, stage, int(good.sum()), int((~good).sum()), kind, t)
+                 wp, orient_ok, stage, orient_q, len(pick), int(bad.sum()), int(good.sum()),
+                 int((~good).sum()), kind, t)
     if not keep:
         ctx.work.remove()
     return m

@@ -66,6 +66,8 @@ def counts_frame(m: ReachMap, check: tuple[int, int], check_samples: int) -> pd.
         ("orientation pairs found: from sampling seeds", int((m.orient_stage == 3).sum())),
         ("orientation pairs found: by propagation", int((m.orient_stage == 4).sum())),
         ("orientation pairs found: total", int(m.orient_ok.sum())),
+        ("found pairs re-checked by FK (Pinocchio; a sample)", m.pairs_checked),
+        ("found pairs refuted by FK (dropped)", m.pairs_refuted),
         ("recall check: configurations drawn", check_samples),
         ("recall check: voxels hit", check[0]),
         ("recall check: hit and marked reachable", check[1]),
@@ -132,7 +134,8 @@ def view3d_figure(m: ReachMap, path: Path) -> Path:
     return path
 
 
-def write(m: ReachMap, out: Path, check: tuple[int, int], check_samples: int) -> list[Path]:
+def write(m: ReachMap, out: Path, check: tuple[int, int], check_samples: int,
+          figures: bool = True) -> list[Path]:
     """Write every file of the section into ``out``; returns their paths."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -151,6 +154,8 @@ def write(m: ReachMap, out: Path, check: tuple[int, int], check_samples: int) ->
     run = pd.DataFrame([{"stage": k.removesuffix("_s"), "wall_s": v} for k, v in m.timings.items()]
                        + [{"stage": f"executor: {m.executor}", "wall_s": float("nan")}])
     written += write_table(run, out, "run", "Wall time of the run (changes from run to run)")
+    if not figures:
+        return written
     written.append(slices_figure(m, m.fraction, "fraction of the sampled orientations reachable",
                                  out / "slices.png", 0.0, 1.0))
     written.append(slices_figure(m, m.manipulability, "manipulability sqrt(det(J J^T)) "
