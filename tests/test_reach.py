@@ -223,3 +223,36 @@ def test_jobs_argument_and_other_settings_refused(tmp_path, capsys):
     with pytest.raises(ReachError, match="other settings.*orientations"):
         build(ReachConfig(arm="panda", voxel=0.3, orientations=3, samples=500), tmp_path, jobs=1,
               progress=False)
+
+
+def test_uses_the_library_batch_solve_when_it_exists(monkeypatch):
+    """With ``methods.solve_many`` present the study calls it (same keywords) and reads its
+    result's fields; without it, the stand-in loop gives the same answers as methods.solve."""
+    import methods
+    from study.reach import batch
+
+    arm = models.load_arm("panda")
+    targets = np.array([[0.4, 0.1, 0.5], [0.3, -0.2, 0.6]])
+    seen = {}
+
+    class Result:
+        def __init__(self, q, conv):
+            self.q, self.converged = q, conv
+            self.status = np.array(["converged"] * len(q))
+            self.error = np.zeros(len(q))
+
+    def fake(arm_, t, **kw):
+        seen.update(kw)
+        return Result(np.zeros((len(t), arm_.dof)), np.ones(len(t), bool))
+
+    monkeypatch.setattr(methods, "solve_many", fake, raising=False)
+    assert batch.native()
+    res = batch.solve_many(arm, targets, tol=0.01, restarts=3, seed=5, threads=1)
+    assert seen == {"tol": 0.01, "restarts": 3, "seed": 5, "threads": 1}
+    assert res.converged.all() and np.isnan(res.rot_error).all()
+    monkeypatch.delattr(methods, "solve_many")
+    assert not batch.native()
+    res = batch.solve_many(arm, targets, tol=0.01, restarts=3, seed=5)
+    for i, t in enumerate(targets):
+        one = methods.solve(arm, t, tol=0.01, restarts=3, seed=5 + i)
+        assert np.array_equal(res.q[i], one.q) and res.converged[i] == one.converged

@@ -413,10 +413,11 @@ def propagate(ctx: Context, pos: dict[str, np.ndarray], ok: np.ndarray,
     nb = grid.neighbours(rv)
     NB = np.where(nb >= 0, where[np.maximum(nb, 0)], -1)        # (Vr, 26), -1: not reachable
     centres = grid.centres(rv)
+    solvable = _solvable(ctx, rv)
     prog = _prog(ctx, "propagation", max(cfg.waves - int(st["wave"]), 0), "waves")
     while int(st["wave"]) < cfg.waves:
         src_new = (NB[:, :, None] >= 0) & st["new"][np.maximum(NB, 0)]   # (Vr, 26, K)
-        anyn = src_new.any(axis=1) & ~st["ok"]
+        anyn = src_new.any(axis=1) & ~st["ok"] & solvable[:, None]
         r, k = np.nonzero(anyn)
         if r.size == 0:
             break
