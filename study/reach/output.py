@@ -118,7 +118,7 @@ def view3d_figure(m: ReachMap, path: Path) -> Path:
     frac = m.fraction[m.reachable]
     fig = plt.figure(figsize=(8, 7), constrained_layout=True)
     ax = fig.add_subplot(projection="3d")
-    # the half with y <= base y, so that the inside shows
+    # the half with y <= base y, seen from +y, so that the inside shows
     keep = xyz[:, 1] <= m.grid.center[1] + 1e-12
     sc = ax.scatter(xyz[keep, 0], xyz[keep, 1], xyz[keep, 2], c=frac[keep], cmap="viridis", vmin=0,
                     vmax=1, s=max(2.0, 600 * m.grid.voxel ** 2), marker="s", depthshade=False)
@@ -126,7 +126,7 @@ def view3d_figure(m: ReachMap, path: Path) -> Path:
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
     ax.set_box_aspect((1, 1, 1))
-    ax.view_init(elev=20, azim=-60)
+    ax.view_init(elev=20, azim=60)   # from +y: the cut face y = base y shows the inside
     fig.colorbar(sc, ax=ax, shrink=0.7, label="fraction of the sampled orientations reachable")
     ax.set_title(f"{m.cfg.arm}: reachable voxels (the half y <= {m.grid.center[1]:.3f} m)")
     fig.savefig(path, dpi=110)
