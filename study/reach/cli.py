@@ -77,12 +77,13 @@ def main(argv: list[str] | None = None) -> int:
     except ReachError as exc:
         print(f"python -m study.reach: error: {exc}", file=sys.stderr)
         return 2
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     from models import load_arm
     arm = load_arm(cfg.arm)
     check = recall(arm, m.grid, m.reachable, cfg.check_samples, cfg.seed + CHECK_SEED_OFFSET,
                    BatchFK(arm))
     m.timings["recall_check_s"] = time.perf_counter() - t1
+    m.cpu["recall_check_s"] = time.process_time() - c1
     remove_previous_outputs(out)
     written = output.write(m, out, check, cfg.check_samples, figures=not args.no_figures)
     write_manifest(out, written)

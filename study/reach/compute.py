@@ -461,7 +461,8 @@ class ReachMap:
     verified: int = 0            # reachable voxels whose stored q FK re-checked
     dropped: int = 0             # reachable voxels whose stored q did not (removed)
     executor: str = ""
-    timings: dict[str, float] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)   # wall [s] per stage
+    cpu: dict[str, float] = field(default_factory=dict)       # this process's CPU [s] per stage
 
     @property
     def fraction(self) -> np.ndarray:
@@ -499,24 +500,27 @@ def verify_pairs(arm: models.Arm, grid: Grid, rotations: np.ndarray, v: np.ndarr
 def build(cfg: ReachConfig, folder: Path, *, jobs: int | str | None = "auto", progress: bool = True,
           fresh: bool = False, keep: bool = False, threads: int | None = None) -> ReachMap:
     """Compute (or resume) the map of ``cfg`` with its work files in ``folder/work``."""
-    t = {}
-    t0 = time.perf_counter()
+    t: dict[str, float] = {}
+    cpu: dict[str, float] = {}
+    t0, c0 = time.perf_counter(), time.process_time()
+    last = [t0, c0]
+
+    def lap(name: str) -> None:
+        now, cnow = time.perf_counter(), time.process_time()
+        t[name], cpu[name] = now - last[0], cnow - last[1]
+        last[:] = [now, cnow]
+
     ctx = make_context(cfg, folder, progress, fresh)
     ctx.threads = threads
-    t["setup_s"] = time.perf_counter() - t0
-    t1 = time.perf_counter()
+    lap("setup_s")
     sampled = sample(ctx)
-    t["sampling_s"] = time.perf_counter() - t1
-    t1 = time.perf_counter()
+    lap("sampling_s")
     pos = flood(ctx, sampled)
-    t["position_s"] = time.perf_counter() - t1
-    t1 = time.perf_counter()
+    lap("position_s")
     ok, qk, kind = orient(ctx, sampled, pos, jobs)
-    t["orientations_s"] = time.perf_counter() - t1
-    t1 = time.perf_counter()
+    lap("orientations_s")
     ok2, qk2, found = propagate(ctx, pos, ok, qk)
-    t["propagation_s"] = time.perf_counter() - t1
-    t1 = time.perf_counter()
+    lap("propagation_s")
     V, K, n = ctx.grid.size, cfg.orientations, ctx.arm.dof
     rv = np.flatnonzero(pos["reach"])
     q, w = pos["q"].copy(), pos["w"].copy()
@@ -551,11 +555,11 @@ def build(cfg: ReachConfig, folder: Path, *, jobs: int | str | None = "auto", pr
                         cfg.voxel / 2, cfg.rot_tol)
     orient_ok[v[pick[bad]], k[pick[bad]]] = False
     stage[v[pick[bad]], k[pick[bad]]] = 0
-    t["finish_s"] = time.perf_counter() - t1
-    t["total_s"] = time.perf_counter() - t0
+    lap("finish_s")
+    t["total_s"], cpu["total_s"] = time.perf_counter() - t0, time.process_time() - c0
     m = ReachMap(cfg, ctx.grid, reachable, np.where(reachable, pos["evidence"], 0), pos["tried"], q,
                  wp, orient_ok, stage, orient_q, len(pick), int(bad.sum()), int(good.sum()),
-                 int((~good).sum()), kind, t)
+                 int((~good).sum()), kind, t, cpu)
     if not keep:
         ctx.work.remove()
     return m

@@ -151,9 +151,13 @@ def write(m: ReachMap, out: Path, check: tuple[int, int], check_samples: int,
     settings = pd.DataFrame([{"setting": k, "value": str(v)} for k, v in m.cfg.settings().items()]
                             + [{"setting": "check_samples", "value": str(check_samples)}])
     written += write_table(settings, out, "settings", "Settings of the map")
-    run = pd.DataFrame([{"stage": k.removesuffix("_s"), "wall_s": v} for k, v in m.timings.items()]
-                       + [{"stage": f"executor: {m.executor}", "wall_s": float("nan")}])
-    written += write_table(run, out, "run", "Wall time of the run (changes from run to run)")
+    run = pd.DataFrame([{"stage": k.removesuffix("_s"), "wall_s": v, "cpu_s": m.cpu.get(k, float("nan"))}
+                        for k, v in m.timings.items()]
+                       + [{"stage": f"executor: {m.executor}", "wall_s": float("nan"),
+                           "cpu_s": float("nan")}])
+    written += write_table(run, out, "run", "Wall time of the run (changes from run to run)",
+                           "cpu_s: CPU seconds of this process, every thread (Dask workers' not "
+                           "included); wall_s depends on the machine's load.")
     if not figures:
         return written
     written.append(slices_figure(m, m.fraction, "fraction of the sampled orientations reachable",
