@@ -18,6 +18,7 @@ import models
 from study.reach import ReachConfig, ReachError, build, recall, render
 from study.reach import output
 from study.reach.grid import Grid, GridError
+from study.reach.workdir import WORK_FOLDER
 from study.reach.kinematics import BatchFK, manipulability, manipulability_pinocchio, uniform_rotations
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -160,7 +161,7 @@ def test_resume_after_kill_gives_the_same_map(tmp_path):
                             chunk=4), tmp_path / "ref", jobs=1, progress=False)
     out = tmp_path / "killed"
     proc = subprocess.Popen(_cli(out), env=_env(), cwd=ROOT)
-    work = out / "work"
+    work = out / WORK_FOLDER
     t0 = time.monotonic()
     try:
         while time.monotonic() - t0 < 120:   # kill once a few orientation chunks are saved

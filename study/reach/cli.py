@@ -11,7 +11,7 @@ from study.report import remove_previous_outputs, write_manifest
 
 from . import output
 from .compute import BatchFK, ReachConfig, build, recall
-from .workdir import ReachError
+from .workdir import WORK_FOLDER, ReachError
 
 #: the recall check's stream, apart from the map's own
 CHECK_SEED_OFFSET = 1_000_003
@@ -34,7 +34,7 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m study.reach", description=(
         "Reachability map of a catalog arm: per voxel, whether the end frame can be there (with "
         "the best manipulability found) and the fraction of sampled orientations it can take "
-        "there.  Resumes from OUT/work after a kill."))
+        "there.  Resumes from OUT/partial after a kill."))
     p.add_argument("--arm", default=d.arm, help="catalog arm (default %(default)s)")
     p.add_argument("--voxel", type=float, default=d.voxel, help="voxel edge [m] (default %(default)s)")
     p.add_argument("--orientations", type=int, default=d.orientations,
@@ -54,8 +54,8 @@ def parser() -> argparse.ArgumentParser:
                         "core past %d pose solves with the stand-in batch solve) or N" % 400_000)
     p.add_argument("--threads", type=int, default=None, help="threads of methods.solve_many")
     p.add_argument("--out", default="reports/reach", help="output folder (default %(default)s)")
-    p.add_argument("--fresh", action="store_true", help="discard OUT/work and start over")
-    p.add_argument("--keep-work", action="store_true", help="keep OUT/work after the run")
+    p.add_argument("--fresh", action="store_true", help="discard OUT/partial and start over")
+    p.add_argument("--keep-work", action="store_true", help="keep OUT/partial after the run")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument("--no-figures", action="store_true", help="tables only (no PNG figures)")
     return p
@@ -89,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     write_manifest(out, written)
     if not args.keep_work:
         import shutil
-        shutil.rmtree(out / "work", ignore_errors=True)
+        shutil.rmtree(out / WORK_FOLDER, ignore_errors=True)
     hit, ok = check
     print(f"python -m study.reach: {cfg.arm}, {int(m.reachable.sum())} of {m.grid.size} voxels "
           f"within reach position-reachable, {int(m.orient_ok.sum())} orientation pairs; recall "

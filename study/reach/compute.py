@@ -30,7 +30,7 @@ D. *propagation*: waves over the pairs still not found whose neighbour (same ori
    was found in the previous wave, from that neighbour's q, without restarts.
 
 Resuming: each stage's result (each wave, each chunk of C) is saved atomically in
-``OUT/work/`` (:mod:`study.reach.workdir`) and every stage is a deterministic function of
+``OUT/partial/`` (:mod:`study.reach.workdir`) and every stage is a deterministic function of
 the saved results before it, so a run killed anywhere and run again gives the same map.
 """
 
@@ -54,7 +54,7 @@ from study.progress import NoProgress, Progress
 from . import batch, kinematics
 from .grid import Grid, GridError
 from .kinematics import BatchFK, manipulability_pinocchio, uniform_rotations
-from .workdir import ReachError, WorkDir
+from .workdir import WORK_FOLDER, ReachError, WorkDir
 
 #: configurations per sampling chunk
 SAMPLE_CHUNK = 1 << 16
@@ -141,7 +141,7 @@ def make_context(cfg: ReachConfig, folder: Path, progress: bool = True,
     if folder.exists() and not folder.is_dir():
         raise ReachError(f"output folder {folder} exists and is not a folder")
     if fresh:
-        shutil.rmtree(folder / "work", ignore_errors=True)
+        shutil.rmtree(folder / WORK_FOLDER, ignore_errors=True)
     work = WorkDir(folder, cfg.settings())
     return Context(cfg, arm, grid, BatchFK(arm), uniform_rotations(cfg.orientations, cfg.seed),
                    work, progress)
@@ -301,7 +301,7 @@ def flood(ctx: Context, sampled: dict[str, np.ndarray]) -> dict[str, np.ndarray]
 # ----------------------------------------------------------------------------- stage C
 class OrientWorkload:
     """Stage C's chunks as engine jobs ``("orient", chunk)``: each worker reads the saved
-    stages A and B from ``OUT/work`` (a local disk, or one every worker shares) and solves its
+    stages A and B from ``OUT/partial`` (a local disk, or one every worker shares) and solves its
     chunk's pairs; the client writes each chunk's file."""
 
     def __init__(self, folder: str, cfg: ReachConfig, threads: int | None):
@@ -499,7 +499,7 @@ def verify_pairs(arm: models.Arm, grid: Grid, rotations: np.ndarray, v: np.ndarr
 
 def build(cfg: ReachConfig, folder: Path, *, jobs: int | str | None = "auto", progress: bool = True,
           fresh: bool = False, keep: bool = False, threads: int | None = None) -> ReachMap:
-    """Compute (or resume) the map of ``cfg`` with its work files in ``folder/work``."""
+    """Compute (or resume) the map of ``cfg`` with its work files in ``folder/partial``."""
     t: dict[str, float] = {}
     cpu: dict[str, float] = {}
     t0, c0 = time.perf_counter(), time.process_time()

@@ -1,4 +1,4 @@
-"""The run's work files: a chunked file store with atomic renames (``OUT/work/``).
+"""The run's work files: a chunked file store with atomic renames (``OUT/partial/``).
 
 Every stage of :mod:`study.reach.compute` writes its result as one ``.npz`` file (a stage of
 waves: after each wave), written to a temporary name and renamed over the final one
@@ -6,6 +6,11 @@ waves: after each wave), written to a temporary name and renamed over the final 
 half of one.  ``meta.json`` holds the run's settings; a rerun with other settings is refused
 (:class:`ReachError`) instead of mixing two maps.  The folder is removed when the run ends
 (``keep=True`` keeps it).
+
+Why not the sweeps' SQLite row store (:mod:`study.store`): its rows are JSON dicts, one per
+job, and this map's results are arrays (a configuration per (voxel, orientation) pair: over a
+million rows of n floats for panda at 5 cm x 50 orientations), which as JSON text would be
+several times larger and slower to write and read than ``.npz`` chunks.
 """
 
 from __future__ import annotations
@@ -19,13 +24,17 @@ from typing import Any
 import numpy as np
 
 
+#: the folder of the work files inside the output folder
+WORK_FOLDER = "partial"
+
+
 class ReachError(ValueError):
     """Bad input to the reachability map (arm, voxel, orientations, samples, folder), named."""
 
 
 class WorkDir:
     def __init__(self, folder: Path, settings: dict[str, Any]):
-        self.path = Path(folder) / "work"
+        self.path = Path(folder) / WORK_FOLDER
         if self.path.exists() and not self.path.is_dir():
             raise ReachError(f"{self.path} exists and is not a folder")
         self.path.mkdir(parents=True, exist_ok=True)
