@@ -77,6 +77,10 @@ def main(argv: list[str] | None = None) -> int:
     except ReachError as exc:
         print(f"python -m study.reach: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"\npython -m study.reach: interrupted; the work saved in {out / WORK_FOLDER} is kept: "
+              "run the same command again to resume", file=sys.stderr)
+        return 130
     t1, c1 = time.perf_counter(), time.process_time()
     from models import load_arm
     arm = load_arm(cfg.arm)
