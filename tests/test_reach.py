@@ -240,7 +240,8 @@ def test_uses_the_library_batch_solve_when_it_exists(monkeypatch):
         def __init__(self, q, conv):
             self.q, self.converged = q, conv
             self.status = np.array(["converged"] * len(q))
-            self.error = np.zeros(len(q))
+            self.position_error = np.zeros(len(q))
+            self.rotation_error = None
 
     def fake(arm_, t, **kw):
         seen.update(kw)
@@ -253,7 +254,12 @@ def test_uses_the_library_batch_solve_when_it_exists(monkeypatch):
     assert res.converged.all() and np.isnan(res.rot_error).all()
     monkeypatch.delattr(methods, "solve_many")
     assert not batch.native()
+    # the row seeds of the solve_many: splitmix64(seed + (i + 1) gamma) >> 1
+    from methods.kernel import starts
+    # (the kernel's restart stream is the same splitmix64 with the top 53 bits kept)
+    for i in range(4):
+        assert batch.row_seed(5, i) >> 10 == int(starts.uniform(5, i) * 2 ** 53)
     res = batch.solve_many(arm, targets, tol=0.01, restarts=3, seed=5)
     for i, t in enumerate(targets):
-        one = methods.solve(arm, t, tol=0.01, restarts=3, seed=5 + i)
+        one = methods.solve(arm, t, tol=0.01, restarts=3, seed=batch.row_seed(5, i))
         assert np.array_equal(res.q[i], one.q) and res.converged[i] == one.converged
