@@ -75,7 +75,7 @@ class ReachConfig:
     samples: int = 1_000_000     # stage A
     seed: int = 0
     pos_restarts: int = 5        # stage B
-    orient_restarts: int = 2     # stage C
+    orient_restarts: int = 0     # stage C (2 finds 0.3 % more pairs at 2.2x its CPU time)
     waves: int = 8               # stage D, at most
     rot_tol: float = 1e-3        # [rad]
     max_iter: int = 30
