@@ -179,7 +179,9 @@ def test_resume_after_kill_gives_the_same_map(tmp_path):
     want = output.grid_frame(ref)
     assert list(got.columns) == list(want.columns)
     for col in want.columns:
-        if want[col].dtype.kind == "f":
+        if col == "manipulability":   # det(J J^T) goes through BLAS / LAPACK: equal to rounding
+            assert np.allclose(got[col], want[col], rtol=1e-12, atol=0, equal_nan=True)
+        elif want[col].dtype.kind == "f":
             assert np.array_equal(got[col].to_numpy(), want[col].to_numpy(), equal_nan=True), col
         else:
             assert got[col].fillna("").astype(str).tolist() == want[col].astype(str).tolist(), col
