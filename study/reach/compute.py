@@ -103,9 +103,9 @@ class ReachConfig:
             raise ReachError(f"rot_tol must be a number of radians in [1e-12, pi), got {self.rot_tol!r}")
 
     def settings(self) -> dict[str, Any]:
+        """What a resume must share (``chunk`` too: a chunk's restart seeds follow its index)."""
         d = asdict(self)
         d.pop("check_samples")   # the check reads the map, it is not part of it
-        d.pop("chunk")           # how stage C is cut does not change a pair's solve
         return d
 
 
@@ -126,7 +126,6 @@ class Context:
     work: WorkDir
     progress: bool = True
     threads: int | None = None
-    timings: dict[str, float] = field(default_factory=dict)
 
 
 def make_context(cfg: ReachConfig, folder: Path, progress: bool = True,
