@@ -1,4 +1,4 @@
-"""The study's command line: python -m study run | sweep | bench (see --help)."""
+"""The study's command line: python -m study run | sweep | bench | scaling | reach (see --help)."""
 
 from __future__ import annotations
 
@@ -13,6 +13,8 @@ SUBCOMMANDS = {
     "sweep": ("study.sweep", "random-target sweep of methods on one arm"),
     "bench": ("study.bench", "median time per solve against the Robotics Toolbox ik_LM"),
     "scaling": ("study.scaling", "how sweeps scale on the execution engine (prints figures)"),
+    "reach": ("study.reach.cli", "reachability map of a catalog arm: positions, orientations, "
+                                 "manipulability per voxel (writes reports/reach/)"),
 }
 
 DESCRIPTION = ("ikreform's study: inverse-kinematics formulations for redundant arms, measured "
@@ -21,7 +23,8 @@ EPILOG = """examples:
   python -m study run
   python -m study run --methods lm:w=0.1,newton-const --no-arms --out my-reports
   python -m study sweep --arm panda --targets 50
-  python -m study bench --arms panda,ur5"""
+  python -m study bench --arms panda,ur5
+  python -m study reach --arm panda --voxel 0.05 --orientations 50"""
 
 
 def build_parser() -> tuple[argparse.ArgumentParser, dict]:

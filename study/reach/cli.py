@@ -29,12 +29,21 @@ def _jobs(text: str) -> int | str:
     return v
 
 
+DESCRIPTION = ("Reachability map of a catalog arm: per voxel, whether the end frame can be there "
+               "(with the best manipulability found) and the fraction of sampled orientations it "
+               "can take there.  Resumes from OUT/partial after a kill.")
+
+
 def parser() -> argparse.ArgumentParser:
+    """``python -m study.reach``'s parser (``python -m study reach`` has the same options)."""
+    p = argparse.ArgumentParser(prog="python -m study.reach", description=DESCRIPTION)
+    add_arguments(p)
+    return p
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``python -m study reach`` / ``python -m study.reach``."""
     d = ReachConfig()
-    p = argparse.ArgumentParser(prog="python -m study.reach", description=(
-        "Reachability map of a catalog arm: per voxel, whether the end frame can be there (with "
-        "the best manipulability found) and the fraction of sampled orientations it can take "
-        "there.  Resumes from OUT/partial after a kill."))
     p.add_argument("--arm", default=d.arm, help="catalog arm (default %(default)s)")
     p.add_argument("--voxel", type=float, default=d.voxel, help="voxel edge [m] (default %(default)s)")
     p.add_argument("--orientations", type=int, default=d.orientations,
@@ -58,11 +67,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--keep-work", action="store_true", help="keep OUT/partial after the run")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument("--no-figures", action="store_true", help="tables only (no PNG figures)")
-    return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
+def main(argv: "list[str] | argparse.Namespace | None" = None) -> int:
+    """Build the map; ``argv`` is a command line, or the parsed options of ``python -m study reach``."""
+    args = argv if isinstance(argv, argparse.Namespace) else parser().parse_args(argv)
     cfg = ReachConfig(arm=args.arm, voxel=args.voxel, orientations=args.orientations,
                       samples=args.samples, seed=args.seed, pos_restarts=args.pos_restarts,
                       orient_restarts=args.orient_restarts, waves=args.waves, rot_tol=args.rot_tol,

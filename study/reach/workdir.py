@@ -7,7 +7,7 @@ half of one.  ``meta.json`` holds the run's settings; a rerun with other setting
 (:class:`ReachError`) instead of mixing two maps.  The folder is removed when the run ends
 (``keep=True`` keeps it).
 
-Why not the sweeps' SQLite row store (:mod:`study.store`): its rows are JSON dicts, one per
+Why not the sweeps' SQLite row store (:mod:`study.engine.store`): its rows are JSON dicts, one per
 job, and this map's results are arrays (a configuration per (voxel, orientation) pair: over a
 million rows of n floats for panda at 5 cm x 50 orientations), which as JSON text would be
 several times larger and slower to write and read than ``.npz`` chunks.

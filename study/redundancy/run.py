@@ -28,7 +28,7 @@ import methods
 from methods.secondary import Secondary, limit_margin, manipulability, posture_distance
 from study.progress import Progress
 from study.scenario import arm_named
-from study.suite import LIMIT_SLACK, limits_met
+from study.suites.suite import LIMIT_SLACK, limits_met
 
 from .scenarios import Case, cases
 

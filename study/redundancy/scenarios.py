@@ -1,6 +1,6 @@
 """The section's scenarios: the suite's evaluation split, a pose variant, and a reference posture.
 
-Position task: :func:`study.suite.scenarios` of the default config (the suite's band, tol,
+Position task: :func:`study.suites.suite.scenarios` of the default config (the suite's band, tol,
 stop test and limits), the first ``n`` evaluation seeds.  Pose task: the same arm settings and
 band, scenario i drawn by ``numpy.random.default_rng([crc32(arm), crc32("pose"), seed])`` (q0
 and q1 uniform within the limits, target pose = the end frame's pose at q1, line length in the
@@ -20,7 +20,7 @@ import numpy as np
 import methods
 from study.config import load_config
 from study.scenario import arm_named
-from study.suite import SuiteError, arm_band, scenarios as suite_scenarios
+from study.suites.suite import SuiteError, arm_band, scenarios as suite_scenarios
 
 POSE_ROT_TOL = 1e-3
 
