@@ -14,6 +14,7 @@ from . import (  # noqa: F401  (registration)
 )
 from . import peers  # noqa: F401,E402  (external peers: pink, rtb-lm)
 from . import kernel  # noqa: F401,E402  (compiled kernel methods, or unavailable with the reason)
+from . import track  # noqa: F401,E402  (following a path tick by tick: methods.track.track)
 from .base import Method, pinv_step
 from .errors import (
     InvalidParameter, InvalidProblem, MethodError, MethodUnavailable, OutOfReach, UnknownMethod,

@@ -1,0 +1,458 @@
+"""The compiled per-tick tracker (numba ``njit``, cached): one call per control tick.
+
+One code for every arm: the chain arrays of :meth:`methods.kernel.chain.Chain.arrays` are the
+last arguments.  :func:`tick` makes one step s (q_{k+1} = q_k + s) of the tracker of
+:mod:`methods.track.compiled`:
+
+1. the box lo <= s <= hi from the velocity, acceleration and position limits
+   (:func:`box`, the same bounds as :func:`methods.track.limits.step_box`);
+2. the tick's target T = g(q_k) + (x_{k+1} - x_k) + gain (x_k - g(q_k))  (x_{k+1} itself at
+   gain 1; for a pose, R_T = exp(log(R_{k+1} R_k^T) + gain log(R_k R(q_k)^T)) R(q_k));
+3. ``iters`` damped least-squares steps toward T within the box (clamp and re-solve,
+   :func:`clamp_solve`), each from the forward kinematics and Jacobian at q_k + s (the first
+   from the given observation and Jacobian instead, ``mode = 1``, in a closed loop on a plant);
+4. on the model (``mode = 0``) the forward kinematics at q_k + s: the tick's error.
+
+Units: q [rad or m], positions [m], rotations as row-major 3 x 3, errors [m] and [rad].
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ..numba_cache import prepare
+
+_CACHE, _DIR = prepare(__import__("pathlib").Path(__file__))
+
+#: layout of ``out``: s (n), then these slots
+OUT_ERR, OUT_ROT, OUT_CLAMPED, OUT_SOLVES, OUT_FK = 0, 1, 2, 3, 4
+OUT_SLOTS = 5
+#: layout of ``par``
+P_GAIN, P_LAM, P_ITERS, P_ROWS, P_MODE, P_ROTW = 0, 1, 2, 3, 4, 5
+PAR_SLOTS = 6
+
+
+@njit(cache=_CACHE, inline="always", error_model="numpy")
+def forward(q, org, zax, R, p, jf, ji, endT):
+    """End placement (R 3 x 3, p) at q and each chain joint's world origin and axis:
+    oMi_j = oMi_parent * placement_j * M_j(theta_j), theta_j = mult_j q[idx_j] + offset_j."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+    p0, p1, p2 = 0.0, 0.0, 0.0
+    for j in range(ji.shape[0]):
+        th = jf[j, 15] * q[ji[j, 1]] + jf[j, 16]
+        t0, t1, t2 = jf[j, 9], jf[j, 10], jf[j, 11]
+        p0, p1, p2 = (p0 + r00 * t0 + r01 * t1 + r02 * t2, p1 + r10 * t0 + r11 * t1 + r12 * t2,
+                      p2 + r20 * t0 + r21 * t1 + r22 * t2)
+        if ji[j, 2] != 0:
+            a00, a01, a02, a10, a11, a12, a20, a21, a22 = r00, r01, r02, r10, r11, r12, r20, r21, r22
+        else:
+            b00, b01, b02, b10, b11, b12 = jf[j, 0], jf[j, 1], jf[j, 2], jf[j, 3], jf[j, 4], jf[j, 5]
+            b20, b21, b22 = jf[j, 6], jf[j, 7], jf[j, 8]
+            a00 = r00 * b00 + r01 * b10 + r02 * b20
+            a01 = r00 * b01 + r01 * b11 + r02 * b21
+            a02 = r00 * b02 + r01 * b12 + r02 * b22
+            a10 = r10 * b00 + r11 * b10 + r12 * b20
+            a11 = r10 * b01 + r11 * b11 + r12 * b21
+            a12 = r10 * b02 + r11 * b12 + r12 * b22
+            a20 = r20 * b00 + r21 * b10 + r22 * b20
+            a21 = r20 * b01 + r21 * b11 + r22 * b21
+            a22 = r20 * b02 + r21 * b12 + r22 * b22
+        x, y, z = jf[j, 12], jf[j, 13], jf[j, 14]
+        z0 = a00 * x + a01 * y + a02 * z
+        z1 = a10 * x + a11 * y + a12 * z
+        z2 = a20 * x + a21 * y + a22 * z
+        zax[j, 0], zax[j, 1], zax[j, 2] = z0, z1, z2
+        if ji[j, 0] == 0:   # revolute: R = A exp(th [a]x) (Rodrigues)
+            org[j, 0], org[j, 1], org[j, 2] = p0, p1, p2
+            c, s = math.cos(th), math.sin(th)
+            v = 1.0 - c
+            m00, m01, m02 = c + x * x * v, x * y * v - z * s, x * z * v + y * s
+            m10, m11, m12 = y * x * v + z * s, c + y * y * v, y * z * v - x * s
+            m20, m21, m22 = z * x * v - y * s, z * y * v + x * s, c + z * z * v
+            r00 = a00 * m00 + a01 * m10 + a02 * m20
+            r01 = a00 * m01 + a01 * m11 + a02 * m21
+            r02 = a00 * m02 + a01 * m12 + a02 * m22
+            r10 = a10 * m00 + a11 * m10 + a12 * m20
+            r11 = a10 * m01 + a11 * m11 + a12 * m21
+            r12 = a10 * m02 + a11 * m12 + a12 * m22
+            r20 = a20 * m00 + a21 * m10 + a22 * m20
+            r21 = a20 * m01 + a21 * m11 + a22 * m21
+            r22 = a20 * m02 + a21 * m12 + a22 * m22
+        else:   # prismatic: p += th z, R = A
+            p0, p1, p2 = p0 + z0 * th, p1 + z1 * th, p2 + z2 * th
+            org[j, 0], org[j, 1], org[j, 2] = p0, p1, p2
+            r00, r01, r02, r10, r11, r12, r20, r21, r22 = a00, a01, a02, a10, a11, a12, a20, a21, a22
+    t0, t1, t2 = endT[9], endT[10], endT[11]
+    p[0] = p0 + r00 * t0 + r01 * t1 + r02 * t2
+    p[1] = p1 + r10 * t0 + r11 * t1 + r12 * t2
+    p[2] = p2 + r20 * t0 + r21 * t1 + r22 * t2
+    for c in range(3):
+        b0, b1, b2 = endT[c], endT[3 + c], endT[6 + c]
+        R[0, c] = r00 * b0 + r01 * b1 + r02 * b2
+        R[1, c] = r10 * b0 + r11 * b1 + r12 * b2
+        R[2, c] = r20 * b0 + r21 * b1 + r22 * b2
+
+
+@njit(cache=_CACHE, inline="always", error_model="numpy")
+def jacobian(org, zax, p, rows, jf, ji, G):
+    """World-aligned frame Jacobian: column i sums mult_j [z_j x (p - o_j); z_j] (revolute)
+    or mult_j [z_j; 0] (prismatic) over the joints driven by coordinate i."""
+    for a in range(rows):
+        for b in range(G.shape[1]):
+            G[a, b] = 0.0
+    for j in range(ji.shape[0]):
+        c, m = ji[j, 1], jf[j, 15]
+        z0, z1, z2 = zax[j, 0], zax[j, 1], zax[j, 2]
+        if ji[j, 0] == 0:
+            d0, d1, d2 = p[0] - org[j, 0], p[1] - org[j, 1], p[2] - org[j, 2]
+            G[0, c] += m * (z1 * d2 - z2 * d1)
+            G[1, c] += m * (z2 * d0 - z0 * d2)
+            G[2, c] += m * (z0 * d1 - z1 * d0)
+            if rows == 6:
+                G[3, c] += m * z0
+                G[4, c] += m * z1
+                G[5, c] += m * z2
+        else:
+            G[0, c] += m * z0
+            G[1, c] += m * z1
+            G[2, c] += m * z2
+
+
+@njit(cache=_CACHE, inline="always", error_model="numpy")
+def log3(R, w):
+    """w with exp([w]x) = R, |w| in [0, pi]: theta = atan2(|v| / 2, (tr R - 1) / 2),
+    v = vee(R - R^T); near pi the axis from the diagonal of (R + R^T) / 2."""
+    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
+    v0, v1, v2 = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
+    s2 = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    th = math.atan2(0.5 * s2, c)
+    if th < 1e-4:
+        k = 0.5 + th * th / 12.0
+        w[0], w[1], w[2] = k * v0, k * v1, k * v2
+    elif th < math.pi - 1e-3:
+        k = th / s2
+        w[0], w[1], w[2] = k * v0, k * v1, k * v2
+    else:
+        d = 1.0 - c
+        a0 = math.sqrt(max(0.0, (R[0, 0] - c) / d))
+        a1 = math.sqrt(max(0.0, (R[1, 1] - c) / d))
+        a2 = math.sqrt(max(0.0, (R[2, 2] - c) / d))
+        if a0 >= a1 and a0 >= a2:
+            a1 = 0.5 * (R[0, 1] + R[1, 0]) / (d * a0)
+            a2 = 0.5 * (R[0, 2] + R[2, 0]) / (d * a0)
+        elif a1 >= a2:
+            a0 = 0.5 * (R[0, 1] + R[1, 0]) / (d * a1)
+            a2 = 0.5 * (R[1, 2] + R[2, 1]) / (d * a1)
+        else:
+            a0 = 0.5 * (R[0, 2] + R[2, 0]) / (d * a2)
+            a1 = 0.5 * (R[1, 2] + R[2, 1]) / (d * a2)
+        if a0 * v0 + a1 * v1 + a2 * v2 < 0.0:
+            a0, a1, a2 = -a0, -a1, -a2
+        w[0], w[1], w[2] = th * a0, th * a1, th * a2
+
+
+@njit(cache=_CACHE, inline="always", error_model="numpy")
+def exp3(w, R):
+    """R = exp([w]x) (Rodrigues; its Taylor series below |w| = 1e-8)."""
+    th = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    if th < 1e-8:
+        a, b = 1.0, 0.5
+    else:
+        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / (th * th)
+    x, y, z = w[0], w[1], w[2]
+    R[0, 0] = 1.0 - b * (y * y + z * z)
+    R[1, 1] = 1.0 - b * (x * x + z * z)
+    R[2, 2] = 1.0 - b * (x * x + y * y)
+    R[0, 1], R[1, 0] = -a * z + b * x * y, a * z + b * x * y
+    R[0, 2], R[2, 0] = a * y + b * x * z, -a * y + b * x * z
+    R[1, 2], R[2, 1] = -a * x + b * y * z, a * x + b * y * z
+
+
+@njit(cache=_CACHE, inline="always", error_model="numpy")
+def brake(d, A):
+    """The largest step s [rad] per tick from which the joint can still stop within d [rad]
+    at an acceleration step A = a_max dt^2: s + s^2 / (2 A) <= d."""
+    if d <= 0.0:
+        return 0.0
+    return A * (math.sqrt(1.0 + 2.0 * d / A) - 1.0)
+
+
+@njit(cache=_CACHE, inline="always", error_model="numpy")
+def box(q, s_prev, lim, lo, hi):
+    """lo, hi: the bounds of the step s from lim = (v_max dt, a_max dt^2, lower, upper) rows:
+    |s| <= v_max dt, |s - s_prev| <= a_max dt^2, lower <= q + s <= upper, and the braking
+    bound |s| <= brake(distance to the limit ahead).  An empty box (rounding) becomes its
+    middle point."""
+    for i in range(q.shape[0]):
+        V, A = lim[0, i], lim[1, i]
+        dn, up = lim[2, i] - q[i], lim[3, i] - q[i]
+        h, low = min(V, up), max(-V, dn)
+        if A < np.inf:
+            h = min(h, s_prev[i] + A, brake(up, A))
+            low = max(low, s_prev[i] - A, -brake(-dn, A))
+        if low > h:
+            h = low = 0.5 * (low + h)
+        lo[i], hi[i] = low, h
+
+
+@njit(cache=_CACHE, inline="always", error_model="numpy")
+def chol_solve(A, b, m, x, L):
+    """Solve A x = b (m x m, symmetric positive definite) by Cholesky; False if not definite."""
+    for j in range(m):
+        s = A[j, j]
+        for t in range(j):
+            s -= L[j, t] * L[j, t]
+        if not s > 0.0:
+            return False
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, m):
+            s = A[i, j]
+            for t in range(j):
+                s -= L[i, t] * L[j, t]
+            L[i, j] = s / d
+    for i in range(m):
+        s = b[i]
+        for t in range(i):
+            s -= L[i, t] * x[t]
+        x[i] = s / L[i, i]
+    for i in range(m - 1, -1, -1):
+        s = x[i]
+        for t in range(i + 1, m):
+            s -= L[t, i] * x[t]
+        x[i] = s / L[i, i]
+    return True
+
+
+@njit(cache=_CACHE, inline="always", error_model="numpy")
+def residual(G, e, m, ds):
+    """||G ds - e||^2."""
+    r = 0.0
+    for a in range(m):
+        t = -e[a]
+        for b in range(G.shape[1]):
+            t += G[a, b] * ds[b]
+        r += t * t
+    return r
+
+
+@njit(cache=_CACHE, inline="always", error_model="numpy")
+def clamp_solve(G, e, m, lam, blo, bhi, ds, free, rest, A, y, L, ds0):
+    """ds = G_F^T (G_F G_F^T + lam I)^-1 (e - G_C ds_C) over the free joints F; joints whose
+    step leaves [blo, bhi] are clamped at the bound they cross (C) and the rest solved again,
+    at most n + 1 rounds, then clipped.  Where joints were clamped, the unconstrained step
+    ds0 scaled toward c = clip(0, blo, bhi) into the box, c + alpha (ds0 - c), is taken
+    instead when it leaves a smaller residual ||G ds - e||.  Returns the number of clamped
+    joints (-1: the system was not definite, ds = 0)."""
+    n = G.shape[1]
+    floor = 0.0
+    for a in range(m):
+        for b in range(n):
+            floor += G[a, b] * G[a, b]
+    floor = 1e-12 * max(floor, 1.0)
+    for i in range(n):
+        free[i] = 1
+        ds[i] = 0.0
+    nclamped = 0
+    for rnd in range(n + 1):
+        for a in range(m):
+            s = e[a]
+            for b in range(n):
+                if free[b] == 0:
+                    s -= G[a, b] * ds[b]
+            rest[a] = s
+        lam_r = lam if rnd == 0 else max(lam, floor)
+        for a in range(m):
+            for c in range(a + 1):
+                s = 0.0
+                for b in range(n):
+                    if free[b] != 0:
+                        s += G[a, b] * G[c, b]
+                A[a, c] = s
+                A[c, a] = s
+            A[a, a] += lam_r
+        if not chol_solve(A, rest, m, y, L):
+            for i in range(n):
+                ds[i] = 0.0
+            return -1
+        moved = False
+        for b in range(n):
+            if free[b] != 0:
+                s = 0.0
+                for a in range(m):
+                    s += G[a, b] * y[a]
+                ds[b] = s
+        if rnd == 0:
+            for b in range(n):
+                ds0[b] = ds[b]
+        for b in range(n):
+            if free[b] != 0:
+                if ds[b] > bhi[b]:
+                    ds[b], free[b], moved = bhi[b], 0, True
+                    nclamped += 1
+                elif ds[b] < blo[b]:
+                    ds[b], free[b], moved = blo[b], 0, True
+                    nclamped += 1
+        if not moved:
+            break
+    for b in range(n):
+        ds[b] = min(max(ds[b], blo[b]), bhi[b])
+    if nclamped > 0:   # the scaled alternative: c + alpha (ds0 - c)
+        alpha = 1.0
+        for b in range(n):
+            c = min(max(0.0, blo[b]), bhi[b])
+            d = ds0[b] - c
+            if d > 0.0:
+                alpha = min(alpha, (bhi[b] - c) / d)
+            elif d < 0.0:
+                alpha = min(alpha, (blo[b] - c) / d)
+        alpha = max(alpha, 0.0)
+        for b in range(n):
+            c = min(max(0.0, blo[b]), bhi[b])
+            ds0[b] = min(max(c + alpha * (ds0[b] - c), blo[b]), bhi[b])
+        if residual(G, e, m, ds0) < residual(G, e, m, ds):
+            for b in range(n):
+                ds[b] = ds0[b]
+    return nclamped
+
+
+@njit(cache=_CACHE, error_model="numpy")
+def tick(q, s_prev, tgt, lim, par, given, out, jf, ji, endT):
+    """One tick (see the module docstring).  ``tgt`` = (x_k, x_{k+1}, R_k, R_{k+1}) (24);
+    ``par`` (:data:`PAR_SLOTS`); ``given`` = (p, R, G) observed at q_k (3 + 9 + 6 n; read
+    when ``mode = 1``); ``out`` = (s (n), error, rotation error, clamped joints, solves, FK
+    evaluations).  Updates in place: q <- q + s, s_prev <- s."""
+    n, k = q.shape[0], ji.shape[0]
+    gain, lam = par[P_GAIN], par[P_LAM]
+    iters, m, mode, rotw = int(par[P_ITERS]), int(par[P_ROWS]), int(par[P_MODE]), par[P_ROTW]
+    org = np.empty((k, 3))
+    zax = np.empty((k, 3))
+    R = np.empty((3, 3))
+    RT = np.empty((3, 3))
+    M = np.empty((3, 3))
+    p = np.empty(3)
+    pT = np.empty(3)
+    w = np.empty(3)
+    w2 = np.empty(3)
+    G = np.empty((6, n))
+    e = np.empty(6)
+    lo = np.empty(n)
+    hi = np.empty(n)
+    blo = np.empty(n)
+    bhi = np.empty(n)
+    s = np.zeros(n)
+    ds = np.empty(n)
+    x = np.empty(n)
+    free = np.empty(n, np.int64)
+    ds0 = np.empty(n)
+    rest = np.empty(6)
+    A = np.empty((6, 6))
+    y = np.empty(6)
+    L = np.empty((6, 6))
+    box(q, s_prev, lim, lo, hi)
+    nfk, nsolve, nclamp = 0, 0, 0
+    if mode == 0:
+        forward(q, org, zax, R, p, jf, ji, endT)
+        nfk += 1
+    else:
+        iters = 1
+        for a in range(3):
+            p[a] = given[a]
+            for b in range(3):
+                R[a, b] = given[3 + 3 * a + b]
+        for a in range(m):
+            for b in range(n):
+                G[a, b] = given[12 + a * n + b]
+    # the tick's target
+    for a in range(3):
+        pT[a] = tgt[3 + a] if gain == 1.0 else p[a] + (tgt[3 + a] - tgt[a]) + gain * (tgt[a] - p[a])
+    if m == 6:
+        if gain == 1.0:
+            for a in range(3):
+                for b in range(3):
+                    RT[a, b] = tgt[15 + 3 * a + b]
+        else:   # w = log(R_{k+1} R_k^T) + gain log(R_k R^T);  R_T = exp(w) R
+            for a in range(3):
+                for b in range(3):
+                    sm = 0.0
+                    for c in range(3):
+                        sm += tgt[15 + 3 * a + c] * tgt[6 + 3 * b + c]
+                    M[a, b] = sm
+            log3(M, w)
+            for a in range(3):
+                for b in range(3):
+                    sm = 0.0
+                    for c in range(3):
+                        sm += tgt[6 + 3 * a + c] * R[b, c]
+                    M[a, b] = sm
+            log3(M, w2)
+            for a in range(3):
+                w[a] += gain * w2[a]
+            exp3(w, M)
+            for a in range(3):
+                for b in range(3):
+                    sm = 0.0
+                    for c in range(3):
+                        sm += M[a, c] * R[c, b]
+                    RT[a, b] = sm
+    for it in range(iters):
+        if it > 0:
+            for i in range(n):
+                x[i] = q[i] + s[i]
+            forward(x, org, zax, R, p, jf, ji, endT)
+            nfk += 1
+        if mode == 0:
+            jacobian(org, zax, p, m, jf, ji, G)
+        for a in range(3):
+            e[a] = pT[a] - p[a]
+        if m == 6:
+            for a in range(3):
+                for b in range(3):
+                    sm = 0.0
+                    for c in range(3):
+                        sm += RT[a, c] * R[b, c]
+                    M[a, b] = sm
+            log3(M, w)
+            for a in range(3):
+                e[3 + a] = rotw * w[a]
+            if rotw != 1.0:
+                for a in range(3, 6):
+                    for b in range(n):
+                        G[a, b] *= rotw
+        for i in range(n):
+            blo[i], bhi[i] = lo[i] - s[i], hi[i] - s[i]
+        c = clamp_solve(G, e, m, lam, blo, bhi, ds, free, rest, A, y, L, ds0)
+        nsolve += 1
+        if c < 0:
+            break
+        nclamp += c
+        for i in range(n):
+            s[i] = min(max(s[i] + ds[i], lo[i]), hi[i])
+    for i in range(n):
+        out[i] = s[i]
+        s_prev[i] = s[i]
+    out[n + OUT_ERR] = np.nan
+    out[n + OUT_ROT] = np.nan
+    if mode == 0:   # the error at q_{k+1} against the desired x_{k+1}, R_{k+1}
+        for i in range(n):
+            x[i] = q[i] + s[i]
+        forward(x, org, zax, R, p, jf, ji, endT)
+        nfk += 1
+        d0, d1, d2 = tgt[3] - p[0], tgt[4] - p[1], tgt[5] - p[2]
+        out[n + OUT_ERR] = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        for a in range(3):
+            for b in range(3):
+                sm = 0.0
+                for c in range(3):
+                    sm += tgt[15 + 3 * a + c] * R[b, c]
+                M[a, b] = sm
+        log3(M, w)
+        out[n + OUT_ROT] = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    for i in range(n):
+        q[i] += s[i]
+    out[n + OUT_CLAMPED] = nclamp
+    out[n + OUT_SOLVES] = nsolve
+    out[n + OUT_FK] = nfk

@@ -1,0 +1,250 @@
+"""Per-tick formulations, registered by name: how one tick turns the desired motion into a
+joint step s within the box lo <= s <= hi (:func:`methods.track.limits.step_box`).
+
+Every formulation sees, at tick k, the observed end position p (and rotation R) at q_k, the
+tick's desired displacement dx (3, or 6 for a pose: position; rotation vector, world frame)
+
+    dx = (x_{k+1} - x_k) + gain (x_k - p)      (feed-forward plus feedback; at gain 1 this is
+                                                x_{k+1} - p: the whole error asked for),
+
+and a Jacobian source ``run.jacobian(q)`` (counted by the system).  G = dg/dq.
+
+``pinv``      s = c + alpha (G^+ dx - c): the pseudo-inverse step G^T (G G^T)^-1 dx scaled
+              toward c = clip(0, lo, hi) (the feasible step nearest rest) by the largest
+              alpha in [0, 1] that keeps it in the box: the velocity scaling of the
+              classical controllers, direction kept.
+``dls``       s = clip(G^T (G G^T + lam I)^-1 dx, lo, hi): damped least squares, clipped.
+``qp``        min ||G v - dx / dt||^2 + lam ||v||^2 s.t. lo / dt <= v <= hi / dt, s = v dt:
+              a QP with the velocity, acceleration and position bounds (OSQP, set up once,
+              warm-started from the previous tick, as pink does).
+``corridor``  the paper's corridor in the loop: the Jacobian is held across ticks and
+              corrected by a rank-one secant update from each tick's observed motion; it is
+              renewed only when the observed p misses the prediction p_{k-1} + G s_{k-1} by
+              more than ``corridor`` [m].  Clamp-and-re-solve DLS step.
+``kernel``    the compiled tick (:mod:`methods.track._jit`): ``iters`` clamp-and-re-solve DLS
+              steps per tick from the model's forward kinematics and Jacobian (a corrector
+              after the first), or one from the observation and the Jacobian estimate in a
+              closed loop on a plant.  The default.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any, Callable
+
+import numpy as np
+
+from .. import linalg
+from ..base import StepFailed
+from ..corridor_line import clamped_step
+from ..errors import UnknownParameter
+from ..registry import parse_spec
+from ..result import Status
+from ..errors import InvalidParameter
+from .errors import UnknownFormulation
+
+FORMULATIONS: dict[str, type] = {}
+
+
+def register_formulation(name: str) -> Callable[[type], type]:
+    def deco(cls: type) -> type:
+        if name in FORMULATIONS:
+            raise ValueError(f"a tracking formulation named {name!r} is already registered")
+        cls.name = name
+        FORMULATIONS[name] = cls
+        return cls
+    return deco
+
+
+def formulations() -> list[str]:
+    """The registered formulation names."""
+    return list(FORMULATIONS)
+
+
+def _positive(name: str, value: Any, at_most: float | None = None) -> None:
+    ok = (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+          and value > 0)
+    if not ok or (at_most is not None and value > at_most):
+        rng = f"in (0, {at_most:g}]" if at_most is not None else "> 0"
+        raise InvalidParameter(f"parameter {name} must be a finite number {rng}, got {value!r}")
+
+
+def _nonneg(name: str, value: Any) -> None:
+    ok = (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+          and value >= 0)
+    if not ok:
+        raise InvalidParameter(f"parameter {name} must be a finite number >= 0, got {value!r}")
+
+
+def make(spec: "str | Formulation | None", **params: Any) -> "Formulation":
+    """A formulation from a name, a spec ``name:param=value`` or an instance (None: kernel)."""
+    if spec is None:
+        spec = "kernel"
+    if isinstance(spec, Formulation):
+        return spec
+    if not isinstance(spec, str):
+        raise UnknownFormulation(f"method must be a formulation name or instance, got {spec!r}")
+    name, kw = parse_spec(spec)
+    kw.update(params)
+    if name not in FORMULATIONS:
+        raise UnknownFormulation(f"unknown tracking method {name!r}; registered: {', '.join(FORMULATIONS)}")
+    cls = FORMULATIONS[name]
+    valid = [f.name for f in fields(cls)]
+    bad = sorted(set(kw) - set(valid))
+    if bad:
+        raise UnknownParameter(name, bad, valid)
+    return cls(**kw)
+
+
+@dataclass
+class Formulation:
+    """Base: ``gain`` in (0, 1] is the feedback gain of dx (see the module docstring)."""
+
+    gain: float = 1.0
+    name = "base"
+    compiled = False
+
+    def __post_init__(self) -> None:
+        _positive("gain", self.gain, at_most=1.0)
+
+    def params(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def start(self, run: Any) -> None:
+        """Called once before the first tick."""
+
+    def step(self, run: Any, q: np.ndarray, p: np.ndarray, dx: np.ndarray, lo: np.ndarray,
+             hi: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+def _pinv(G: np.ndarray, dx: np.ndarray, lam: float) -> np.ndarray:
+    floor = 1e-12 * max(float(np.sum(G * G)), 1.0)
+    s, info, _, _, _ = linalg.spd_step(G, dx, max(lam, floor))
+    if info:
+        raise StepFailed(Status.SINGULAR, "G G^T + lam I is not positive definite")
+    return s
+
+
+@register_formulation("pinv")
+@dataclass
+class Pinv(Formulation):
+    """Pseudo-inverse step with feed-forward and velocity scaling (direction kept)."""
+
+    def step(self, run, q, p, dx, lo, hi):
+        G = run.jacobian(q, p)
+        s = _pinv(G, dx, 0.0)
+        c = np.clip(0.0, lo, hi)
+        d = s - c
+        alpha = 1.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            up = np.where(d > 0, (hi - c) / d, np.inf)
+            dn = np.where(d < 0, (lo - c) / d, np.inf)
+        alpha = float(min(1.0, np.min(up), np.min(dn)))
+        return np.clip(c + max(alpha, 0.0) * d, lo, hi)
+
+
+@register_formulation("dls")
+@dataclass
+class Dls(Formulation):
+    """Damped least squares, clipped to the box; lam [m^2] the damping."""
+
+    lam: float = 1e-4
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _nonneg("lam", self.lam)
+
+    def step(self, run, q, p, dx, lo, hi):
+        return np.clip(_pinv(run.jacobian(q, p), dx, self.lam), lo, hi)
+
+
+@register_formulation("qp")
+@dataclass
+class Qp(Formulation):
+    """QP in the joint velocity v with the box of the velocity, acceleration and position
+    bounds (OSQP, warm-started); lam [m^2] the regularisation of ||v||^2."""
+
+    lam: float = 1e-8
+    eps_abs: float = 1e-9
+    eps_rel: float = 1e-9
+    solver_max_iter: int = 4000
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _nonneg("lam", self.lam)
+        _positive("eps_abs", self.eps_abs)
+        _positive("eps_rel", self.eps_rel)
+
+    def start(self, run):
+        from ..qp_osqp import OsqpQP
+
+        n = run.n
+        self._qp = OsqpQP(n, np.eye(n, dtype=bool), run.system.counts, eps_abs=self.eps_abs,
+                          eps_rel=self.eps_rel, polish=False, max_iter=int(self.solver_max_iter))
+        self._I = np.eye(n)
+
+    def step(self, run, q, p, dx, lo, hi):
+        G = run.jacobian(q, p)
+        dt = run.dt
+        P = 2.0 * (linalg.gram_t(G) + self.lam * self._I)
+        c = -2.0 * linalg.rmatvec(G, dx / dt)
+        v = self._qp.solve(P, c, self._I, lo / dt, hi / dt)
+        return np.clip(v * dt, lo, hi)
+
+
+@register_formulation("corridor")
+@dataclass
+class Corridor(Formulation):
+    """Held Jacobian with secant updates, renewed when the observed motion leaves the
+    corridor [m]; clamp-and-re-solve DLS step (lam [m^2])."""
+
+    corridor: float = 1e-4
+    lam: float = 1e-8
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _positive("corridor", self.corridor)
+        _nonneg("lam", self.lam)
+
+    def start(self, run):
+        self._G = None
+        self._pred = None
+        self._last = None
+
+    def step(self, run, q, p, dx, lo, hi):
+        m = dx.shape[0]
+        if self._G is None or float(np.linalg.norm(p - self._pred)) > self.corridor:
+            self._G = np.array(run.jacobian(q, p), float)
+        else:   # the observed motion corrects the held Jacobian (no observation)
+            q_prev, p_prev, s_prev = self._last
+            self._G[:3] = run.system.secant_update(self._G[:3], s_prev, p - p_prev)
+            if m == 6:   # the rotation rows are renewed with the position's misses only
+                pass
+        s, _ = clamped_step(self._G, dx, self.lam, lo, hi)
+        self._pred = p + linalg.matvec(self._G[:3], s)
+        self._last = (q, p, s)
+        return s
+
+
+@register_formulation("kernel")
+@dataclass
+class Kernel(Formulation):
+    """The compiled tick: ``iters`` clamp-and-re-solve DLS steps (lam [m^2]) per tick on the
+    model; ``rot_weight`` [m/rad] weighs the rotation rows of a pose."""
+
+    lam: float = 1e-6
+    iters: int = 2
+    rot_weight: float = 1.0
+    compiled = True
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _nonneg("lam", self.lam)
+        _positive("rot_weight", self.rot_weight)
+        if not (isinstance(self.iters, int) and not isinstance(self.iters, bool) and 1 <= self.iters <= 20):
+            raise InvalidParameter(f"parameter iters must be an integer in [1, 20], got {self.iters!r}")
+
+
+__all__ = ["FORMULATIONS", "Formulation", "make", "formulations", "register_formulation", "StepFailed"]
