@@ -167,9 +167,9 @@ class Qp(Formulation):
     bounds (OSQP, warm-started); lam [m^2] the regularisation of ||v||^2."""
 
     lam: float = 1e-8
-    eps_abs: float = 1e-9
-    eps_rel: float = 1e-9
-    solver_max_iter: int = 4000
+    eps_abs: float = 1e-7
+    eps_rel: float = 1e-7
+    solver_max_iter: int = 10000
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -239,7 +239,7 @@ def track(arm: Arm, path: Any, *, dt: float, v_max: Any = None, a_max: Any = Non
                     break
     except StepFailed as exc:
         status = st.SOLVER_FAILED if exc.status is not Status.DIVERGED else st.DIVERGED
-        message, done = f"tick {k}: {exc.message}", k
+        message, done = f"tick {k}: {exc}", k
     except InvalidObservation as exc:
         status, message, done = st.DIVERGED, f"tick {k}: {exc}", k
     Q = Q[:done + 1]
