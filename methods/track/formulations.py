@@ -19,8 +19,9 @@ and a Jacobian source ``run.jacobian(q)`` (counted by the system).  G = dg/dq.
               warm-started from the previous tick, as pink does).
 ``corridor``  the paper's corridor in the loop: the Jacobian is held across ticks and
               corrected by a rank-one secant update from each tick's observed motion; it is
-              renewed only when the observed p misses the prediction p_{k-1} + G s_{k-1} by
-              more than ``corridor`` [m].  Clamp-and-re-solve DLS step.
+              renewed only when the observed p leaves the corridor: farther than ``corridor``
+              [m] from the desired x_k, or from the prediction p_{k-1} + G s_{k-1}.
+              Clamp-and-re-solve DLS step.
 ``kernel``    the compiled tick (:mod:`methods.track._jit`): ``iters`` clamp-and-re-solve DLS
               steps per tick from the model's forward kinematics and Jacobian (a corrector
               after the first), or one from the observation and the Jacobian estimate in a
@@ -214,14 +215,12 @@ class Corridor(Formulation):
         self._last = None
 
     def step(self, run, q, p, dx, lo, hi):
-        m = dx.shape[0]
-        if self._G is None or float(np.linalg.norm(p - self._pred)) > self.corridor:
+        off_path = float(np.linalg.norm(run.x_k - p)) > self.corridor
+        if self._G is None or off_path or float(np.linalg.norm(p - self._pred)) > self.corridor:
             self._G = np.array(run.jacobian(q, p), float)
         else:   # the observed motion corrects the held Jacobian (no observation)
             q_prev, p_prev, s_prev = self._last
             self._G[:3] = run.system.secant_update(self._G[:3], s_prev, p - p_prev)
-            if m == 6:   # the rotation rows are renewed with the position's misses only
-                pass
         s, _ = clamped_step(self._G, dx, self.lam, lo, hi)
         self._pred = p + linalg.matvec(self._G[:3], s)
         self._last = (q, p, s)

@@ -88,6 +88,8 @@ class _Run:
             kind = estimator or ("kalman" if getattr(system, "noise", 0.0) > 0 else "broyden")
             self.online = OnlineJacobian(system, kind, refresh, pose)
         self._R: np.ndarray | None = None
+        #: the desired end position of the current tick
+        self.x_k = np.zeros(3)
 
     def jacobian(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
         if self.online is not None:
@@ -226,6 +228,7 @@ def track(arm: Arm, path: Any, *, dt: float, v_max: Any = None, a_max: Any = Non
                     run._R = R
                 else:
                     p, R = system.observe(q), None
+                run.x_k = tgt[k, 0:3]
                 dx = _dx(p, R, tgt[k], form.gain, pose)
                 lo, hi = step_box(q, s_prev, lim)
                 s = form.step(run, q, p, dx, lo, hi)
