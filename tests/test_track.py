@@ -10,7 +10,10 @@ import methods
 import models
 from methods import track as T
 from methods.errors import InvalidParameter, InvalidProblem, UnknownParameter
+from methods.track import compiled
 from models.perturbed import perturbed_arm
+
+needs_kernel = pytest.mark.skipif(bool(compiled.UNAVAILABLE), reason=compiled.UNAVAILABLE or "")
 
 
 @pytest.fixture(scope="module")
@@ -35,6 +38,7 @@ def test_callable_package(panda):
     assert set(T.formulations()) >= {"pinv", "dls", "qp", "corridor", "kernel"}
 
 
+@needs_kernel
 @pytest.mark.parametrize("pose", [False, True])
 def test_exact_path_followed_to_1e9(panda, pose):
     path = _joint_path(panda, pose)
@@ -62,8 +66,10 @@ def test_generators_start_on_the_path_and_python_formulations_follow(panda):
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 10_000), v=st.floats(0.05, 3.0), a=st.floats(0.5, 50.0),
-       speed=st.floats(0.05, 2.0), method=st.sampled_from(["kernel", "pinv", "dls", "qp"]))
+       speed=st.floats(0.05, 2.0), method=st.sampled_from(["kernel", "pinv", "dls", "qp", "corridor"]))
 def test_limits_never_exceeded(seed, v, a, speed, method):
+    if method == "kernel" and compiled.UNAVAILABLE:
+        return
     arm = models.load_arm("panda")
     gen = list(T.GENERATORS.values())[seed % 4]
     path = gen(arm, seed=seed, speed=speed, samples_dt=5e-3)
@@ -83,7 +89,7 @@ def test_position_limit_with_braking(panda):
     def q_of_t(t):
         return q0 + np.outer(t, np.eye(panda.dof)[0]) * 1.0   # 1 rad/s into the limit
     path = T.joint_path(panda, q_of_t, 0.3)
-    for m in ("kernel", "pinv", "qp"):
+    for m in ("kernel", "pinv", "qp")[bool(compiled.UNAVAILABLE):]:
         res = methods.track(panda, path, dt=1e-3, a_max=10.0, method=m)
         assert res.total_violations == 0, (m, res.violations)
         assert res.q[:, 0].max() <= panda.upper[0] + 1e-12
@@ -95,7 +101,7 @@ def test_beyond_reach_is_a_status_not_a_violation(panda):
     far = p0 + np.array([3.0 * panda.reach, 0.0, 0.0])
     t = np.linspace(0.0, 1.0, 101)
     path = T.Path(t, p0 + np.outer(t, far - p0), q0=q_c)
-    for m in ("kernel", "pinv"):
+    for m in ("kernel", "pinv")[bool(compiled.UNAVAILABLE):]:
         res = methods.track(panda, path, dt=1e-2, method=m)
         assert res.status == "out_of_reach", res.status
         assert "reach" in res.message and res.total_violations == 0
@@ -127,6 +133,16 @@ def test_named_errors(panda):
         methods.track(panda, path, dt=1e-3, q0=panda.upper + 1.0)
 
 
+def test_default_without_numba_falls_back_with_a_warning(panda, monkeypatch):
+    monkeypatch.setattr(compiled, "UNAVAILABLE", "numba disabled for the test")
+    path = T.circle(panda, seed=0, speed=1.0)
+    with pytest.warns(RuntimeWarning, match="unavailable.*'pinv'"):
+        res = methods.track(panda, path, dt=5e-3, a_max=50.0)
+    assert res.method == "pinv"
+    with pytest.raises(methods.MethodUnavailable, match="numba disabled for the test"):
+        methods.track(panda, path, dt=5e-3, method="kernel")
+
+
 def test_tuple_path_without_q0_starts_by_ik(panda):
     q_c = 0.5 * (panda.lower + panda.upper)
     p0 = panda.fk(q_c)
@@ -135,6 +151,7 @@ def test_tuple_path_without_q0_starts_by_ik(panda):
     assert res.status == "tracked" and res.error[0] < 1e-8
 
 
+@needs_kernel
 def test_closed_loop_nominal_and_unknown_counted(panda):
     """sigma = 0.5 mm; nominal model off by 1 mm / 0.2 deg: RMS <= 2 mm (nominal) and <= 5 mm
     (unknown, Kalman estimate); every observation counted."""
@@ -154,6 +171,7 @@ def test_closed_loop_nominal_and_unknown_counted(panda):
     assert res.counts.secant_updates == res.ticks - refreshes
 
 
+@needs_kernel
 def test_kernel_error_not_above_pink(panda):
     from methods.track.pink_track import track_pink
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from typing import Any
 
 import numpy as np
@@ -30,6 +31,7 @@ from ..errors import InvalidParameter, InvalidProblem
 from ..result import Status
 from ..system import InvalidObservation, KnownSystem, System, UnknownSystem
 from . import result as st
+from . import compiled
 from .compiled import tracker
 from .estimate import ESTIMATORS, OnlineJacobian
 from .formulations import Formulation, make
@@ -40,6 +42,8 @@ from .errors import InvalidPath
 
 #: the tracking error [m] and rotation error [rad] below which every tick counts as tracked
 DEFAULT_TOL, DEFAULT_ROT_TOL = 1e-2, 5e-2
+#: the formulation used by default where the compiled kernel cannot run (no numba)
+FALLBACK = "pinv"
 
 
 def as_path(path: Any) -> Path:
@@ -141,6 +145,10 @@ def track(arm: Arm, path: Any, *, dt: float, v_max: Any = None, a_max: Any = Non
     path = as_path(path)
     dt = check_dt(dt, path.duration)
     lim = Limits.of(arm, dt, v_max, a_max)
+    if method is None and compiled.UNAVAILABLE:
+        warnings.warn(f"methods.track: the compiled kernel is unavailable ({compiled.UNAVAILABLE}); "
+                      f"tracking with {FALLBACK!r} instead", RuntimeWarning, stacklevel=2)
+        method = FALLBACK
     form = make(method)
     if estimator is not None and estimator not in ESTIMATORS:
         raise InvalidParameter(f"estimator must be one of {ESTIMATORS}, got {estimator!r}")

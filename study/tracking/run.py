@@ -164,6 +164,16 @@ def goals(df: pd.DataFrame, cfg: Config) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
+def _equal(ax: Any, pts: np.ndarray) -> None:
+    """Equal scales on the three axes (a cube around the points [mm])."""
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    c = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    h = 0.5 * float(np.max(pts.max(axis=0) - pts.min(axis=0))) or 1.0
+    ax.set_xlim(c[0] - h, c[0] + h)
+    ax.set_ylim(c[1] - h, c[1] + h)
+    ax.set_zlim(c[2] - h, c[2] + h)
+
+
 def _figures(keep: dict, loops: dict, out: Path, cfg: Config) -> list[Path]:
     paths = []
     names = sorted({p for p, _ in keep}, key=cfg.paths.index)
@@ -176,6 +186,7 @@ def _figures(keep: dict, loops: dict, out: Path, cfg: Config) -> list[Path]:
             for (p, label), r in keep.items():
                 if p == pname and label in ("kernel", "pink"):
                     ax.plot(*(1e3 * r.position.T), lw=1, label=f"followed, {label}")
+            _equal(ax, 1e3 * ref.desired)
             ax.set_title(f"{cfg.arms[0]}: {pname}")
             ax.set_xlabel("x [mm]")
             ax.set_ylabel("y [mm]")
@@ -206,6 +217,7 @@ def _figures(keep: dict, loops: dict, out: Path, cfg: Config) -> list[Path]:
         for (kind, label), r in loops.items():
             if label == "kernel":
                 ax.plot(*(1e3 * r.position.T), lw=0.8, label=f"followed, {kind}")
+        _equal(ax, 1e3 * ref.desired)
         ax.set_xlabel("x [mm]")
         ax.set_ylabel("y [mm]")
         ax.set_zlabel("z [mm]")
