@@ -180,3 +180,25 @@ def test_kernel_error_not_above_pink(panda):
     pink = track_pink(panda, path, dt=1e-3, a_max=20.0)
     assert pink.total_violations == 0 and ours.total_violations == 0
     assert ours.max_error <= pink.max_error and ours.rms_error <= pink.rms_error
+
+
+@needs_kernel
+def test_pose_closed_loop_on_the_unknown_system(panda):
+    """A pose path on the unknown system (noise-free plant of a perturbed panda): the online
+    estimate (finite differences every 100 ticks, Broyden between) follows it, every probe
+    counted; the same run on the nominal system counts one Jacobian per tick."""
+    true = perturbed_arm(panda, 1e-3, np.radians(0.2), seed=3)
+    path = T.pose_path(panda, seed=1, speed=0.3, rot_speed=0.6)
+    system = methods.make_system(true, "unknown", probe=1e-6)
+    res = methods.track(true, path, dt=2e-3, a_max=20.0, method="kernel:gain=0.5", system=system,
+                        refresh=100)
+    refreshes = -(-res.ticks // 100)
+    assert res.total_violations == 0
+    late = res.t > 0.2 * res.t[-1]      # after the start's model-error transient
+    assert res.error[late].max() < 1e-3 and res.rot_error[late].max() < np.radians(0.1)
+    assert res.counts.observations == res.ticks + panda.dof * refreshes
+    assert res.counts.jacobian_updates == refreshes
+    nominal = methods.make_system(true, "nominal", model=panda)
+    res = methods.track(true, path, dt=2e-3, a_max=20.0, method="qp:gain=0.5", system=nominal)
+    assert res.counts.jacobian_updates == res.ticks == res.counts.observations
+    assert res.error[late].max() < 1e-3
