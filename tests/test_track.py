@@ -202,3 +202,41 @@ def test_pose_closed_loop_on_the_unknown_system(panda):
     res = methods.track(true, path, dt=2e-3, a_max=20.0, method="qp:gain=0.5", system=nominal)
     assert res.counts.jacobian_updates == res.ticks == res.counts.observations
     assert res.error[late].max() < 1e-3
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31), v=st.floats(0.01, 5.0), a=st.floats(0.1, 100.0),
+       dt=st.sampled_from([1e-4, 1e-3, 1e-2]))
+def test_braking_bound_keeps_every_box_non_empty(seed, v, a, dt):
+    """Any step taken inside the box leaves the next box non-empty (the module's invariant),
+    also near a limit and at full speed toward it."""
+    arm = models.load_arm("paper")
+    lim = T.Limits.of(arm, dt, v, a)
+    rng = np.random.default_rng(seed)
+    q = arm.upper - rng.uniform(0, 0.05, arm.dof) * (arm.upper - arm.lower)
+    s_prev = np.zeros(arm.dof)
+    for _ in range(300):
+        lo, hi = T.limits.raw_box(q, s_prev, lim)
+        assert np.all(lo <= hi + 1e-15), (lo, hi)
+        u = rng.choice([0.0, 1.0, rng.uniform()], size=arm.dof)   # the ends of the box, or inside
+        s = lo + u * (hi - lo)
+        q, s_prev = q + s, s
+        assert np.all(q <= arm.upper + 1e-12) and np.all(q >= arm.lower - 1e-12)
+
+
+@needs_kernel
+def test_compiled_box_equals_python_box():
+    from methods.track import _jit
+
+    arm = models.load_arm("panda")
+    rng = np.random.default_rng(0)
+    for dt, a in ((1e-3, 20.0), (1e-2, np.inf)):
+        lim = T.Limits.of(arm, dt, None, a)
+        for _ in range(50):
+            q = rng.uniform(arm.lower, arm.upper)
+            s_prev = rng.uniform(-1, 1, arm.dof) * lim.v_max * dt
+            lo, hi = np.empty(arm.dof), np.empty(arm.dof)
+            _jit.box(q, s_prev, lim.rows, lo, hi)
+            plo, phi = T.step_box(q, s_prev, lim)
+            assert np.allclose(lo, plo, rtol=1e-12, atol=1e-15)
+            assert np.allclose(hi, phi, rtol=1e-12, atol=1e-15)

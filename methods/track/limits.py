@@ -100,13 +100,19 @@ def brake(d: np.ndarray, A: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(A), out, np.inf)
 
 
-def step_box(q: np.ndarray, s_prev: np.ndarray, lim: Limits) -> tuple[np.ndarray, np.ndarray]:
-    """(lo, hi) bounds of the step s at q after the step s_prev (see the module docstring;
-    the compiled :func:`methods.track._jit.box` computes the same)."""
+def raw_box(q: np.ndarray, s_prev: np.ndarray, lim: Limits) -> tuple[np.ndarray, np.ndarray]:
+    """The bounds of :func:`step_box` before an empty box is replaced by its middle point."""
     V, A = lim.v_max * lim.dt, lim.a_max * lim.dt ** 2
     dn, up = lim.lower - q, lim.upper - q
     hi = np.minimum.reduce([V, up, s_prev + A, brake(up, A)])
     lo = np.maximum.reduce([-V, dn, s_prev - A, -brake(-dn, A)])
+    return lo, hi
+
+
+def step_box(q: np.ndarray, s_prev: np.ndarray, lim: Limits) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) bounds of the step s at q after the step s_prev (see the module docstring;
+    the compiled :func:`methods.track._jit.box` computes the same)."""
+    lo, hi = raw_box(q, s_prev, lim)
     empty = lo > hi
     if empty.any():
         mid = 0.5 * (lo + hi)

@@ -14,7 +14,7 @@ import pandas as pd
 
 def _fmt(v: object) -> str:
     if isinstance(v, float):
-        return f"{v:.3g}"
+        return "n/a" if v != v else f"{v:.3g}"
     return str(v)
 
 
