@@ -8,8 +8,9 @@ last arguments.  :func:`tick` makes one step s (q_{k+1} = q_k + s) of the tracke
    (:func:`box`, the same bounds as :func:`methods.track.limits.step_box`);
 2. the tick's target T = g(q_k) + (x_{k+1} - x_k) + gain (x_k - g(q_k))  (x_{k+1} itself at
    gain 1; for a pose, R_T = exp(log(R_{k+1} R_k^T) + gain log(R_k R(q_k)^T)) R(q_k));
-3. ``iters`` damped least-squares steps toward T within the box (clamp and re-solve,
-   :func:`clamp_solve`), each from the forward kinematics and Jacobian at q_k + s (the first
+3. ``iters`` damped least-squares steps toward T within the box (clamp and re-solve, or the
+   unconstrained step scaled into the box where that leaves less residual: :func:`clamp_solve`),
+   each from the forward kinematics and Jacobian at q_k + s (the first
    from the given observation and Jacobian instead, ``mode = 1``, in a closed loop on a plant);
 4. on the model (``mode = 0``) the forward kinematics at q_k + s: the tick's error.
 

@@ -23,7 +23,8 @@ and a Jacobian source ``run.jacobian(q)`` (counted by the system).  G = dg/dq.
               [m] from the desired x_k, or from the prediction p_{k-1} + G s_{k-1}.
               Clamp-and-re-solve DLS step.
 ``kernel``    the compiled tick (:mod:`methods.track._jit`): ``iters`` clamp-and-re-solve DLS
-              steps per tick from the model's forward kinematics and Jacobian (a corrector
+              steps per tick (or the step scaled into the box where that leaves less
+              residual) from the model's forward kinematics and Jacobian (a corrector
               after the first), or one from the observation and the Jacobian estimate in a
               closed loop on a plant.  The default.
 """
