@@ -31,6 +31,11 @@ _CACHE, _DIR = prepare(__import__("pathlib").Path(__file__))
 #: layout of ``out``: s (n), then these slots
 OUT_ERR, OUT_ROT, OUT_CLAMPED, OUT_SOLVES, OUT_FK = 0, 1, 2, 3, 4
 OUT_SLOTS = 5
+def scratch_shape(n: int, k: int) -> tuple[int, int]:
+    """The shape of :func:`tick`'s scratch W for n coordinates and k chain joints."""
+    return 2 * k + 43, max(n, 6)
+
+
 #: layout of ``par``
 P_GAIN, P_LAM, P_ITERS, P_ROWS, P_MODE, P_ROTW = 0, 1, 2, 3, 4, 5
 PAR_SLOTS = 6
@@ -321,38 +326,27 @@ def clamp_solve(G, e, m, lam, blo, bhi, ds, free, rest, A, y, L, ds0):
 
 
 @njit(cache=_CACHE, error_model="numpy")
-def tick(q, s_prev, tgt, lim, par, given, out, jf, ji, endT):
+def tick(q, s_prev, tgt, lim, par, given, out, W, jf, ji, endT):
     """One tick (see the module docstring).  ``tgt`` = (x_k, x_{k+1}, R_k, R_{k+1}) (24);
     ``par`` (:data:`PAR_SLOTS`); ``given`` = (p, R, G) observed at q_k (3 + 9 + 6 n; read
     when ``mode = 1``); ``out`` = (s (n), error, rotation error, clamped joints, solves, FK
-    evaluations).  Updates in place: q <- q + s, s_prev <- s."""
+    evaluations); ``W`` the scratch (:func:`scratch_shape`).  Updates in place: q <- q + s,
+    s_prev <- s."""
     n, k = q.shape[0], ji.shape[0]
     gain, lam = par[P_GAIN], par[P_LAM]
     iters, m, mode, rotw = int(par[P_ITERS]), int(par[P_ROWS]), int(par[P_MODE]), par[P_ROTW]
-    org = np.empty((k, 3))
-    zax = np.empty((k, 3))
-    R = np.empty((3, 3))
-    RT = np.empty((3, 3))
-    M = np.empty((3, 3))
-    p = np.empty(3)
-    pT = np.empty(3)
-    w = np.empty(3)
-    w2 = np.empty(3)
-    G = np.empty((6, n))
-    e = np.empty(6)
-    lo = np.empty(n)
-    hi = np.empty(n)
-    blo = np.empty(n)
-    bhi = np.empty(n)
-    s = np.zeros(n)
-    ds = np.empty(n)
-    x = np.empty(n)
-    free = np.empty(n, np.int64)
-    ds0 = np.empty(n)
-    rest = np.empty(6)
-    A = np.empty((6, 6))
-    y = np.empty(6)
-    L = np.empty((6, 6))
+    # every work array is a view of the scratch W (no allocation per tick)
+    org, zax = W[0:k, 0:3], W[k:2 * k, 0:3]
+    b = 2 * k
+    R, RT, M = W[b:b + 3, 0:3], W[b + 3:b + 6, 0:3], W[b + 6:b + 9, 0:3]
+    G, A, L = W[b + 9:b + 15, 0:n], W[b + 15:b + 21, 0:6], W[b + 21:b + 27, 0:6]
+    r = b + 27
+    p, pT, w, w2 = W[r, 0:3], W[r + 1, 0:3], W[r + 2, 0:3], W[r + 3, 0:3]
+    e, rest, y = W[r + 4, 0:6], W[r + 5, 0:6], W[r + 6, 0:6]
+    lo, hi, blo, bhi = W[r + 7, 0:n], W[r + 8, 0:n], W[r + 9, 0:n], W[r + 10, 0:n]
+    s, ds, x, free, ds0 = W[r + 11, 0:n], W[r + 12, 0:n], W[r + 13, 0:n], W[r + 14, 0:n], W[r + 15, 0:n]
+    for i in range(n):
+        s[i] = 0.0
     box(q, s_prev, lim, lo, hi)
     nfk, nsolve, nclamp = 0, 0, 0
     if mode == 0:

@@ -35,15 +35,15 @@ else:
 
 _LOCK = threading.Lock()
 _JIT: Any = None
-#: id(arm) -> its CompiledTick (an Arm is not hashable; the entry goes with the arm)
-_CACHE: "dict[int, CompiledTick]" = {}
+#: (id(arm), thread) -> its CompiledTick (an Arm is not hashable; the entry goes with the arm)
+_CACHE: "dict[tuple[int, int], CompiledTick]" = {}
 
 
 def _signature() -> Any:
     from numba import float64, int64, void
 
     v, m, mi = float64[::1], float64[:, ::1], int64[:, ::1]
-    return void(v, v, v, m, v, v, v, m, mi, v)
+    return void(v, v, v, m, v, v, v, m, m, mi, v)
 
 
 def jit() -> Any:
@@ -67,9 +67,13 @@ class CompiledTick:
     endT: np.ndarray
     entry: Any
 
+    W: np.ndarray
+
     def call(self, q: np.ndarray, s_prev: np.ndarray, tgt: np.ndarray, lim: np.ndarray,
              par: np.ndarray, given: np.ndarray, out: np.ndarray) -> None:
-        self.entry(q, s_prev, tgt, lim, par, given, out, self.jf, self.ji, self.endT)
+        """One tick; the scratch W is this object's (one run at a time per arm and thread:
+        :func:`tracker` gives each thread its own)."""
+        self.entry(q, s_prev, tgt, lim, par, given, out, self.W, self.jf, self.ji, self.endT)
 
 
 def tracker(arm: Arm) -> CompiledTick:
@@ -77,7 +81,8 @@ def tracker(arm: Arm) -> CompiledTick:
     if UNAVAILABLE:
         from ..errors import MethodUnavailable
         raise MethodUnavailable(f"the compiled tracker is unavailable: {UNAVAILABLE}")
-    t = _CACHE.get(id(arm))
+    key = (id(arm), threading.get_ident())
+    t = _CACHE.get(key)
     if t is None:
         mod = jit()
         jf, ji, endT = build_chain(arm).arrays()
@@ -86,6 +91,7 @@ def tracker(arm: Arm) -> CompiledTick:
             entry = disp.overloads[disp.signatures[0]].entry_point
         except (AttributeError, IndexError, KeyError):   # NUMBA_DISABLE_JIT: the function itself
             entry = disp
-        t = _CACHE[id(arm)] = CompiledTick(jf, ji, endT, entry)
-        weakref.finalize(arm, _CACHE.pop, id(arm), None)
+        W = np.zeros(mod.scratch_shape(arm.dof, ji.shape[0]))
+        t = _CACHE[key] = CompiledTick(jf, ji, endT, entry, W)
+        weakref.finalize(arm, _CACHE.pop, key, None)
     return t
