@@ -240,3 +240,24 @@ def test_compiled_box_equals_python_box():
             plo, phi = T.step_box(q, s_prev, lim)
             assert np.allclose(lo, plo, rtol=1e-12, atol=1e-15)
             assert np.allclose(hi, phi, rtol=1e-12, atol=1e-15)
+
+
+@needs_kernel
+def test_threads_give_the_serial_result(panda):
+    """Each thread has its own scratch: runs on one arm in two threads equal the serial run."""
+    import threading
+
+    path = T.figure_eight(panda, seed=3, speed=0.5)
+    serial = methods.track(panda, path, dt=2e-3, a_max=20.0)
+    results: list = [None, None]
+
+    def run(i: int) -> None:
+        results[i] = methods.track(panda, path, dt=2e-3, a_max=20.0)
+
+    threads = [threading.Thread(target=run, args=(i,)) for i in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for r in results:
+        assert np.array_equal(r.q, serial.q)
