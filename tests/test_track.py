@@ -261,3 +261,17 @@ def test_threads_give_the_serial_result(panda):
         t.join()
     for r in results:
         assert np.array_equal(r.q, serial.q)
+
+
+def test_interpolation_between_samples():
+    """Linear in position, along the geodesic in rotation: the midpoint of I and exp(w) is
+    exp(w / 2) (closed form)."""
+    import pinocchio as pin
+
+    w = np.array([0.3, -0.2, 0.5])
+    path = T.Path(np.array([0.0, 2.0]), np.array([[0.0, 0.0, 0.0], [1.0, 2.0, 3.0]]),
+                  np.stack([np.eye(3), pin.exp3(w)]))
+    x, R = path.sample(np.array([0.0, 0.5, 1.0, 2.0, 5.0]))
+    assert np.allclose(x[1], [0.25, 0.5, 0.75]) and np.allclose(x[4], [1.0, 2.0, 3.0])
+    assert np.allclose(R[2], pin.exp3(0.5 * w), atol=1e-14)
+    assert np.allclose(R[1], pin.exp3(0.25 * w), atol=1e-14)

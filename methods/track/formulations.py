@@ -122,7 +122,8 @@ class Formulation:
 
 
 def _pinv(G: np.ndarray, dx: np.ndarray, lam: float) -> np.ndarray:
-    floor = 1e-12 * max(float(np.sum(G * G)), 1.0)
+    g = G.ravel()
+    floor = 1e-12 * max(linalg.dot(g, g), 1.0)
     s, info, _, _, _ = linalg.spd_step(G, dx, max(lam, floor))
     if info:
         raise StepFailed(Status.SINGULAR, "G G^T + lam I is not positive definite")
@@ -216,8 +217,8 @@ class Corridor(Formulation):
         self._last = None
 
     def step(self, run, q, p, dx, lo, hi):
-        off_path = float(np.linalg.norm(run.x_k - p)) > self.corridor
-        if self._G is None or off_path or float(np.linalg.norm(p - self._pred)) > self.corridor:
+        off_path = linalg.norm(run.x_k - p) > self.corridor
+        if self._G is None or off_path or linalg.norm(p - self._pred) > self.corridor:
             self._G = np.array(run.jacobian(q, p), float)
         else:   # the observed motion corrects the held Jacobian (no observation)
             q_prev, p_prev, s_prev = self._last

@@ -26,6 +26,7 @@ import pinocchio as pin
 
 from models import Arm
 
+from .. import linalg
 from ..base import StepFailed
 from ..errors import InvalidParameter, InvalidProblem
 from ..result import Status
@@ -118,9 +119,9 @@ def _dx(p: np.ndarray, R: np.ndarray | None, tg: np.ndarray, gain: float, pose: 
         return dp
     Rk, Rk1 = tg[6:15].reshape(3, 3), tg[15:24].reshape(3, 3)
     if gain == 1.0:
-        w = pin.log3(Rk1 @ R.T)
+        w = pin.log3(linalg.matmul(Rk1, R.T))
     else:
-        w = pin.log3(Rk1 @ Rk.T) + gain * pin.log3(Rk @ R.T)
+        w = pin.log3(linalg.matmul(Rk1, Rk.T)) + gain * pin.log3(linalg.matmul(Rk, R.T))
     return np.concatenate([dp, w])
 
 
@@ -269,7 +270,7 @@ def _result(arm: Arm, path: Path, form: Formulation, system: System, lim: Limits
         T = arm.placement(Q[k])
         P[k] = T.translation
         if rot is not None:
-            rot[k] = float(np.linalg.norm(pin.log3(Rd[k] @ T.rotation.T)))
+            rot[k] = linalg.norm(pin.log3(linalg.matmul(Rd[k], T.rotation.T)))
     err = np.linalg.norm(X - P, axis=1)
     dq = np.vstack([np.zeros((1, Q.shape[1])), np.diff(Q, axis=0) / lim.dt])
     viol = violations(Q[ok], lim) if ok.any() else {"position": 0, "velocity": 0, "acceleration": 0}

@@ -33,6 +33,7 @@ import pinocchio as pin
 
 from models import Arm
 
+from .. import linalg
 from .errors import InvalidPath
 
 #: peak of s'(u) for the quintic time law
@@ -132,8 +133,8 @@ class Path:
         R = np.empty((t.shape[0], 3, 3))
         for k in range(t.shape[0]):
             Ri = self.rotations[i[k]]
-            w = pin.log3(Ri.T @ self.rotations[i[k] + 1])
-            R[k] = Ri @ pin.exp3(u[k] * w)
+            w = pin.log3(linalg.matmul(Ri.T, self.rotations[i[k] + 1]))
+            R[k] = linalg.matmul(Ri, pin.exp3(u[k] * w))
         return p, R
 
 
