@@ -23,6 +23,7 @@ from .problem import Problem
 from .registry import available, entry, get, parameters, register, register_unavailable, unavailable
 from .result import IKResult, Status
 from .solve import solve
+from .batch import BatchResult, row_seed, solve_many  # noqa: E402
 from .system import (
     Counts, InvalidObservation, KnownSystem, NominalSystem, PlantSystem, System, ToleranceBelowNoise,
     UnknownSystem, make_system,
@@ -34,5 +35,5 @@ __all__ = [
     "UnknownSystem", "NominalSystem", "PlantSystem", "InvalidObservation", "ToleranceBelowNoise",
     "make_system", "pinv_step", "MethodError", "UnknownMethod",
     "UnknownParameter", "InvalidParameter", "InvalidProblem", "UnsupportedTask",
-    "MethodUnavailable", "OutOfReach", "solve",
+    "MethodUnavailable", "OutOfReach", "solve", "solve_many", "BatchResult", "row_seed",
 ]

@@ -22,6 +22,7 @@ class Status(str, Enum):
     STALLED = "stalled"          # the step no longer changes q (e.g. cut to zero by limits)
     NO_PROGRESS = "no_progress"  # the error stopped decreasing (no-progress test)
     TIME_LIMIT = "time_limit"    # the problem's wall-clock time_limit was reached
+    OUT_OF_REACH = "out_of_reach"  # not solved: the target is beyond the arm's reach (solve_many)
 
     def __str__(self) -> str:
         return self.value

@@ -30,8 +30,13 @@ DIRECTORY: Path | None = None
 _LOCK = threading.RLock()
 _JIT: ModuleType | None = None
 _PREPARED = False
+#: the loop over many targets (:mod:`._many`, compiled at the first batch only)
+SOURCE_MANY = KERNEL_DIR / "_many.py"
+CACHE_MANY = True
+_MANY: ModuleType | None = None
 
-__all__ = ["CACHE", "DIRECTORY", "IN_TREE", "SOURCE", "load", "prepare", "writable"]
+__all__ = ["CACHE", "DIRECTORY", "IN_TREE", "SOURCE", "load", "load_many", "prepare", "prepare_many",
+           "writable"]
 
 
 def _say(text: str) -> None:
@@ -41,8 +46,10 @@ def _say(text: str) -> None:
         pass
 
 
-def _listener() -> Any:
-    """A numba event listener that says when :func:`._jit.run` compiles and when it is done."""
+def _listener(module: str = "_jit", name: str = "run", what: str = "the numba kernel",
+              seconds: int = 15) -> Any:
+    """A numba event listener that says when ``module.name`` (default :func:`._jit.run`)
+    compiles and when it is done."""
     from numba.core import event
 
     class Say(event.Listener):
@@ -52,18 +59,18 @@ def _listener() -> Any:
         def _ours(ev: Any) -> bool:
             d = (ev.data or {}).get("dispatcher")
             f = getattr(d, "py_func", None)
-            return getattr(f, "__module__", "") == __package__ + "._jit" and f.__name__ == "run"
+            return getattr(f, "__module__", "") == __package__ + "." + module and f.__name__ == name
 
         def on_start(self, ev: Any) -> None:
             if self._ours(ev):
                 self.t0 = time.perf_counter()
                 where = f"cached in {DIRECTORY}" if CACHE and DIRECTORY else (
                     "cached by numba" if CACHE else "no writable cache directory: not cached")
-                _say(f"compiling the numba kernel (once; about 15 s; {where}) ...")
+                _say(f"compiling {what} (once; about {seconds} s; {where}) ...")
 
         def on_end(self, ev: Any) -> None:
             if self._ours(ev):
-                _say(f"numba kernel compiled in {time.perf_counter() - self.t0:.1f} s")
+                _say(f"{what} compiled in {time.perf_counter() - self.t0:.1f} s")
 
     return Say()
 
@@ -94,3 +101,29 @@ def load() -> ModuleType:
                 from . import _jit
             _JIT = _jit
     return _JIT
+
+
+def prepare_many() -> bool:
+    """Choose the cache directory of :mod:`._many` (as :func:`prepare` for :mod:`._jit`)."""
+    global CACHE_MANY
+    with _LOCK:
+        CACHE_MANY = prepare_source(SOURCE_MANY)[0]
+        return CACHE_MANY
+
+
+def load_many() -> ModuleType:
+    """:mod:`._many` (the compiled loop over many targets), imported once after :func:`load`,
+    with a line on stderr when it compiles and one when it is done.  Thread-safe."""
+    global _MANY
+    if _MANY is not None:
+        return _MANY
+    load()
+    with _LOCK:
+        if _MANY is None:
+            from numba.core import event
+
+            with event.install_listener("numba:compile", _listener("_many", "run_many",
+                                                                   "the numba batch loop", 10)):
+                from . import _many
+            _MANY = _many
+    return _MANY
