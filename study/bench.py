@@ -502,9 +502,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--csv", default=None, help="also write the table to this CSV file")
     p.add_argument("--misses", default=None,
                    help="write every target ik_LM solves and a row misses to this JSON file")
+    p.add_argument("--batch", action="store_true",
+                   help="instead: throughput of the ik_LM loop, the solve loop and solve_many on 1 and 2 "
+                        "threads (study/bench_batch.py), on the first of --arms")
+    p.add_argument("--batch-targets", type=_positive_int, default=10_000, help="targets of --batch")
 
 
 def main(args: argparse.Namespace) -> int:
+    if getattr(args, "batch", False):
+        from .bench_batch import main_batch
+        return main_batch(args)
     arms = [a for a in args.arms.split(",") if a]
     pose_arms = [a for a in args.pose_arms.split(",") if a]
     specs = [m for m in args.methods.split(",") if m]
