@@ -15,7 +15,7 @@ the generator of :mod:`methods.kernel.starts` (so neighbouring rows and neighbou
 unrelated restart streams), shifted to 63 bits (a valid ``seed`` of :func:`methods.solve`).
 
 Kernel methods (the default ``kernel-lm:w=0.1:clamp=true``, ``kernel-newton``): one compiled
-loop over the targets (:func:`methods.kernel._many.run_many`), each row the compiled solve of
+loop over the targets (:func:`methods.kernel._jit.run_many`), each row the compiled solve of
 :func:`methods.solve`'s fast path (:func:`methods.kernel._jit.run`), the rows split into
 chunks run in parallel by numba's ``prange`` on ``threads`` threads (default: numba's thread
 count, the machine's cores; numba's threading layer, OpenMP where it is installed).  Other
@@ -397,14 +397,14 @@ def _kernel_rows(m: Any, a: Any, P: np.ndarray, R: np.ndarray | None, Q0: np.nda
                  max_iter: int, limits: bool, threads: int, deadline: float | None, q: np.ndarray,
                  err: np.ndarray, rot_err: np.ndarray | None, counts: np.ndarray, status: np.ndarray,
                  converged: np.ndarray, done: np.ndarray) -> str:
-    """The compiled loop (:func:`methods.kernel._many.run_many`) over the rows within reach,
+    """The compiled loop (:func:`methods.kernel._jit.run_many`) over the rows within reach,
     in slices; fills the output arrays in place, returns the method's name."""
     import numba
 
     from .kernel import cache as kcache
     from .kernel.methods import BAD_START, OUT, PAUSED, REFUTED, STATUSES, FastKernel
 
-    many = kcache.load_many()
+    run_many = kcache.load_many()
     fast = FastKernel(m, a, tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts,
                       limits=limits, pose=R is not None)
     N, n = P.shape[0], a.dof
@@ -426,7 +426,7 @@ def _kernel_rows(m: Any, a: Any, P: np.ndarray, R: np.ndarray | None, Q0: np.nda
     try:
         with numba.parallel_chunksize(1):
             while len(rows):
-                left = many.run_many(Q0c, TG, seeds, fast.S, fast.I, bufs, rows, bounds, cursor, paused, pobs,
+                left = run_many(Q0c, TG, seeds, fast.S, fast.I, bufs, rows, bounds, cursor, paused, pobs,
                                      budget, OUTS, codes)
                 if left == 0 or (deadline is not None and time.perf_counter() >= deadline):
                     break

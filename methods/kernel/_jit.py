@@ -12,7 +12,7 @@ positions [m], rotation errors [rad].
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .cache import prepare
 
@@ -246,12 +246,65 @@ def error(target_p, target_R, pose, norm, p, R, f, T):
 
 
 @njit(cache=_CACHE, inline="always", error_model="numpy")
+def step3(G, f, lam, alpha, dq):
+    """:func:`step` for 3 rows (the position task) in scalars: the same operations in the same
+    order as the general loops (every sum from 0.0, column index ascending; the Cholesky
+    pivots and substitutions as there), so the same bits, without the loops' indexing of the
+    6 x 6 scratch (measured on panda: the step 128 -> ... ns)."""
+    n = G.shape[1]
+    a00 = a10 = a11 = a20 = a21 = a22 = 0.0
+    for c in range(n):
+        g0, g1, g2 = G[0, c], G[1, c], G[2, c]
+        a00 += g0 * g0
+        a10 += g1 * g0
+        a11 += g1 * g1
+        a20 += g2 * g0
+        a21 += g2 * g1
+        a22 += g2 * g2
+    a00 += lam
+    a11 += lam
+    a22 += lam
+    if not a00 > 0.0:
+        return False
+    d0 = np.sqrt(a00)
+    l10 = a10 / d0
+    l20 = a20 / d0
+    s = a11 - l10 * l10
+    if not s > 0.0:
+        return False
+    d1 = np.sqrt(s)
+    l21 = (a21 - l20 * l10) / d1
+    s = a22 - l20 * l20
+    s -= l21 * l21
+    if not s > 0.0:
+        return False
+    d2 = np.sqrt(s)
+    lo, hi = min(np.inf, d0), max(0.0, d0)
+    lo, hi = min(lo, d1), max(hi, d1)
+    lo, hi = min(lo, d2), max(hi, d2)
+    if lo * lo <= SINGULAR_RCOND * hi * hi:
+        return False
+    x0 = f[0] / d0
+    x1 = (f[1] - l10 * x0) / d1
+    x2 = ((f[2] - l20 * x0) - l21 * x1) / d2
+    x2 = x2 / d2
+    x1 = (x1 - l21 * x2) / d1
+    x0 = ((x0 - l10 * x1) - l20 * x2) / d0
+    for c in range(n):
+        v = alpha * (((0.0 + G[0, c] * x0) + G[1, c] * x1) + G[2, c] * x2)
+        dq[c] = v
+        if not np.isfinite(v):
+            return False
+    return True
+
+
+@njit(cache=_CACHE, inline="always", error_model="numpy")
 def step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
     """dq = alpha G^T (G G^T + lambda I)^-1 f with lambda = w E + w_n (Sugihara), w E (Chan),
     0 (Newton's pseudo-inverse step, alpha = h), E = f'f / 2; the m x m system by Cholesky.
     Returns False (dq untouched) when G G^T + lambda I is numerically singular: a pivot <= 0,
     (smallest / largest pivot)^2 <= SINGULAR_RCOND, or a non-finite value (as
-    :func:`methods.base.solve_spd`)."""
+    :func:`methods.base.solve_spd`).  Three rows: :func:`step3`, the same numbers."""
     n = G.shape[1]
     lam = 0.0
     if rule != NEWTON:
@@ -259,6 +312,8 @@ def step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
         for i in range(rows):
             E += f[i] * f[i]
         lam = w * 0.5 * E + (w_n if rule == SUGIHARA else 0.0)
+    if rows == 3:
+        return step3(G, f, lam, alpha, dq)
     for i in range(rows):
         for j in range(i + 1):
             s = 0.0
@@ -653,6 +708,61 @@ def run(q0, target, seed, S, I, buf, budget, resume):
         return CONVERGED
     return REFUTED if code == CONVERGED else code
 
+
+
+@njit(cache=_CACHE, parallel=True, nogil=True, error_model="numpy")
+def run_many(Q0, TG, seeds, S, I, bufs, rows, bounds, cursor, paused, pobs, budget, OUTS, codes):
+    """The compiled loop of :func:`methods.solve_many`: solve the targets
+    ``rows[bounds[c]:bounds[c + 1]]`` of every chunk c, the chunks in parallel (``prange``),
+    each with its own scratch row ``bufs[c]``.
+
+    Row i is :func:`run` (``Q0[i]``, ``TG[i]``, ``seeds[i]``, S, I): Q0 is N x n starts
+    (or N x 0: start 0 of stream ``seeds[i]``), TG N x 3 (position) or N x 12 ([p, R row-major],
+    pose).  Its out (q, attempts, joint updates, Jacobian updates, observations, trace length,
+    the two final errors, the loop's status) is copied to ``OUTS[i]`` and its return code
+    (:func:`._jit.run`'s: CONVERGED after the final check, REFUTED, the loop's status) to
+    ``codes[i]``.
+
+    Slices: each chunk makes at most ``budget`` evaluations (forward kinematics) in this call;
+    a row whose solve is cut by the budget is paused (``paused[c]`` = 1, its state in
+    ``bufs[c]``, ``pobs[c]`` its observations so far) and resumed by the next call, the same
+    numbers as one call.  ``cursor[c]`` is the chunk's next position in ``rows`` (start at
+    ``bounds[c]``).  Returns the number of chunks not finished: the caller calls again (reading
+    the clock and handling signals in between) until it is 0.  Each chunk writes only its own
+    entries of ``bufs``, ``cursor``, ``paused``, ``pobs`` and the rows of ``OUTS`` / ``codes``
+    it solves: no shared state.
+
+    Here, beside :func:`run`, so that numba's cache of it (keyed by this file) is renewed
+    whenever the solve changes; compiled at its first call (by the first batch, not at import:
+    :func:`methods.kernel.cache.load_many` says so on stderr).
+    """
+    C = bounds.shape[0] - 1
+    n = I[0]
+    left_chunks = 0
+    for c in prange(C):
+        buf = bufs[c]
+        used = 0
+        while cursor[c] < bounds[c + 1]:
+            left = budget - used
+            if left <= 0:
+                break
+            i = rows[cursor[c]]
+            code = run(Q0[i], TG[i], seeds[i], S, I, buf, left, paused[c] != 0)
+            if code == PAUSED:
+                pobs[c] = int(buf[n + 3])
+                paused[c] = 1
+                used = budget
+                break
+            used += int(buf[n + 3]) - pobs[c]
+            pobs[c] = 0
+            paused[c] = 0
+            for j in range(n + OUT):
+                OUTS[i, j] = buf[j]
+            codes[i] = code
+            cursor[c] += 1
+        if cursor[c] < bounds[c + 1]:
+            left_chunks += 1
+    return left_chunks
 
 
 @njit(cache=_CACHE, error_model="numpy")

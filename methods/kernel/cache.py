@@ -30,13 +30,10 @@ DIRECTORY: Path | None = None
 _LOCK = threading.RLock()
 _JIT: ModuleType | None = None
 _PREPARED = False
-#: the loop over many targets (:mod:`._many`, compiled at the first batch only)
-SOURCE_MANY = KERNEL_DIR / "_many.py"
-CACHE_MANY = True
-_MANY: ModuleType | None = None
+#: :func:`._jit.run_many`, once it is compiled or loaded (at the first batch)
+_MANY: Any = None
 
-__all__ = ["CACHE", "DIRECTORY", "IN_TREE", "SOURCE", "load", "load_many", "prepare", "prepare_many",
-           "writable"]
+__all__ = ["CACHE", "DIRECTORY", "IN_TREE", "SOURCE", "load", "load_many", "prepare", "writable"]
 
 
 def _say(text: str) -> None:
@@ -103,27 +100,26 @@ def load() -> ModuleType:
     return _JIT
 
 
-def prepare_many() -> bool:
-    """Choose the cache directory of :mod:`._many` (as :func:`prepare` for :mod:`._jit`)."""
-    global CACHE_MANY
-    with _LOCK:
-        CACHE_MANY = prepare_source(SOURCE_MANY)[0]
-        return CACHE_MANY
-
-
-def load_many() -> ModuleType:
-    """:mod:`._many` (the compiled loop over many targets), imported once after :func:`load`,
-    with a line on stderr when it compiles and one when it is done.  Thread-safe."""
+def load_many() -> Any:
+    """:func:`._jit.run_many` (the compiled loop over many targets), compiled at its first
+    call or loaded from the cache: a line on stderr when it compiles and one when it is done.
+    Returns a function with the arguments of ``run_many``.  Thread-safe."""
     global _MANY
     if _MANY is not None:
         return _MANY
-    load()
-    with _LOCK:
-        if _MANY is None:
-            from numba.core import event
+    jit = load()
+    from numba.core import event
 
-            with event.install_listener("numba:compile", _listener("_many", "run_many",
-                                                                   "the numba batch loop", 10)):
-                from . import _many
-            _MANY = _many
-    return _MANY
+    listener = _listener("_jit", "run_many", "the numba batch loop", 10)
+
+    def first(*args: Any) -> int:
+        global _MANY
+        with _LOCK:
+            if _MANY is None:
+                with event.install_listener("numba:compile", listener):
+                    code = jit.run_many(*args)
+                _MANY = jit.run_many
+                return code
+        return jit.run_many(*args)
+
+    return first
