@@ -305,7 +305,6 @@ def step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
     Returns False (dq untouched) when G G^T + lambda I is numerically singular: a pivot <= 0,
     (smallest / largest pivot)^2 <= SINGULAR_RCOND, or a non-finite value (as
     :func:`methods.base.solve_spd`).  Three rows: :func:`step3`, the same numbers."""
-    n = G.shape[1]
     lam = 0.0
     if rule != NEWTON:
         E = 0.0
@@ -314,6 +313,14 @@ def step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
         lam = w * 0.5 * E + (w_n if rule == SUGIHARA else 0.0)
     if rows == 3:
         return step3(G, f, lam, alpha, dq)
+    return spd_step(G, f, 6, lam, alpha, A, x, dq)   # the literal: LLVM unrolls the row loops
+
+
+@njit(cache=_CACHE, inline="always", error_model="numpy")
+def spd_step(G, f, rows, lam, alpha, A, x, dq):
+    """The rest of :func:`step` for ``rows`` rows: A = G G^T + lam I, its Cholesky factor in
+    the lower triangle, x = A^-1 f, dq = alpha G^T x (False: singular or non-finite)."""
+    n = G.shape[1]
     for i in range(rows):
         for j in range(i + 1):
             s = 0.0
