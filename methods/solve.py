@@ -153,7 +153,7 @@ def _method(method: str | None) -> Any:
                       f"Python method {twin!r} of the same rule instead", RuntimeWarning, stacklevel=3)
         params = {k: v for k, v in params.items() if k not in ("restarts", "seed", "stall_window",
                                                                  "stall_ratio", "pose_stall_window",
-                                                                 "clamp")}
+                                                                 "clamp", "polish")}
         name = twin
     entry(name)  # unknown / unavailable names raise, naming the registered methods
     m = get(name, **params)
@@ -362,7 +362,7 @@ def _solve_kernel(m: Any, a: Arm, p: np.ndarray, R_t: np.ndarray | None, q_start
         packed = k.pack(
             tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts, limits=limits, rule=code,
             w=w, w_n=w_n, alpha=alpha, pose=R_t is not None, stall_window=m.window(R_t is not None),
-            stall_ratio=m.stall_ratio, clamp=bool(m.clamp))
+            stall_ratio=m.stall_ratio, clamp=bool(m.clamp), polish=bool(m.polish))
         _PACKED.put(key, (m, packed))
     t0 = time.perf_counter()
     code, out, trace = k.call(q_start, p, R_t, packed, seed)

@@ -37,6 +37,8 @@ LIMIT_SLACK = 1e-9
 # step rules
 SUGIHARA, CHAN, NEWTON = 0, 1, 2
 SINGULAR_RCOND = 1e-12
+#: polish (ipar[5]): the undamped Newton step within this factor of tol and rot_tol
+POLISH_FACTOR = 100.0
 TWO_PI = 2.0 * np.pi
 DIVERGENCE_FACTOR = 1e3
 
@@ -433,7 +435,7 @@ def run(q0, target, seed, S, I, buf, budget, resume):
     range is 2 pi or more: with limits a step that leaves the range is brought back by a
     multiple of 2 pi, the same joint angle, instead of clipped at the bound),
     I (int64) = [n, k | ipar (10) | ji (3 k)], fpar = [tol, rot_tol, w, w_n, alpha,
-    stall_rho], ipar = [pose, norm, after_step, max_iter, restarts, (unused), limits, rule,
+    stall_rho], ipar = [pose, norm, after_step, max_iter, restarts, polish, limits, rule,
     stall_k, clamp]; q0: n coordinates, or an
     empty array for start 0 of stream ``seed`` (:func:`draw_start`); target: p_d (3 entries,
     position task) or [p_d, R_d row-major] (12, pose task); buf (written, length
@@ -541,6 +543,7 @@ def run(q0, target, seed, S, I, buf, budget, resume):
     pose = ipar[0] != 0
     norm, after_step, max_iter, restarts = ipar[1], ipar[2] != 0, ipar[3], ipar[4]
     limits, rule, stall_k = ipar[6] != 0, ipar[7], ipar[8]
+    polish = ipar[5] != 0
     clamp = limits and ipar[9] != 0
     tol, rot_tol, w, w_n, alpha, stall_rho = fpar[0], fpar[1], fpar[2], fpar[3], fpar[4], fpar[5]
     for i in range(n):
@@ -645,12 +648,22 @@ def run(q0, target, seed, S, I, buf, budget, resume):
             jacs += 1
             trace[length - 1, n + 3] = 1.0
             singular = False
-            for solve_pass in range(2):   # one call site of step: the code is inlined once
-                if not step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
+            # polish: near the target (within POLISH_FACTOR x tol and rot_tol) the undamped
+            # Newton step (lambda = 0, h = 1); the damped one where it is singular
+            rule_now, alpha_now = rule, alpha
+            if polish and e < POLISH_FACTOR * tol and ew < POLISH_FACTOR * rot_tol:
+                rule_now, alpha_now = NEWTON, 1.0
+            solve_pass = 0
+            while True:   # one call site of step: the code is inlined once
+                if not step(G, f, rows, rule_now, w, w_n, alpha_now, A, x, dq):
+                    if rule_now != rule or alpha_now != alpha:
+                        rule_now, alpha_now = rule, alpha
+                        continue
                     singular = True
                     break
                 if not clamp or solve_pass == 1:
                     break
+                solve_pass = 1
                 # clamping: joints at a bound the step pushes beyond it are held (their
                 # Jacobian columns zeroed) and the step solved again
                 again = False

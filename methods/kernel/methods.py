@@ -174,14 +174,15 @@ class ArmKernel:
     def pack(self, *, tol: float, rot_tol: float, max_iter: int, restarts: int, limits: bool,
              rule: int, w: float, w_n: float, alpha: float, pose: bool,
              stall_window: int = STALL_WINDOW, stall_ratio: float = STALL_RATIO, norm: int = 0,
-             after_step: bool = False, clamp: bool = False) -> tuple[np.ndarray, np.ndarray]:
+             after_step: bool = False, clamp: bool = False,
+             polish: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """The settings packed as the compiled solve takes them (``fpar``, ``ipar``); a caller
         that solves many targets with the same settings packs once.  Raises
         :class:`InvalidProblem` for a budget beyond the caps (``MAX_RESTARTS``,
         ``MAX_ITER``, ``MAX_WINDOW``)."""
         check_budget(restarts=restarts, max_iter=max_iter, stall_window=stall_window)
         return (np.array([tol, rot_tol if pose else math.inf, w, w_n, alpha, stall_ratio], float),
-                np.array([pose, norm, after_step, max_iter, restarts, 0, limits, rule, stall_window,
+                np.array([pose, norm, after_step, max_iter, restarts, polish, limits, rule, stall_window,
                           clamp], np.int64))
 
     def static(self, packed: tuple[np.ndarray, np.ndarray],
@@ -261,7 +262,7 @@ class ArmKernel:
             w: float, w_n: float, alpha: float, stall_window: int = STALL_WINDOW,
             stall_ratio: float = STALL_RATIO, lower: np.ndarray | None = None,
             upper: np.ndarray | None = None, norm: int = 0, after_step: bool = False,
-            clamp: bool = False, time_limit: float | None = None) -> KernelRun:
+            clamp: bool = False, time_limit: float | None = None, polish: bool = False) -> KernelRun:
         """One compiled solve, its output unpacked (for tests and :class:`KernelMethod`)."""
         box = None
         if lower is not None or upper is not None:
@@ -271,7 +272,8 @@ class ArmKernel:
         packed = self.pack(tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts,
                            limits=limits, rule=rule, w=w, w_n=w_n, alpha=alpha,
                            pose=rotation is not None, stall_window=stall_window,
-                           stall_ratio=stall_ratio, norm=norm, after_step=after_step, clamp=clamp)
+                           stall_ratio=stall_ratio, norm=norm, after_step=after_step, clamp=clamp,
+                           polish=polish)
         code, out, trace = self.call(np.array(q0, dtype=float), np.asarray(target, float),
                                      None if rotation is None else np.asarray(rotation, float),
                                      packed, seed, box, time_limit)
@@ -438,7 +440,7 @@ class FastKernel:
         packed = self.kernel.pack(tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts,
                                   limits=limits, rule=code, w=w, w_n=w_n, alpha=alpha, pose=pose,
                                   stall_window=method.window(pose), stall_ratio=method.stall_ratio,
-                                  clamp=bool(method.clamp))
+                                  clamp=bool(method.clamp), polish=bool(method.polish))
         self.S, self.I = self.kernel.static(packed)
         self.n = self.kernel.n
         self.size = _jit.buffer_size(self.n, self.kernel.k, max_iter, method.window(pose))
@@ -624,6 +626,7 @@ class KernelMethod(Method):
     stall_ratio: float = STALL_RATIO
     pose_stall_window: int = POSE_STALL_WINDOW
     clamp: bool = False
+    polish: bool = False
 
     def window(self, pose: bool) -> int:
         """The no-progress window of the task (0: off)."""
@@ -652,8 +655,9 @@ class KernelMethod(Method):
                 raise InvalidParameter(f"parameter {name} must be an integer in [0, {most:_}], "
                                        f"got {getattr(self, name)!r}")
         positive("stall_ratio", self.stall_ratio, at_most=1.0)
-        if not isinstance(self.clamp, (bool, np.bool_)):
-            raise InvalidParameter(f"parameter clamp must be true or false, got {self.clamp!r}")
+        for name in ("clamp", "polish"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise InvalidParameter(f"parameter {name} must be true or false, got {getattr(self, name)!r}")
 
     def solve(self, problem: Problem, system: System, task: str | None = None) -> IKResult:
         if task is None:
@@ -684,7 +688,7 @@ class KernelMethod(Method):
             lower=_c(system.lower),
             upper=_c(system.upper),
             norm=NORM_CODES[problem.norm], after_step=problem.stop_test == "after_step",
-            clamp=bool(self.clamp), time_limit=problem.time_limit,
+            clamp=bool(self.clamp), time_limit=problem.time_limit, polish=bool(self.polish),
         )
         wall = time.perf_counter() - t0
         return result_of(self.name, run, problem.max_iter, wall, self.params(), problem.time_limit)
@@ -719,7 +723,10 @@ class KernelLm(KernelMethod):
     stall_window, stall_ratio : the no-progress test (window 0: off); pose_stall_window : its
     window for the pose task.  clamp : hold the joints the step pushes beyond a bound they sit
     on, and solve the step again without them (see the module docstring; off by default: the
-    rule of ``lm``).
+    rule of ``lm``).  polish : within 10 x tol (and rot_tol) of the target, take the undamped
+    Newton step (lambda = 0, step 1; the damped step where that one is singular) instead of
+    the damped one, whose constant damping w_n stalls an attempt a few tol short on tight
+    tolerances (off by default: the rule of ``lm``).
     """
 
     variant: str = "sugihara"
