@@ -252,7 +252,7 @@ def step3(G, f, lam, alpha, dq):
     """:func:`step` for 3 rows (the position task) in scalars: the same operations in the same
     order as the general loops (every sum from 0.0, column index ascending; the Cholesky
     pivots and substitutions as there), so the same bits, without the loops' indexing of the
-    6 x 6 scratch (measured on panda: the step 128 -> ... ns)."""
+    6 x 6 scratch (the step alone on panda, min of 20 x 10^4 calls at load ~11: 128 -> 81 ns)."""
     n = G.shape[1]
     a00 = a10 = a11 = a20 = a21 = a22 = 0.0
     for c in range(n):
@@ -637,10 +637,14 @@ def run(q0, target, seed, S, I, buf, budget, resume):
         elif not np.isfinite(e) or not np.isfinite(ew) or e > DIVERGENCE_FACTOR * max(e0, tol):
             status = DIVERGED
         elif stall_k > 0 and it >= stall_k and not done:
-            min_before = min(min_before, errs[(it - stall_k) % ring])
+            # the ring holds iterates it - stall_k .. it (all of this attempt): the window is
+            # every slot but the oldest's (one integer division, not one per slot)
+            old = (it - stall_k) % ring
+            min_before = min(min_before, errs[old])
             win = np.inf
-            for u in range(it - stall_k + 1, it + 1):
-                win = min(win, errs[u % ring])
+            for u in range(ring):
+                if u != old:
+                    win = min(win, errs[u])
             if win >= stall_rho * min_before:
                 status = NO_PROGRESS
         if status < 0:

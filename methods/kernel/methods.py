@@ -45,6 +45,15 @@ is handled (Ctrl-C ends any solve within a slice, a few milliseconds).  With a t
 slices are 1, then 8x more per slice up to ``SLICE_MAX``, and the clock is read between them
 (numba's nopython mode has no clock), ending with status ``time_limit`` once it has passed.
 
+Polish (``polish=true``, off by default so the rule stays that of the Python method): within
+100 x tol (and rot_tol) of the target the step is the undamped Newton step (lambda = 0, step
+1; the damped step where that one is singular).  Near the target lambda = w E + w_n is about
+the constant w_n, which leaves the convergence linear: at tol 1e-6 m pose attempts stall a
+few tol short and end ``no_progress`` or ``max_iter``; one or two Newton steps from there
+converge.  On the bench's hard sets (200 targets per arm, one run at load about 10) the pose
+targets ik_LM solves and ``kernel-lm:w=0.1:clamp=true`` misses fell from 7 to 2 with it, the
+random and at-limit sets' success and time ratios unchanged.
+
 Periodic joints (a revolute joint whose range is 2 pi or more: continuous joints, which
 :class:`models.Arm` gives as angles in [-pi, pi], and ranges such as ur5's and xarm7's [-2 pi,
 2 pi]): with the limits on, a step that leaves the range is brought back into it by a multiple
