@@ -278,3 +278,15 @@ def test_ctrl_c_ends_a_batch_with_a_billion_restarts_within_2_s():
     assert "KeyboardInterrupt" in err, err
     took = float(out.split("interrupted")[1]) - t0
     assert took < 2.0, f"the batch ended {took:.2f} s after SIGINT"
+
+
+def test_the_batch_bench_prints_every_row_with_its_ratio():
+    pytest.importorskip("roboticstoolbox")
+    from study.bench_batch import REFERENCE, bench_batch, format_batch
+
+    df = bench_batch("panda", "position", targets=30, repeats=1)
+    rows = list(df["row"])
+    assert rows[:3] == [REFERENCE, "solve loop", "solve_many/1"]
+    assert df.loc[df["row"] == REFERENCE, "ratio"].item() == 1.0
+    assert (df["success_rate"] >= 0.9).all() and (df["targets_per_s"] > 0).all()
+    assert "solve_many/1" in format_batch(df)
