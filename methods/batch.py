@@ -36,7 +36,9 @@ q and counts so far; a row never started its start q and zero counts, errors inf
 
 Thread-safe: a call writes only its own arrays; several Python threads may call at once
 (numba's OpenMP and TBB layers allow concurrent parallel calls; its fallback ``workqueue``
-layer does not, and numba then raises).
+layer does not, and numba then raises).  Not fork-safe under GNU OpenMP: a process that has
+run a batch must not fork() without exec (the child is terminated); start workers with
+``spawn`` or ``forkserver``, and pass ``threads=1`` in single-threaded workers.
 """
 
 from __future__ import annotations
