@@ -43,7 +43,7 @@ def _say(text: str) -> None:
         pass
 
 
-def _listener(module: str = "_jit", name: str = "run", what: str = "the numba kernel",
+def _listener(module: str = "_jit", name: str = "run", what: str = "numba kernel",
               seconds: int = 15) -> Any:
     """A numba event listener that says when ``module.name`` (default :func:`._jit.run`)
     compiles and when it is done."""
@@ -63,7 +63,7 @@ def _listener(module: str = "_jit", name: str = "run", what: str = "the numba ke
                 self.t0 = time.perf_counter()
                 where = f"cached in {DIRECTORY}" if CACHE and DIRECTORY else (
                     "cached by numba" if CACHE else "no writable cache directory: not cached")
-                _say(f"compiling {what} (once; about {seconds} s; {where}) ...")
+                _say(f"compiling the {what} (once; about {seconds} s; {where}) ...")
 
         def on_end(self, ev: Any) -> None:
             if self._ours(ev):
@@ -110,7 +110,7 @@ def load_many() -> Any:
     jit = load()
     from numba.core import event
 
-    listener = _listener("_jit", "run_many", "the numba batch loop", 10)
+    listener = _listener("_jit", "run_many", "numba batch loop", 10)
 
     def first(*args: Any) -> int:
         global _MANY
