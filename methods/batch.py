@@ -36,9 +36,11 @@ q and counts so far; a row never started its start q and zero counts, errors inf
 
 Thread-safe: a call writes only its own arrays; several Python threads may call at once
 (numba's OpenMP and TBB layers allow concurrent parallel calls; its fallback ``workqueue``
-layer does not, and numba then raises).  Not fork-safe under GNU OpenMP: a process that has
-run a batch must not fork() without exec (the child is terminated); start workers with
-``spawn`` or ``forkserver``, and pass ``threads=1`` in single-threaded workers.
+layer does not, and numba then raises).  Under GNU OpenMP a process that has run a batch on 2
+or more threads must not fork() without exec (the child is terminated); ``threads=1`` runs
+:func:`methods.kernel._jit.run_many_serial` (no parallel region, the same numbers), after which
+fork() is safe: start workers with ``spawn`` or ``forkserver``, and pass ``threads=1`` in
+single-threaded workers.
 """
 
 from __future__ import annotations
@@ -406,7 +408,7 @@ def _kernel_rows(m: Any, a: Any, P: np.ndarray, R: np.ndarray | None, Q0: np.nda
     from .kernel import cache as kcache
     from .kernel.methods import BAD_START, OUT, PAUSED, REFUTED, STATUSES, FastKernel
 
-    run_many = kcache.load_many()
+    run_many = kcache.load_many(serial=threads == 1)   # one thread: no parallel region
     fast = FastKernel(m, a, tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts,
                       limits=limits, pose=R is not None)
     N, n = P.shape[0], a.dof

@@ -290,3 +290,22 @@ def test_the_batch_bench_prints_every_row_with_its_ratio():
     assert df.loc[df["row"] == REFERENCE, "ratio"].item() == 1.0
     assert (df["success_rate"] >= 0.9).all() and (df["targets_per_s"] > 0).all()
     assert "solve_many/1" in format_batch(df)
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="fork")
+def test_a_process_may_fork_after_a_one_thread_batch():
+    script = (
+        "import os, numpy as np, methods\n"
+        "P = np.array([[0.4, 0.2, 0.5]] * 20)\n"
+        "assert methods.solve_many('panda', P, threads=1).converged.all()\n"
+        "pid = os.fork()\n"
+        "if pid == 0:\n"
+        "    os._exit(0 if methods.solve_many('panda', P, threads=1).converged.all() else 3)\n"
+        "_, st = os.waitpid(pid, 0)\n"
+        "print('child', os.waitstatus_to_exitcode(st))\n"
+    )
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True,
+                         timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert "child 0" in out.stdout, (out.stdout, out.stderr)

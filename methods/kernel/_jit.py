@@ -760,33 +760,50 @@ def run_many(Q0, TG, seeds, S, I, bufs, rows, bounds, cursor, paused, pobs, budg
     whenever the solve changes; compiled at its first call (by the first batch, not at import:
     :func:`methods.kernel.cache.load_many` says so on stderr).
     """
-    C = bounds.shape[0] - 1
-    n = I[0]
     left_chunks = 0
-    for c in prange(C):
-        buf = bufs[c]
-        used = 0
-        while cursor[c] < bounds[c + 1]:
-            left = budget - used
-            if left <= 0:
-                break
-            i = rows[cursor[c]]
-            code = run(Q0[i], TG[i], seeds[i], S, I, buf, left, paused[c] != 0)
-            if code == PAUSED:
-                pobs[c] = int(buf[n + 3])
-                paused[c] = 1
-                used = budget
-                break
-            used += int(buf[n + 3]) - pobs[c]
-            pobs[c] = 0
-            paused[c] = 0
-            for j in range(n + OUT):
-                OUTS[i, j] = buf[j]
-            codes[i] = code
-            cursor[c] += 1
-        if cursor[c] < bounds[c + 1]:
-            left_chunks += 1
+    for c in prange(bounds.shape[0] - 1):
+        left_chunks += many_chunk(c, Q0, TG, seeds, S, I, bufs, rows, bounds, cursor, paused, pobs,
+                                  budget, OUTS, codes)
     return left_chunks
+
+
+@njit(cache=_CACHE, nogil=True, error_model="numpy")
+def run_many_serial(Q0, TG, seeds, S, I, bufs, rows, bounds, cursor, paused, pobs, budget, OUTS, codes):
+    """:func:`run_many` on the calling thread, no parallel region (``threads=1``: no OpenMP
+    runtime started, so the process may still fork()); the same rows, the same numbers."""
+    left_chunks = 0
+    for c in range(bounds.shape[0] - 1):
+        left_chunks += many_chunk(c, Q0, TG, seeds, S, I, bufs, rows, bounds, cursor, paused, pobs,
+                                  budget, OUTS, codes)
+    return left_chunks
+
+
+@njit(cache=_CACHE, inline="always", error_model="numpy")
+def many_chunk(c, Q0, TG, seeds, S, I, bufs, rows, bounds, cursor, paused, pobs, budget, OUTS, codes):
+    """Chunk c of :func:`run_many` (its rows in order, at most ``budget`` evaluations);
+    returns 1 when the chunk is not finished, else 0."""
+    n = I[0]
+    buf = bufs[c]
+    used = 0
+    while cursor[c] < bounds[c + 1]:
+        left = budget - used
+        if left <= 0:
+            break
+        i = rows[cursor[c]]
+        code = run(Q0[i], TG[i], seeds[i], S, I, buf, left, paused[c] != 0)
+        if code == PAUSED:
+            pobs[c] = int(buf[n + 3])
+            paused[c] = 1
+            used = budget
+            break
+        used += int(buf[n + 3]) - pobs[c]
+        pobs[c] = 0
+        paused[c] = 0
+        for j in range(n + OUT):
+            OUTS[i, j] = buf[j]
+        codes[i] = code
+        cursor[c] += 1
+    return 1 if cursor[c] < bounds[c + 1] else 0
 
 
 @njit(cache=_CACHE, error_model="numpy")

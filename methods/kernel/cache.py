@@ -30,8 +30,8 @@ DIRECTORY: Path | None = None
 _LOCK = threading.RLock()
 _JIT: ModuleType | None = None
 _PREPARED = False
-#: :func:`._jit.run_many`, once it is compiled or loaded (at the first batch)
-_MANY: Any = None
+#: :func:`._jit.run_many` and its serial twin, once compiled or loaded (at the first batch)
+_MANY: dict[str, Any] = {}
 
 __all__ = ["CACHE", "DIRECTORY", "IN_TREE", "SOURCE", "load", "load_many", "prepare", "writable"]
 
@@ -100,26 +100,28 @@ def load() -> ModuleType:
     return _JIT
 
 
-def load_many() -> Any:
-    """:func:`._jit.run_many` (the compiled loop over many targets), compiled at its first
-    call or loaded from the cache: a line on stderr when it compiles and one when it is done.
-    Returns a function with the arguments of ``run_many``.  Thread-safe."""
-    global _MANY
-    if _MANY is not None:
-        return _MANY
+def load_many(serial: bool = False) -> Any:
+    """:func:`._jit.run_many` (the compiled loop over many targets; ``serial``: its twin
+    :func:`._jit.run_many_serial`, no parallel region), compiled at its first call or loaded
+    from the cache: a line on stderr when it compiles and one when it is done.  Returns a
+    function with the arguments of ``run_many``.  Thread-safe."""
+    name = "run_many_serial" if serial else "run_many"
+    hit = _MANY.get(name)
+    if hit is not None:
+        return hit
     jit = load()
     from numba.core import event
 
-    listener = _listener("_jit", "run_many", "numba batch loop", 10)
+    f = getattr(jit, name)
+    listener = _listener("_jit", name, "numba batch loop", 10)
 
     def first(*args: Any) -> int:
-        global _MANY
         with _LOCK:
-            if _MANY is None:
+            if name not in _MANY:
                 with event.install_listener("numba:compile", listener):
-                    code = jit.run_many(*args)
-                _MANY = jit.run_many
+                    code = f(*args)
+                _MANY[name] = f
                 return code
-        return jit.run_many(*args)
+        return f(*args)
 
     return first
