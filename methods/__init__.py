@@ -26,6 +26,7 @@ from .registry import available, entry, get, parameters, register, register_unav
 from .result import IKResult, Status
 from .secondary import Secondary
 from .solve import solve
+from .batch import BatchResult, row_seed, solve_many  # noqa: E402
 from .system import (
     Counts, InvalidObservation, KnownSystem, NominalSystem, PlantSystem, System, ToleranceBelowNoise,
     UnknownSystem,
@@ -38,5 +39,5 @@ __all__ = [
     "UnknownSystem", "NominalSystem", "PlantSystem", "InvalidObservation", "ToleranceBelowNoise",
     "make_system", "pinv_step", "MethodError", "UnknownMethod",
     "UnknownParameter", "InvalidParameter", "InvalidProblem", "UnsupportedTask",
-    "MethodUnavailable", "OutOfReach", "solve", "Secondary",
+    "MethodUnavailable", "OutOfReach", "solve", "Secondary", "solve_many", "BatchResult", "row_seed",
 ]

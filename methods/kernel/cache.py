@@ -30,8 +30,10 @@ DIRECTORY: Path | None = None
 _LOCK = threading.RLock()
 _JIT: ModuleType | None = None
 _PREPARED = False
+#: :func:`._jit.run_many` and its serial twin, once compiled or loaded (at the first batch)
+_MANY: dict[str, Any] = {}
 
-__all__ = ["CACHE", "DIRECTORY", "IN_TREE", "SOURCE", "load", "prepare", "writable"]
+__all__ = ["CACHE", "DIRECTORY", "IN_TREE", "SOURCE", "load", "load_many", "prepare", "writable"]
 
 
 def _say(text: str) -> None:
@@ -41,8 +43,10 @@ def _say(text: str) -> None:
         pass
 
 
-def _listener() -> Any:
-    """A numba event listener that says when :func:`._jit.run` compiles and when it is done."""
+def _listener(module: str = "_jit", name: str = "run", what: str = "numba kernel",
+              seconds: int = 15) -> Any:
+    """A numba event listener that says when ``module.name`` (default :func:`._jit.run`)
+    compiles and when it is done."""
     from numba.core import event
 
     class Say(event.Listener):
@@ -52,18 +56,18 @@ def _listener() -> Any:
         def _ours(ev: Any) -> bool:
             d = (ev.data or {}).get("dispatcher")
             f = getattr(d, "py_func", None)
-            return getattr(f, "__module__", "") == __package__ + "._jit" and f.__name__ == "run"
+            return getattr(f, "__module__", "") == __package__ + "." + module and f.__name__ == name
 
         def on_start(self, ev: Any) -> None:
             if self._ours(ev):
                 self.t0 = time.perf_counter()
                 where = f"cached in {DIRECTORY}" if CACHE and DIRECTORY else (
                     "cached by numba" if CACHE else "no writable cache directory: not cached")
-                _say(f"compiling the numba kernel (once; about 15 s; {where}) ...")
+                _say(f"compiling the {what} (once; about {seconds} s; {where}) ...")
 
         def on_end(self, ev: Any) -> None:
             if self._ours(ev):
-                _say(f"numba kernel compiled in {time.perf_counter() - self.t0:.1f} s")
+                _say(f"{what} compiled in {time.perf_counter() - self.t0:.1f} s")
 
     return Say()
 
@@ -94,3 +98,30 @@ def load() -> ModuleType:
                 from . import _jit
             _JIT = _jit
     return _JIT
+
+
+def load_many(serial: bool = False) -> Any:
+    """:func:`._jit.run_many` (the compiled loop over many targets; ``serial``: its twin
+    :func:`._jit.run_many_serial`, no parallel region), compiled at its first call or loaded
+    from the cache: a line on stderr when it compiles and one when it is done.  Returns a
+    function with the arguments of ``run_many``.  Thread-safe."""
+    name = "run_many_serial" if serial else "run_many"
+    hit = _MANY.get(name)
+    if hit is not None:
+        return hit
+    jit = load()
+    from numba.core import event
+
+    f = getattr(jit, name)
+    listener = _listener("_jit", name, "numba batch loop", 10)
+
+    def first(*args: Any) -> int:
+        with _LOCK:
+            if name not in _MANY:
+                with event.install_listener("numba:compile", listener):
+                    code = f(*args)
+                _MANY[name] = f
+                return code
+        return f(*args)
+
+    return first
