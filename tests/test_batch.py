@@ -282,7 +282,7 @@ def test_ctrl_c_ends_a_batch_with_a_billion_restarts_within_2_s():
 
 def test_the_batch_bench_prints_every_row_with_its_ratio():
     pytest.importorskip("roboticstoolbox")
-    from study.bench_batch import REFERENCE, bench_batch, format_batch
+    from study.bench.batch import REFERENCE, bench_batch, format_batch
 
     df = bench_batch("panda", "position", targets=30, repeats=1)
     rows = list(df["row"])

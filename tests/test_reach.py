@@ -228,40 +228,17 @@ def test_jobs_argument_and_other_settings_refused(tmp_path, capsys):
               progress=False)
 
 
-def test_uses_the_library_batch_solve_when_it_exists(monkeypatch):
-    """With ``methods.solve_many`` present the study calls it (same keywords) and reads its
-    result's fields; without it, the stand-in loop gives the same answers as methods.solve."""
+def test_the_map_batch_rows_are_methods_solve_rows():
+    """The map's batch solve is methods.solve_many: row i equals methods.solve with the row
+    seed, and the fields the map reads are the library's (NaN rotation error for position)."""
     import methods
     from study.reach import batch
 
     arm = models.load_arm("panda")
-    targets = np.array([[0.4, 0.1, 0.5], [0.3, -0.2, 0.6]])
-    seen = {}
-
-    class Result:
-        def __init__(self, q, conv):
-            self.q, self.converged = q, conv
-            self.status = np.array(["converged"] * len(q))
-            self.position_error = np.zeros(len(q))
-            self.rotation_error = None
-
-    def fake(arm_, t, **kw):
-        seen.update(kw)
-        return Result(np.zeros((len(t), arm_.dof)), np.ones(len(t), bool))
-
-    monkeypatch.setattr(methods, "solve_many", fake, raising=False)
-    assert batch.native()
+    targets = np.array([[0.4, 0.1, 0.5], [0.3, -0.2, 0.6], [0.1, 0.5, 0.3]])
     res = batch.solve_many(arm, targets, tol=0.01, restarts=3, seed=5, threads=1)
-    assert seen == {"tol": 0.01, "restarts": 3, "seed": 5, "threads": 1}
-    assert res.converged.all() and np.isnan(res.rot_error).all()
-    monkeypatch.delattr(methods, "solve_many")
-    assert not batch.native()
-    # the row seeds of the issue's solve_many: splitmix64(seed + (i + 1) gamma) >> 1
-    from methods.kernel import starts
-    # (the kernel's restart stream is the same splitmix64 with the top 53 bits kept)
-    for i in range(4):
-        assert batch.row_seed(5, i) >> 10 == int(starts.uniform(5, i) * 2 ** 53)
-    res = batch.solve_many(arm, targets, tol=0.01, restarts=3, seed=5)
+    assert np.isnan(res.rot_error).all()
     for i, t in enumerate(targets):
-        one = methods.solve(arm, t, tol=0.01, restarts=3, seed=batch.row_seed(5, i))
+        one = methods.solve(arm, t, tol=0.01, restarts=3, seed=methods.row_seed(5, i))
         assert np.array_equal(res.q[i], one.q) and res.converged[i] == one.converged
+        assert abs(res.error[i] - one.error) < 1e-12   # the same q; FK by another route

@@ -59,8 +59,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--check-samples", type=int, default=d.check_samples,
                    help="configurations of the recall check (its own seed; 0: no check)")
     p.add_argument("--jobs", type=_jobs, default="auto",
-                   help="engine workers for the orientation stage: 'auto' (in process, or every "
-                        "core past %d pose solves with the stand-in batch solve) or N" % 400_000)
+                   help="engine workers for the orientation stage: 'auto' (in process: "
+                        "methods.solve_many on --threads threads) or N (Dask workers, each on one thread)")
     p.add_argument("--threads", type=int, default=None, help="threads of methods.solve_many")
     p.add_argument("--out", default="reports/reach", help="output folder (default %(default)s)")
     p.add_argument("--fresh", action="store_true", help="discard OUT/partial and start over")

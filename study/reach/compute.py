@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import shutil
 import time
 from dataclasses import asdict, dataclass, field
@@ -58,8 +57,6 @@ from .workdir import WORK_FOLDER, ReachError, WorkDir
 
 #: configurations per sampling chunk
 SAMPLE_CHUNK = 1 << 16
-#: the orientation stage goes to Dask workers (jobs="auto") past this many pose solves
-LARGE = 400_000
 SLACK = 1e-9
 #: found (voxel, orientation) pairs re-checked by Pinocchio at the end (a seeded sample)
 PAIR_CHECKS = 5000
@@ -363,8 +360,7 @@ def orient(ctx: Context, sampled: dict[str, np.ndarray], pos: dict[str, np.ndarr
     kind = "resumed"
     if todo:
         if jobs == "auto":
-            jobs = 1 if batch.native() or len(todo) * cfg.chunk * cfg.orientations < LARGE else (
-                os.cpu_count() or 1)
+            jobs = 1
         workers = engine.check_jobs(jobs, None)
         threads = 1 if workers > 1 else ctx.threads
         workload = OrientWorkload(str(ctx.work.path.parent), cfg, threads)

@@ -81,10 +81,8 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import sys
 import time
-from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
@@ -93,7 +91,8 @@ import pandas as pd
 import methods
 import models
 
-from .sweep import SweepConfig, judge, seed_c_rand, start_configuration, target_configuration
+from .reference import Case, _ik_lm, machine  # noqa: F401  (re-exported)
+from ..sweep import SweepConfig, judge, seed_c_rand, start_configuration, target_configuration
 
 REFERENCE = "ik_LM"
 DEFAULT_METHODS = ("kernel-lm:w=0.1:clamp=true,kernel-lm:w=0.1,kernel-newton,"
@@ -185,64 +184,6 @@ def set_configurations(arm: models.Arm, target_set: str, seed: int, targets: int
     if target_set == "at-limit":
         return [at_limit_configuration(arm, seed, i) for i in range(targets)]
     raise UnknownTargetSet(f"unknown target set {target_set!r}; choose from {', '.join(SETS)}")
-
-
-@dataclass
-class Case:
-    """One target of one (arm, task): what every row is given."""
-
-    target: np.ndarray          # [m]
-    rotation: np.ndarray | None
-    q0: np.ndarray
-    Tep: np.ndarray             # the 4 x 4 target for ik_LM
-    seed: int
-    q0_rtb: np.ndarray | None = None   # q0 in the toolbox's joint order (made outside the clock)
-
-
-def machine() -> str:
-    """CPU model, logical cores and load average (the bench shares the machine)."""
-    model = platform.processor() or "unknown cpu"
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    model = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    load = "n/a"
-    if hasattr(os, "getloadavg"):
-        load = " ".join(f"{x:.2f}" for x in os.getloadavg())
-    return f"{model}, {os.cpu_count()} logical cores, load average {load}"
-
-
-def _ik_lm(arm: models.Arm, restarts: int, max_iter: int, tol: float, rot_tol: float,
-           pose: bool) -> tuple[Callable[[Case], np.ndarray], str]:
-    """A one-call ``ik_LM`` solver on ``arm`` returning user-order q, or why it cannot run."""
-    from methods.peers import _rtb_chain  # the peers' own ETS, joint permutation, continuous joints
-
-    ets, perm, continuous = _rtb_chain(arm, "rtb-lm")
-    if pose:
-        wr = (tol / rot_tol) ** 2
-        mask = np.array([1.0, 1.0, 1.0, wr, wr, wr])
-    else:
-        mask = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
-    tol_E = 0.5 * tol ** 2
-
-    def call(case: Case) -> Any:
-        return ets.ik_LM(case.Tep, q0=case.q0_rtb, ilimit=max_iter, slimit=restarts + 1, tol=tol_E,
-                         mask=mask, joint_limits=True, k=1.0, method="chan")
-
-    def to_user(sol: Any) -> np.ndarray:
-        q = np.empty(arm.dof)
-        q[perm] = sol.q
-        if continuous.size:
-            q[continuous] = (q[continuous] + np.pi) % (2 * np.pi) - np.pi
-        return q
-
-    call.to_user = to_user  # type: ignore[attr-defined]
-    call.perm = perm  # type: ignore[attr-defined]
-    return call, ""
 
 
 def _ours(arm: models.Arm, spec: str, restarts: int, max_iter: int, tol: float,
@@ -504,7 +445,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="write every target ik_LM solves and a row misses to this JSON file")
     p.add_argument("--batch", action="store_true",
                    help="instead: throughput of the ik_LM loop, the solve loop and solve_many on 1 and 2 "
-                        "threads (study/bench_batch.py), on the first of --arms")
+                        "threads (study/bench/batch.py), on the first of --arms")
     p.add_argument("--batch-targets", type=_positive_int, default=10_000, help="targets of --batch")
 
 
@@ -515,7 +456,6 @@ class BenchError(ValueError):
 def check_outputs(*paths: str | None) -> None:
     """Each output file's folder exists and the path is not a folder, checked before the bench
     runs (minutes), so that its table is never lost at the end."""
-    import os
     from pathlib import Path
 
     for path in paths:
@@ -533,7 +473,7 @@ def check_outputs(*paths: str | None) -> None:
 
 def main(args: argparse.Namespace) -> int:
     if getattr(args, "batch", False):
-        from .bench_batch import main_batch
+        from .batch import main_batch
         return main_batch(args)
     arms = [a.strip() for a in args.arms.split(",") if a.strip()]
     pose_arms = [a.strip() for a in args.pose_arms.split(",") if a.strip()]

@@ -5,7 +5,7 @@ limits, :func:`study.sweep.target_configuration`) from the same first starts
 (:func:`study.sweep.start_configuration`), with ``restarts`` restarts of ``max_iter`` updates:
 
 - ``ik_LM loop``: the Robotics Toolbox's C++ ``ik_LM`` called once per target in a Python loop
-  (as the bench's ``ik_LM`` row, :func:`study.bench._ik_lm`);
+  (as the bench's ``ik_LM`` row, :func:`study.bench.reference._ik_lm`);
 - ``solve loop``: :func:`methods.solve` once per target, ``seed=row_seed(seed, i)``;
 - ``solve_many/1``, ``solve_many/2``: one :func:`methods.solve_many` call on 1 and on 2
   threads (a row for 2 only where numba has 2 threads).
@@ -31,7 +31,7 @@ import pandas as pd
 import methods
 import models
 
-from .sweep import SweepConfig, judge, seed_c_rand, start_configuration, target_configuration
+from ..sweep import SweepConfig, judge, seed_c_rand, start_configuration, target_configuration
 
 REFERENCE = "ik_LM loop"
 BATCH_TARGETS = 10_000
@@ -44,7 +44,7 @@ def bench_batch(arm_name: str = "panda", task: str = "position", targets: int = 
     target [us], success and the ratio to the ik_LM loop."""
     from methods.batch import _threads, row_seeds
 
-    from .bench import _ik_lm
+    from .reference import _ik_lm
 
     arm = models.load_arm(arm_name)
     cfg = SweepConfig(arm=arm_name, task=task, seed=seed, tol=tol, rot_tol=rot_tol,
@@ -129,7 +129,7 @@ def bench_batch(arm_name: str = "panda", task: str = "position", targets: int = 
 
 
 class _Case:
-    """What :func:`study.bench._ik_lm`'s call reads."""
+    """What :func:`study.bench.reference._ik_lm`'s call reads."""
 
     def __init__(self, Tep: np.ndarray, q0_rtb: np.ndarray):
         self.Tep, self.q0_rtb = Tep, q0_rtb
@@ -143,7 +143,7 @@ def format_batch(df: pd.DataFrame) -> str:
 def main_batch(args: Any) -> int:
     """``--batch``: the batch rows on the first arm of ``--arms``, position and pose,
     ``--batch-targets`` targets each."""
-    from .bench import machine
+    from .reference import machine
 
     arm = [a for a in args.arms.split(",") if a][0]
     frames = []
