@@ -31,7 +31,7 @@ VIOLATIONS = ["viol_position", "viol_velocity", "viol_acceleration"]
 class Config:
     """What the section runs (a TOML file may set any field)."""
 
-    arms: list[str] = field(default_factory=lambda: ["panda", "ur5"])
+    arms: list[str] = field(default_factory=lambda: ["panda", "xarm7", "ur5", "kinova"])
     paths: list[str] = field(default_factory=lambda: ["line", "circle", "figure-eight", "pose"])
     methods: list[str] = field(default_factory=lambda: ["kernel", "pinv", "dls", "qp", "corridor"])
     pink: bool = True
