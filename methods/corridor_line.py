@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -27,7 +28,7 @@ from .result import IKResult, Recorder, Status
 from .system import System
 
 #: what made a step (``IKResult.step_rules``)
-RULES = ("line", "goal", "line-clamped", "goal-clamped")
+RULES = ("line", "goal", "line-clamped", "goal-clamped", "retrace")
 
 
 def damped_step(G: np.ndarray, dr: np.ndarray, lam: float) -> np.ndarray:
@@ -112,10 +113,21 @@ class CorridorLine(Method):
     corridor is absolute [m] because the path deviation it bounds is judged in metres; rho and
     s cannot shrink below rho_min and step_min L (no creep).
 
+    No step is predicted to pass the target: every step t dq is cut (t = 1, 1/2, 1/4, ...) until
+    along + t u.(G dq) + 2 p(t ||G dq||) <= L + tol / 4 (the miss counted twice: the model of
+    the miss is an estimate), unless the end point is past that already.
+
     Never loops forever: status ``max_iter`` at the problem's cap; when the error has not
     fallen below ``progress_ratio`` times its best of more than ``progress_window`` joint
     updates ago, G is renewed and the line is given up for the target ("goal"); the second time
-    the status is ``no_progress``.  A step cut to nothing by the limits renews G, then aims at
+    the status is ``no_progress``.  With joint limits enforced and ``rescue`` > 0 the line is
+    not given up the first time: the rescue goes back along the joint path taken to q_0 (rule
+    "retrace": the same end-point path again, so no new deviation; joint updates and
+    observations, no Jacobian), then follows the line once more with the null-space pull of
+    ``centering`` set to ``rescue`` (joints at their limits are what stops the line: the pull
+    moves them to mid-range while the end point keeps to the line), giving up the line for the
+    target as above if that stalls too.  A rescue is taken only when the cap leaves room for
+    the way back.  A step cut to nothing by the limits renews G, then aims at
     the target, then ends ``stalled``.  ``IKResult.step_rules[k]`` names the rule that made
     joint update k+1 (one of :data:`RULES`).
 
@@ -132,7 +144,17 @@ class CorridorLine(Method):
     lowers the p90 deviation of long lines on panda, ur5 and kinova but raises it on the
     ur5 band and raises every median, with success within one scenario; it stays 0.  A pull
     to mid-range only after the line is given up (1 and 3) gained one scenario of 60 and
-    added overshoot; not kept.  Reports quote the evaluation split.
+    added overshoot; not kept.  The rescue and the cut short of the target were chosen on the
+    same real-arm tuning split (four arms, 0.1-0.6 x reach at tol 1e-3, seeds 1000-1099, and
+    0.1-0.6 and 0.6-0.9 x reach at tol 1e-4, the shifted generator on seeds 1000-1049; 800
+    runs): without them 93.9 % converged, 49 failures, all ``no_progress`` at joint limits;
+    the line again from q_0 with pull 2 / 3 / 5 / 10 converged on 20 / 26 / 29 / 30 of the 49
+    (newton-adaptive on none), so rescue = 10; going back before the line is given up (not
+    after the goal steps) keeps their overshoot and deviation out of the path (overshooting
+    converged runs 14 -> 7, xarm7 long p90 deviation 337 -> 25 mm); the cut with the miss
+    counted once and tol / 2 left 3 overshooting runs, twice and tol / 4 none (median joint
+    updates +2 to +3 on the real arms, paper arm's unchanged).  Reports quote the evaluation
+    split.
 
     corridor : allowed miss of the prediction before G is renewed [m], > 0.
     step_first, step_max, step_min : first, largest and smallest line step, fractions of L.
@@ -148,6 +170,7 @@ class CorridorLine(Method):
         clip((q_mid - q) / half range, -1, 1) toward mid-range is added to every step before
         the final approach, >= 0.
     progress_window, progress_ratio : the no-progress test (window >= 1, 0 < ratio <= 1).
+    rescue : the pull of the rescue (above) in [0, 10]; 0: no rescue.
     """
 
     corridor: float = 0.006
@@ -165,6 +188,8 @@ class CorridorLine(Method):
     dq_max: float = 0.5
     progress_window: int = 100
     progress_ratio: float = 0.99
+    rescue: float = 10.0
+
     def __post_init__(self) -> None:
         for name in ("corridor", "rho_min", "dq_max"):
             positive(name, getattr(self, name))
@@ -181,6 +206,8 @@ class CorridorLine(Method):
             raise InvalidParameter(f"parameter growth must be >= 1, got {self.growth!r}")
         if not (isinstance(self.centering, (int, float)) and 0 <= self.centering <= 10):
             raise InvalidParameter(f"parameter centering must be in [0, 10], got {self.centering!r}")
+        if not (isinstance(self.rescue, (int, float)) and 0 <= self.rescue <= 10):
+            raise InvalidParameter(f"parameter rescue must be in [0, 10], got {self.rescue!r}")
         if not (isinstance(self.damping, (int, float)) and math.isfinite(self.damping)
                 and self.damping >= 0):
             raise InvalidParameter(f"parameter damping must be >= 0, got {self.damping!r}")
@@ -191,6 +218,24 @@ class CorridorLine(Method):
         res = super().solve(problem, system, task)
         res.step_rules = tuple(self._rules)  # type: ignore[attr-defined]
         return res
+
+    @staticmethod
+    def _short_of_target(G: np.ndarray, dq: np.ndarray, u: np.ndarray, along: float, L: float,
+                         tol: float, predicted_miss: Callable[[float], float]) -> float:
+        """The factor t in (0, 1] (1, 1/2, 1/4, ...) for which the step t dq is predicted to
+        end at most tol / 2 past the target along the line, miss included:
+        along + t u.(G dq) + p(t ||G dq||) <= L + tol / 2.  1 when the end point is past that
+        already (the step cannot undo it) or no halving down to 2^-30 meets it."""
+        move = linalg.matvec(G, dq)
+        adv, length, bound = linalg.dot(move, u), linalg.norm(move), L + 0.25 * tol
+        if along > bound:
+            return 1.0
+        t = 1.0
+        while along + t * adv + 2.0 * predicted_miss(t * length) > bound:
+            t *= 0.5
+            if t < 2.0 ** -30:
+                return 1.0
+        return t
 
     def _box(self, problem: Problem, system: System, q: np.ndarray,
              rho: float) -> tuple[np.ndarray, np.ndarray]:
@@ -204,8 +249,31 @@ class CorridorLine(Method):
         return lo, hi
 
     def _solve(self, problem: Problem, system: System, rec: Recorder) -> tuple[Status, str]:
+        r_s = rec.r[-1].copy()
+        rescue = problem.enforce_limits and self.rescue > 0
+        status, message = self._follow(problem, system, rec, r_s, self.centering, not rescue)
+        back = rec.joint_updates
+        if (rescue and status in (Status.NO_PROGRESS, Status.STALLED)
+                and rec.joint_updates + back < problem.max_iter):
+            # the rescue: back along the path taken to q0 (the same end-point path, so no new
+            # deviation), then the line again with a null-space pull to mid-range
+            for q_back in [x.copy() for x in rec.q[:-1]][::-1]:
+                rec.step(q_back, system.observe(q_back))
+                self._rules.append("retrace")
+            status, second = self._follow(problem, system, rec, r_s, self.rescue, True)
+            if status is not Status.CONVERGED:
+                message = (f"{message}; after {back} joint updates back to the start, the line "
+                           f"again with pull {self.rescue:g}: {second}")
+            else:
+                message = second
+        return status, message
+
+    def _follow(self, problem: Problem, system: System, rec: Recorder, r_s: np.ndarray,
+                centering: float, give_up: bool) -> tuple[Status, str]:
+        """Follow the line from r_s to the target from rec's last (q, r), with the null-space
+        pull ``centering`` (the class docstring), within the problem's joint-update cap."""
         q, r = rec.q[-1], rec.r[-1]
-        target, r_s = problem.target, r.copy()
+        target = problem.target
         e0 = problem.error_norm(target - r)
         L = linalg.norm(target - r_s)
         u = (target - r_s) / L if L > 0 else np.zeros(3)
@@ -228,7 +296,7 @@ class CorridorLine(Method):
             ratio = length / max(last_move, 1e-300)
             return last_miss * max(ratio, ratio * ratio)
 
-        for k in range(problem.max_iter):
+        for k in range(rec.joint_updates, problem.max_iter):
             f = target - r
             e = problem.error_norm(f)
             if problem.met(e, e_before):
@@ -255,7 +323,7 @@ class CorridorLine(Method):
             lo, hi = self._box(problem, system, q, rho)
             try:
                 z = None
-                pull = 0.0 if approach else self.centering   # not on the final approach
+                pull = 0.0 if approach else centering   # not on the final approach
                 if problem.enforce_limits and pull > 0:   # null-space pull to mid-range
                     mid, half = (system.upper + system.lower) / 2, (system.upper - system.lower) / 2
                     z = pull * rho * np.clip((mid - q) / np.maximum(half, 1e-12), -1, 1)
@@ -269,6 +337,7 @@ class CorridorLine(Method):
                 dq_free, clamped = np.zeros(q.size), False
             big = float(np.max(np.abs(dq_free)))
             dq = dq_free * (rho / big) if big > rho else dq_free
+            dq = dq * self._short_of_target(G, dq, u, along, L, problem.tol, predicted_miss)
             q_new = self.clip(problem, system, q + dq)
             taken = joint_step(q, q_new, continuous_mask(system, q.size))
             if not rec.moved(q, q_new) or float(np.max(np.abs(taken))) < 1e-12:
@@ -320,7 +389,7 @@ class CorridorLine(Method):
                     rec.mark_renewed("secant")
             e_new = problem.error_norm(target - r)
             if (end := watch.update(e_new)) is not None:
-                if end[0] is Status.NO_PROGRESS and not to_goal:
+                if end[0] is Status.NO_PROGRESS and not to_goal and give_up:
                     # give up the line, aim at the target with a fresh G (and a fresh test)
                     to_goal = True
                     watch = own_progress(problem, self.progress_window, self.progress_ratio,
