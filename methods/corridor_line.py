@@ -125,9 +125,12 @@ class CorridorLine(Method):
     "retrace": the same end-point path again, so no new deviation; joint updates and
     observations, no Jacobian), then follows the line once more with the null-space pull of
     ``centering`` set to ``rescue`` (joints at their limits are what stops the line: the pull
-    moves them to mid-range while the end point keeps to the line), giving up the line for the
-    target as above if that stalls too.  A rescue is taken only when the cap leaves room for
-    the way back.  A step cut to nothing by the limits renews G, then aims at
+    moves them to mid-range while the end point keeps to the line).  On the known system a
+    second rescue follows if that stalls too: back again, and the line with the pull aimed at
+    a configuration at the target instead (z = rescue * rho * g / ||g||_inf with g the joint
+    difference to it; found on the model by :meth:`_model_solution`, counted as solver calls).
+    Only the last attempt gives up the line for the target as above.  A rescue is taken only
+    when the cap leaves room for the way back.  A step cut to nothing by the limits renews G, then aims at
     the target, then ends ``stalled``.  ``IKResult.step_rules[k]`` names the rule that made
     joint update k+1 (one of :data:`RULES`).
 
@@ -153,8 +156,10 @@ class CorridorLine(Method):
     after the goal steps) keeps their overshoot and deviation out of the path (overshooting
     converged runs 14 -> 7, xarm7 long p90 deviation 337 -> 25 mm); the cut with the miss
     counted once and tol / 2 left 3 overshooting runs, twice and tol / 4 none (median joint
-    updates +2 to +3 on the real arms, paper arm's unchanged).  Reports quote the evaluation
-    split.
+    updates +2 to +3 on the real arms, paper arm's unchanged).  Of the 18 runs still failing,
+    the line pulled toward the model's solution nearest q_0 converged on 7 with pull 3 or 10
+    (1: 2); with both rescues 98.5 % converged on that split, every cell >= 96 %, no
+    overshooting run.  Reports quote the evaluation split.
 
     corridor : allowed miss of the prediction before G is renewed [m], > 0.
     step_first, step_max, step_min : first, largest and smallest line step, fractions of L.
@@ -252,24 +257,62 @@ class CorridorLine(Method):
         r_s = rec.r[-1].copy()
         rescue = problem.enforce_limits and self.rescue > 0
         status, message = self._follow(problem, system, rec, r_s, self.centering, not rescue)
-        back = rec.joint_updates
-        if (rescue and status in (Status.NO_PROGRESS, Status.STALLED)
-                and rec.joint_updates + back < problem.max_iter):
-            # the rescue: back along the path taken to q0 (the same end-point path, so no new
-            # deviation), then the line again with a null-space pull to mid-range
-            for q_back in [x.copy() for x in rec.q[:-1]][::-1]:
-                rec.step(q_back, system.observe(q_back))
-                self._rules.append("retrace")
-            status, second = self._follow(problem, system, rec, r_s, self.rescue, True)
-            if status is not Status.CONVERGED:
-                message = (f"{message}; after {back} joint updates back to the start, the line "
-                           f"again with pull {self.rescue:g}: {second}")
-            else:
-                message = second
+        pulls: list[tuple[str, np.ndarray | None]] = [] if not rescue else [("mid-range", None)]
+        tried = 0
+        while pulls and status in (Status.NO_PROGRESS, Status.STALLED):
+            back = rec.joint_updates - tried
+            if rec.joint_updates + back >= problem.max_iter:
+                break
+            if len(pulls) == 1 and tried == 0:   # the model's solution, once the first failed
+                toward = self._model_solution(problem, system)
+                if toward is not None:
+                    pulls.append(("a solution at the target", toward))
+            what, toward = pulls.pop(0)
+            # a rescue: back along the path taken to q0 (the same end-point path, so no new
+            # deviation), then the line again with a null-space pull; the line is given up for
+            # the target only in the last one
+            self._retrace(system, rec, back)
+            tried = rec.joint_updates
+            status, again = self._follow(problem, system, rec, r_s, self.rescue, not pulls, toward)
+            message = again if status is Status.CONVERGED else (
+                f"{message}; after {back} joint updates back to the start, the line again with "
+                f"pull {self.rescue:g} toward {what}: {again}")
         return status, message
 
+    def _retrace(self, system: System, rec: Recorder, steps: int) -> None:
+        """Go back along the last ``steps`` joint updates (rule "retrace"): each earlier q of
+        the path, observed."""
+        for q_back in [x.copy() for x in rec.q[-steps - 1:-1]][::-1]:
+            rec.step(q_back, system.observe(q_back))
+            self._rules.append("retrace")
+
+    @staticmethod
+    def _model_solution(problem: Problem, system: System) -> np.ndarray | None:
+        """A configuration within the limits at the target, found on the known system's model
+        (:func:`methods.solve` from q_0 and from the starts of seeds 1-8, tol/10): the one
+        nearest q_0 (largest joint difference), or None (no model, or no solution).  Each
+        search is counted as a solver call, its joint updates as solver iterations (planning on
+        the model: the system is not observed)."""
+        arm = getattr(system, "arm", None)
+        if system.kind != "known" or arm is None:
+            return None
+        from .solve import solve   # (methods.solve imports the registry)
+
+        best, gap = None, np.inf
+        for seed in range(9):
+            res = solve(arm, problem.target, q0=problem.q0 if seed == 0 else None, seed=seed,
+                        tol=problem.tol / 10)
+            system.counts.solver_calls += 1
+            system.counts.solver_iterations += int(res.counts.joint_updates)
+            if res.converged:
+                d = float(np.max(np.abs(joint_step(problem.q0, res.q, continuous_mask(system, res.q.size)))))
+                if d < gap:
+                    best, gap = np.array(res.q, float), d
+        return best
+
     def _follow(self, problem: Problem, system: System, rec: Recorder, r_s: np.ndarray,
-                centering: float, give_up: bool) -> tuple[Status, str]:
+                centering: float, give_up: bool, toward: np.ndarray | None = None
+                ) -> tuple[Status, str]:
         """Follow the line from r_s to the target from rec's last (q, r), with the null-space
         pull ``centering`` (the class docstring), within the problem's joint-update cap."""
         q, r = rec.q[-1], rec.r[-1]
@@ -328,7 +371,10 @@ class CorridorLine(Method):
                     mid, half = (system.upper + system.lower) / 2, (system.upper - system.lower) / 2
                     z = pull * rho * np.clip((mid - q) / np.maximum(half, 1e-12), -1, 1)
                     wraps = continuous_mask(system, q.size)
-                    if wraps is not None:
+                    if toward is not None:   # toward a configuration at the target
+                        gap = joint_step(q, toward, wraps)
+                        z = pull * rho * gap / max(float(np.max(np.abs(gap))), 1e-12)
+                    elif wraps is not None:
                         z[wraps] = 0.0   # no mid-range without limits
                 dq_free, clamped = clamped_step(G, dr, lam, lo, hi, z)
             except SingularJacobian:
