@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -257,17 +257,16 @@ class CorridorLine(Method):
         r_s = rec.r[-1].copy()
         rescue = problem.enforce_limits and self.rescue > 0
         status, message = self._follow(problem, system, rec, r_s, self.centering, not rescue)
-        pulls: list[tuple[str, np.ndarray | None]] = [] if not rescue else [("mid-range", None)]
+        pulls = [] if not rescue else ["mid-range"] + (["a solution at the target"]
+                                                       if self._model(system) else [])
         tried = 0
         while pulls and status in (Status.NO_PROGRESS, Status.STALLED):
             back = rec.joint_updates - tried
             if rec.joint_updates + back >= problem.max_iter:
                 break
-            if len(pulls) == 1 and tried == 0:   # the model's solution, once the first failed
-                toward = self._model_solution(problem, system)
-                if toward is not None:
-                    pulls.append(("a solution at the target", toward))
-            what, toward = pulls.pop(0)
+            what, toward = pulls.pop(0), None
+            if what != "mid-range" and (toward := self._model_solution(problem, system)) is None:
+                break
             # a rescue: back along the path taken to q0 (the same end-point path, so no new
             # deviation), then the line again with a null-space pull; the line is given up for
             # the target only in the last one
@@ -278,6 +277,11 @@ class CorridorLine(Method):
                 f"{message}; after {back} joint updates back to the start, the line again with "
                 f"pull {self.rescue:g} toward {what}: {again}")
         return status, message
+
+    @staticmethod
+    def _model(system: System) -> Any:
+        """The known system's arm model (None on any other system)."""
+        return getattr(system, "arm", None) if system.kind == "known" else None
 
     def _retrace(self, system: System, rec: Recorder, steps: int) -> None:
         """Go back along the last ``steps`` joint updates (rule "retrace"): each earlier q of
@@ -293,8 +297,8 @@ class CorridorLine(Method):
         nearest q_0 (largest joint difference), or None (no model, or no solution).  Each
         search is counted as a solver call, its joint updates as solver iterations (planning on
         the model: the system is not observed)."""
-        arm = getattr(system, "arm", None)
-        if system.kind != "known" or arm is None:
+        arm = CorridorLine._model(system)
+        if arm is None:
             return None
         from .solve import solve   # (methods.solve imports the registry)
 

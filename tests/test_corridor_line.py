@@ -137,3 +137,77 @@ def test_broyden_renewal_is_a_fresh_estimate(paper_arm):
     G = sys_b.renew_jacobian(q + 0.3)
     assert sys_b.counts.jacobian_updates == before + 1 and sys_b.last_jacobian == "jacobian"
     assert np.allclose(G, paper_arm.jacobian(q + 0.3), atol=1e-4)
+
+
+def test_cut_short_of_the_target_against_closed_form():
+    """With a miss linear in the step, p(l) = c l, the cut t is the largest power of 1/2 with
+    along + t (u.G dq + 2 c ||G dq||) <= L + tol / 4, found here in closed form."""
+    from methods.corridor_line import CorridorLine
+
+    rng = np.random.default_rng(3)
+    u = np.array([1.0, 0.0, 0.0])
+    for _ in range(20):
+        G, dq = rng.normal(size=(3, 7)), rng.normal(size=7) * 0.1
+        move = G @ dq
+        if move @ u <= 0:
+            dq, move = -dq, -move
+        c, L, tol = 0.05, 1.0, 1e-3
+        along = L - 0.5 * (move @ u) * rng.uniform(0.1, 1.0)     # the step would pass the target
+        t = CorridorLine._short_of_target(G, dq, u, along, L, tol, lambda length: c * length)
+        t_star = (L + tol / 4 - along) / (move @ u + 2 * c * np.linalg.norm(move))
+        assert t <= t_star < 2 * t or (t == 1.0 and t_star >= 1.0)
+    # past the bound already: no cut (the step cannot undo it)
+    assert CorridorLine._short_of_target(G, dq, u, L + tol, L, tol, lambda length: 0.0) == 1.0
+
+
+#: real-arm starts (the tuning split's shifted generator, tol 1e-4) where the line stops at the
+#: joint limits: panda needs the rescue with the pull to mid-range, xarm7 the one toward a
+#: solution at the target
+RESCUE_CASES = {
+    "panda": ([1.799435834744, -0.122643451765, 0.568164562486, -0.303054111099, -0.4286805775,
+               2.997178365885, -0.013439099273], [0.290601243537, -0.111764080213, 0.841530632826]),
+    "xarm7": ([3.565200175629, -1.432989541695, 0.404564184719, 3.547095925018, 3.875854723132,
+               -0.77361390684, -1.775011624935], [0.300797438996, 0.037507902963, 0.139419971813]),
+}
+
+
+def _rescue_problem(arm_name):
+    from study.scenario import arm_named
+
+    arm = arm_named(arm_name)
+    q0, target = RESCUE_CASES[arm_name]
+    return arm, methods.Problem(q0=np.array(q0), target=np.array(target), tol=1e-4,
+                                stop_test="before_step", max_iter=5000, enforce_limits=True)
+
+
+@pytest.mark.parametrize("arm_name", sorted(RESCUE_CASES))
+def test_rescue_goes_back_along_its_path_and_converges(arm_name):
+    arm, p = _rescue_problem(arm_name)
+    plain = methods.get("corridor-line", rescue=0).solve(p, methods.make_system(arm))
+    assert plain.status is methods.Status.NO_PROGRESS     # the line alone stops at the limits
+    res = methods.get("corridor-line").solve(p, methods.make_system(arm))
+    assert res.converged and "retrace" in res.step_rules
+    assert len(res.step_rules) == res.counts.joint_updates
+    assert np.all(res.trace_q >= arm.lower - 1e-12) and np.all(res.trace_q <= arm.upper + 1e-12)
+    # the first way back is the first attempt's path reversed, joint for joint, to q0
+    n = res.step_rules.index("retrace")
+    assert np.array_equal(res.trace_q[n:2 * n + 1], res.trace_q[n::-1])
+    m = path_metrics(arm_batch_fk(arm), res.trace_q, res.trace_r[0], p.target, samples=16)
+    assert m.overshoot <= p.tol
+    # a straight path still: within a few corridors of the segment (newton-adaptive's
+    # median on these arms is about 12 mm)
+    assert m.segment_deviation <= 0.03
+    if arm_name == "xarm7":    # the second rescue: its model search counted as solver calls
+        assert res.counts.solver_calls > 0 and res.counts.solver_iterations > 0
+        back = np.array([r == "retrace" for r in res.step_rules], int)
+        assert (np.diff(back) == 1).sum() == 2     # two ways back
+    else:
+        assert res.counts.solver_calls == 0
+
+
+def test_no_model_search_without_a_model():
+    """On the unknown system there is no model to find a solution on: the mid-range rescue
+    only, no solver calls."""
+    arm, p = _rescue_problem("xarm7")
+    res = methods.get("corridor-line").solve(p, methods.make_system(arm, "unknown"))
+    assert res.counts.solver_calls == 0 and "retrace" in res.step_rules
