@@ -211,3 +211,31 @@ def test_no_model_search_without_a_model():
     arm, p = _rescue_problem("xarm7")
     res = methods.get("corridor-line").solve(p, methods.make_system(arm, "unknown"))
     assert res.counts.solver_calls == 0 and "retrace" in res.step_rules
+
+
+#: converged real-arm runs that once passed the target by more than tol (kinova 0.3 mm and ur5
+#: 0.11 mm at tol 0.1 mm, after the line was given up: the rescue keeps to the line now; ur5
+#: 5.4 mm at tol 1 mm on the final approach: the cut short of the target, without which it
+#: still passes it by 5.4 mm)
+APPROACH_CASES = [
+    ("kinova", [1.26202123144, 2.130428720638, 5.558611827643, -2.303623803953, 4.718477711515,
+                -0.890173458543], [-0.017243746964, 0.105332207999, 0.96987644616], 1e-4),
+    ("ur5", [-1.556630829024, 4.499892308147, 3.105904575107, -4.51630372721, -5.711267429332,
+             0.269262652794], [-0.045719377573, -0.022220683028, 0.280919012741], 1e-4),
+    ("ur5", [2.190225741554, -1.612224215333, 2.266354026743, 0.889748813686, -0.078838925451,
+             -1.520914237259], [-0.017845049973, -0.217414031315, 0.002248914694], 1e-3),
+]
+
+
+@pytest.mark.parametrize("arm_name,q0,target,tol", APPROACH_CASES)
+def test_final_approach_stays_short_of_the_target(arm_name, q0, target, tol):
+    from study.scenario import arm_named
+
+    arm = arm_named(arm_name)
+    p = methods.Problem(q0=np.array(q0), target=np.array(target), tol=tol, stop_test="before_step",
+                        max_iter=5000, enforce_limits=True)
+    res = methods.get("corridor-line").solve(p, methods.make_system(arm))
+    assert res.converged
+    m = path_metrics(arm_batch_fk(arm), res.trace_q, res.trace_r[0], p.target, samples=32,
+                     continuous=arm.continuous)
+    assert m.overshoot <= tol
