@@ -7,7 +7,9 @@ ahead, corrects the held Jacobian by a free rank-one secant update after every s
 only when the observed end point misses the prediction by more than the corridor, and sizes
 the next step from the last miss (the controllable h, in metres along the line).  No iterative
 solver: every step is one damped least-squares solve of a 3 x 3 system (a few more when joint
-limits clamp joints).
+limits clamp joints).  Where joint limits stop the line, a rescue goes back along the path
+taken and follows the line again with a null-space pull (to mid-range, then, on the known
+system, toward a configuration at the target that a search on the model found).
 """
 
 from __future__ import annotations
