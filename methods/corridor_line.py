@@ -29,6 +29,9 @@ from .registry import register
 from .result import IKResult, Recorder, Status
 from .system import System
 
+#: the model search of the second rescue: the Python Levenberg-Marquardt of methods.solve's
+#: default rule (no compile on a first use)
+SEARCH_METHOD = "lm:w=0.1"
 #: what made a step (``IKResult.step_rules``)
 RULES = ("line", "goal", "line-clamped", "goal-clamped", "retrace")
 
@@ -160,8 +163,9 @@ class CorridorLine(Method):
     counted once and tol / 2 left 3 overshooting runs, twice and tol / 4 none (median joint
     updates +2 to +3 on the real arms, paper arm's unchanged).  Of the 18 runs still failing,
     the line pulled toward the model's solution nearest q_0 converged on 7 with pull 3 or 10
-    (1: 2); with both rescues 98.5 % converged on that split, every cell >= 96 %, no
-    overshooting run.  Reports quote the evaluation split.
+    (1: 2); with both rescues 98.5 % converged on that split with methods.solve's compiled
+    default as the search, 98.6 % with :data:`SEARCH_METHOD` (kept: no compile on first use),
+    every cell >= 94 %, no overshooting run.  Reports quote the evaluation split.
 
     corridor : allowed miss of the prediction before G is renewed [m], > 0.
     step_first, step_max, step_min : first, largest and smallest line step, fractions of L.
@@ -295,7 +299,8 @@ class CorridorLine(Method):
     @staticmethod
     def _model_solution(problem: Problem, system: System) -> np.ndarray | None:
         """A configuration within the limits at the target, found on the known system's model
-        (:func:`methods.solve` from q_0 and from the starts of seeds 1-8, tol/10): the one
+        (:func:`methods.solve` with :data:`SEARCH_METHOD` from q_0 and from the starts of seeds
+        1-8, tol/10): the one
         nearest q_0 (largest joint difference), or None (no model, or no solution).  Each
         search is counted as a solver call, its joint updates as solver iterations (planning on
         the model: the system is not observed)."""
@@ -307,7 +312,7 @@ class CorridorLine(Method):
         best, gap = None, np.inf
         for seed in range(9):
             res = solve(arm, problem.target, q0=problem.q0 if seed == 0 else None, seed=seed,
-                        tol=problem.tol / 10)
+                        tol=problem.tol / 10, method=SEARCH_METHOD)
             system.counts.solver_calls += 1
             system.counts.solver_iterations += int(res.counts.joint_updates)
             if res.converged:
