@@ -120,7 +120,9 @@ class CorridorLine(Method):
 
     No step is predicted to pass the target: every step t dq is cut (t = 1, 1/2, 1/4, ...) until
     along + t u.(G dq) + 2 p(t ||G dq||) <= L + tol / 4 (the miss counted twice: the model of
-    the miss is an estimate), unless the end point is past that already.
+    the miss is an estimate; a step with a null-space pull adds l (t ||dq||_inf)^2, l the
+    largest column norm of the first G: the second-order term of a joint motion that the
+    predicted end-point move does not show), unless the end point is past that already.
 
     Never loops forever: status ``max_iter`` at the problem's cap; when the error has not
     fallen below ``progress_ratio`` times its best of more than ``progress_window`` joint
@@ -232,17 +234,23 @@ class CorridorLine(Method):
 
     @staticmethod
     def _short_of_target(G: np.ndarray, dq: np.ndarray, u: np.ndarray, along: float, L: float,
-                         tol: float, predicted_miss: Callable[[float], float]) -> float:
+                         tol: float, predicted_miss: Callable[[float], float],
+                         lever: float = 0.0) -> float:
         """The factor t in (0, 1] (1, 1/2, 1/4, ...) for which the step t dq is predicted to
-        end at most tol / 2 past the target along the line, miss included:
-        along + t u.(G dq) + p(t ||G dq||) <= L + tol / 2.  1 when the end point is past that
-        already (the step cannot undo it) or no halving down to 2^-30 meets it."""
+        end at most tol / 4 past the target along the line, miss included:
+        along + t u.(G dq) + 2 p(t ||G dq||) + lever (t ||dq||_inf)^2 <= L + tol / 4 (``lever``
+        [m]: the second-order term of the joint motion itself, given for a step with a
+        null-space pull, whose joint motion the predicted end-point move does not show).  1
+        when the end point is past that already (the step cannot undo it) or no halving down
+        to 2^-30 meets it."""
         move = linalg.matvec(G, dq)
         adv, length, bound = linalg.dot(move, u), linalg.norm(move), L + 0.25 * tol
         if along > bound:
             return 1.0
+        size = float(np.max(np.abs(dq)))
         t = 1.0
-        while along + t * adv + 2.0 * predicted_miss(t * length) > bound:
+        while (along + t * adv + 2.0 * predicted_miss(t * length)
+               + lever * (t * size) ** 2 > bound):
             t *= 0.5
             if t < 2.0 ** -30:
                 return 1.0
@@ -394,7 +402,8 @@ class CorridorLine(Method):
                 dq_free, clamped = np.zeros(q.size), False
             big = float(np.max(np.abs(dq_free)))
             dq = dq_free * (rho / big) if big > rho else dq_free
-            dq = dq * self._short_of_target(G, dq, u, along, L, problem.tol, predicted_miss)
+            dq = dq * self._short_of_target(G, dq, u, along, L, problem.tol, predicted_miss,
+                                            0.0 if z is None else lever)
             q_new = self.clip(problem, system, q + dq)
             taken = joint_step(q, q_new, continuous_mask(system, q.size))
             if not rec.moved(q, q_new) or float(np.max(np.abs(taken))) < 1e-12:
