@@ -12,8 +12,10 @@ Pinocchio; unknown: Jacobian estimated from observations) and returns an
 from . import (  # noqa: F401  (registration)
     corridor_line, corridor_qp, dls, lm, newton_adaptive, newton_const, nlp_casadi, qp_casadi, qp_osqp,
 )
+from . import hqp, nlp_secondary, nullspace, pink_posture, qp_posture, sns, task_priority  # noqa: F401,E402
 from . import peers  # noqa: F401,E402  (external peers: pink, rtb-lm)
 from . import kernel  # noqa: F401,E402  (compiled kernel methods, or unavailable with the reason)
+from . import track  # noqa: F401,E402  (following a path tick by tick: methods.track.track)
 from .base import Method, pinv_step
 from .errors import (
     InvalidParameter, InvalidProblem, MethodError, MethodUnavailable, OutOfReach, UnknownMethod,
@@ -22,11 +24,14 @@ from .errors import (
 from .problem import Problem
 from .registry import available, entry, get, parameters, register, register_unavailable, unavailable
 from .result import IKResult, Status
+from .secondary import Secondary
 from .solve import solve
+from .batch import BatchResult, row_seed, solve_many  # noqa: E402
 from .system import (
     Counts, InvalidObservation, KnownSystem, NominalSystem, PlantSystem, System, ToleranceBelowNoise,
-    UnknownSystem, make_system,
+    UnknownSystem,
 )
+from .system_kinds import make_system
 
 __all__ = [
     "available", "get", "register", "register_unavailable", "unavailable", "parameters",
@@ -34,5 +39,5 @@ __all__ = [
     "UnknownSystem", "NominalSystem", "PlantSystem", "InvalidObservation", "ToleranceBelowNoise",
     "make_system", "pinv_step", "MethodError", "UnknownMethod",
     "UnknownParameter", "InvalidParameter", "InvalidProblem", "UnsupportedTask",
-    "MethodUnavailable", "OutOfReach", "solve",
+    "MethodUnavailable", "OutOfReach", "solve", "Secondary", "solve_many", "BatchResult", "row_seed",
 ]

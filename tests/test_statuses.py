@@ -107,7 +107,7 @@ def test_an_unreachable_target_ends_whatever_max_iter(name, arm_name):
     assert res.wall_time_s < 10.0   # a termination check, generous on a loaded machine
 
 
-@pytest.mark.parametrize("name", [m for m in OWN_METHODS if m != "nlp-casadi"])
+@pytest.mark.parametrize("name", [m for m in OWN_METHODS if m not in ("nlp-casadi", "nlp-secondary")])
 def test_a_tolerance_below_rounding_ends_with_a_status(paper_arm, name):
     problem = methods.Problem(PAPER_Q0, [2.0, 2.0, 2.0], tol=1e-300, max_iter=10**9)
     res = methods.get(name).solve(problem, methods.make_system(paper_arm))
@@ -280,7 +280,7 @@ def test_the_study_survives_a_singular_start(tmp_path: Path):
     cfg["comparison"]["methods"] = ["newton-const", "dls"]
     cfg["comparison"]["sweeps"] = {}
     small_stages(cfg)
-    tables = run_study(cfg, tmp_path / "out", calibrate=False, arms=False, log=lambda *a: None)
+    tables = run_study(cfg, tmp_path / "out", log=lambda *a: None, stages=["comparison"])
     assert (tmp_path / "out" / "convergence.png").is_file()
     assert (tmp_path / "out" / "index.md").is_file()
     assert len(tables["table1"])
