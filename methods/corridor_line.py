@@ -7,13 +7,16 @@ ahead, corrects the held Jacobian by a free rank-one secant update after every s
 only when the observed end point misses the prediction by more than the corridor, and sizes
 the next step from the last miss (the controllable h, in metres along the line).  No iterative
 solver: every step is one damped least-squares solve of a 3 x 3 system (a few more when joint
-limits clamp joints).
+limits clamp joints).  Where joint limits stop the line, a rescue goes back along the path
+taken and follows the line again with a null-space pull (to mid-range, then, on the known
+system, toward a configuration at the target that a search on the model found).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any, Callable
 
 import numpy as np
 
@@ -26,8 +29,11 @@ from .registry import register
 from .result import IKResult, Recorder, Status
 from .system import System
 
+#: the model search of the second rescue: the Python Levenberg-Marquardt of methods.solve's
+#: default rule (no compile on a first use)
+SEARCH_METHOD = "lm:w=0.1"
 #: what made a step (``IKResult.step_rules``)
-RULES = ("line", "goal", "line-clamped", "goal-clamped")
+RULES = ("line", "goal", "line-clamped", "goal-clamped", "retrace")
 
 
 def damped_step(G: np.ndarray, dr: np.ndarray, lam: float) -> np.ndarray:
@@ -112,10 +118,26 @@ class CorridorLine(Method):
     corridor is absolute [m] because the path deviation it bounds is judged in metres; rho and
     s cannot shrink below rho_min and step_min L (no creep).
 
+    No step is predicted to pass the target: every step t dq is cut (t = 1, 1/2, 1/4, ...) until
+    along + t u.(G dq) + 2 p(t ||G dq||) <= L + tol / 4 (the miss counted twice: the model of
+    the miss is an estimate; a step with a null-space pull adds l (t ||dq||_inf)^2, l the
+    largest column norm of the first G: the second-order term of a joint motion that the
+    predicted end-point move does not show), unless the end point is past that already.
+
     Never loops forever: status ``max_iter`` at the problem's cap; when the error has not
     fallen below ``progress_ratio`` times its best of more than ``progress_window`` joint
     updates ago, G is renewed and the line is given up for the target ("goal"); the second time
-    the status is ``no_progress``.  A step cut to nothing by the limits renews G, then aims at
+    the status is ``no_progress``.  With joint limits enforced and ``rescue`` > 0 the line is
+    not given up the first time: the rescue goes back along the joint path taken to q_0 (rule
+    "retrace": the same end-point path again, so no new deviation; joint updates and
+    observations, no Jacobian), then follows the line once more with the null-space pull of
+    ``centering`` set to ``rescue`` (joints at their limits are what stops the line: the pull
+    moves them to mid-range while the end point keeps to the line).  On the known system a
+    second rescue follows if that stalls too: back again, and the line with the pull aimed at
+    a configuration at the target instead (z = rescue * rho * g / ||g||_inf with g the joint
+    difference to it; found on the model by :meth:`_model_solution`, counted as solver calls).
+    Only the last attempt gives up the line for the target as above.  A rescue is taken only
+    when the cap leaves room for the way back.  A step cut to nothing by the limits renews G, then aims at
     the target, then ends ``stalled``.  ``IKResult.step_rules[k]`` names the rule that made
     joint update k+1 (one of :data:`RULES`).
 
@@ -132,7 +154,20 @@ class CorridorLine(Method):
     lowers the p90 deviation of long lines on panda, ur5 and kinova but raises it on the
     ur5 band and raises every median, with success within one scenario; it stays 0.  A pull
     to mid-range only after the line is given up (1 and 3) gained one scenario of 60 and
-    added overshoot; not kept.  Reports quote the evaluation split.
+    added overshoot; not kept.  The rescue and the cut short of the target were chosen on the
+    same real-arm tuning split (four arms, 0.1-0.6 x reach at tol 1e-3, seeds 1000-1099, and
+    0.1-0.6 and 0.6-0.9 x reach at tol 1e-4, the shifted generator on seeds 1000-1049; 800
+    runs): without them 93.9 % converged, 49 failures, all ``no_progress`` at joint limits;
+    the line again from q_0 with pull 2 / 3 / 5 / 10 converged on 20 / 26 / 29 / 30 of the 49
+    (newton-adaptive on none), so rescue = 10; going back before the line is given up (not
+    after the goal steps) keeps their overshoot and deviation out of the path (overshooting
+    converged runs 14 -> 7, xarm7 long p90 deviation 337 -> 25 mm); the cut with the miss
+    counted once and tol / 2 left 3 overshooting runs, twice and tol / 4 none (median joint
+    updates +2 to +3 on the real arms, paper arm's unchanged).  Of the 18 runs still failing,
+    the line pulled toward the model's solution nearest q_0 converged on 7 with pull 3 or 10
+    (1: 2); with both rescues 98.5 % converged on that split with methods.solve's compiled
+    default as the search, 98.6 % with :data:`SEARCH_METHOD` (kept: no compile on first use),
+    every cell >= 94 %, no overshooting run.  Reports quote the evaluation split.
 
     corridor : allowed miss of the prediction before G is renewed [m], > 0.
     step_first, step_max, step_min : first, largest and smallest line step, fractions of L.
@@ -148,6 +183,7 @@ class CorridorLine(Method):
         clip((q_mid - q) / half range, -1, 1) toward mid-range is added to every step before
         the final approach, >= 0.
     progress_window, progress_ratio : the no-progress test (window >= 1, 0 < ratio <= 1).
+    rescue : the pull of the rescue (above) in [0, 10]; 0: no rescue.
     """
 
     corridor: float = 0.006
@@ -165,6 +201,8 @@ class CorridorLine(Method):
     dq_max: float = 0.5
     progress_window: int = 100
     progress_ratio: float = 0.99
+    rescue: float = 10.0
+
     def __post_init__(self) -> None:
         for name in ("corridor", "rho_min", "dq_max"):
             positive(name, getattr(self, name))
@@ -181,6 +219,8 @@ class CorridorLine(Method):
             raise InvalidParameter(f"parameter growth must be >= 1, got {self.growth!r}")
         if not (isinstance(self.centering, (int, float)) and 0 <= self.centering <= 10):
             raise InvalidParameter(f"parameter centering must be in [0, 10], got {self.centering!r}")
+        if not (isinstance(self.rescue, (int, float)) and 0 <= self.rescue <= 10):
+            raise InvalidParameter(f"parameter rescue must be in [0, 10], got {self.rescue!r}")
         if not (isinstance(self.damping, (int, float)) and math.isfinite(self.damping)
                 and self.damping >= 0):
             raise InvalidParameter(f"parameter damping must be >= 0, got {self.damping!r}")
@@ -191,6 +231,30 @@ class CorridorLine(Method):
         res = super().solve(problem, system, task)
         res.step_rules = tuple(self._rules)  # type: ignore[attr-defined]
         return res
+
+    @staticmethod
+    def _short_of_target(G: np.ndarray, dq: np.ndarray, u: np.ndarray, along: float, L: float,
+                         tol: float, predicted_miss: Callable[[float], float],
+                         lever: float = 0.0) -> float:
+        """The factor t in (0, 1] (1, 1/2, 1/4, ...) for which the step t dq is predicted to
+        end at most tol / 4 past the target along the line, miss included:
+        along + t u.(G dq) + 2 p(t ||G dq||) + lever (t ||dq||_inf)^2 <= L + tol / 4 (``lever``
+        [m]: the second-order term of the joint motion itself, given for a step with a
+        null-space pull, whose joint motion the predicted end-point move does not show).  1
+        when the end point is past that already (the step cannot undo it) or no halving down
+        to 2^-30 meets it."""
+        move = linalg.matvec(G, dq)
+        adv, length, bound = linalg.dot(move, u), linalg.norm(move), L + 0.25 * tol
+        if along > bound:
+            return 1.0
+        size = float(np.max(np.abs(dq)))
+        t = 1.0
+        while (along + t * adv + 2.0 * predicted_miss(t * length)
+               + lever * (t * size) ** 2 > bound):
+            t *= 0.5
+            if t < 2.0 ** -30:
+                return 1.0
+        return t
 
     def _box(self, problem: Problem, system: System, q: np.ndarray,
              rho: float) -> tuple[np.ndarray, np.ndarray]:
@@ -204,8 +268,74 @@ class CorridorLine(Method):
         return lo, hi
 
     def _solve(self, problem: Problem, system: System, rec: Recorder) -> tuple[Status, str]:
+        r_s = rec.r[-1].copy()
+        rescue = problem.enforce_limits and self.rescue > 0
+        status, message = self._follow(problem, system, rec, r_s, self.centering, not rescue)
+        pulls = [] if not rescue else ["mid-range"] + (["a solution at the target"]
+                                                       if self._model(system) else [])
+        tried = 0
+        while pulls and status in (Status.NO_PROGRESS, Status.STALLED):
+            back = rec.joint_updates - tried
+            if rec.joint_updates + back >= problem.max_iter:
+                break
+            what, toward = pulls.pop(0), None
+            if what != "mid-range" and (toward := self._model_solution(problem, system)) is None:
+                break
+            # a rescue: back along the path taken to q0 (the same end-point path, so no new
+            # deviation), then the line again with a null-space pull; the line is given up for
+            # the target only in the last one
+            self._retrace(system, rec, back)
+            tried = rec.joint_updates
+            status, again = self._follow(problem, system, rec, r_s, self.rescue, not pulls, toward)
+            message = again if status is Status.CONVERGED else (
+                f"{message}; after {back} joint updates back to the start, the line again with "
+                f"pull {self.rescue:g} toward {what}: {again}")
+        return status, message
+
+    @staticmethod
+    def _model(system: System) -> Any:
+        """The known system's arm model (None on any other system)."""
+        return getattr(system, "arm", None) if system.kind == "known" else None
+
+    def _retrace(self, system: System, rec: Recorder, steps: int) -> None:
+        """Go back along the last ``steps`` joint updates (rule "retrace"): each earlier q of
+        the path, observed."""
+        for q_back in [x.copy() for x in rec.q[-steps - 1:-1]][::-1]:
+            rec.step(q_back, system.observe(q_back))
+            self._rules.append("retrace")
+
+    @staticmethod
+    def _model_solution(problem: Problem, system: System) -> np.ndarray | None:
+        """A configuration within the limits at the target, found on the known system's model
+        (:func:`methods.solve` with :data:`SEARCH_METHOD` from q_0 and from the starts of seeds
+        1-8, tol/10): the one
+        nearest q_0 (largest joint difference), or None (no model, or no solution).  Each
+        search is counted as a solver call, its joint updates as solver iterations (planning on
+        the model: the system is not observed)."""
+        arm = CorridorLine._model(system)
+        if arm is None:
+            return None
+        from .solve import solve   # (methods.solve imports the registry)
+
+        best, gap = None, np.inf
+        for seed in range(9):
+            res = solve(arm, problem.target, q0=problem.q0 if seed == 0 else None, seed=seed,
+                        tol=problem.tol / 10, method=SEARCH_METHOD)
+            system.counts.solver_calls += 1
+            system.counts.solver_iterations += int(res.counts.joint_updates)
+            if res.converged:
+                d = float(np.max(np.abs(joint_step(problem.q0, res.q, continuous_mask(system, res.q.size)))))
+                if d < gap:
+                    best, gap = np.array(res.q, float), d
+        return best
+
+    def _follow(self, problem: Problem, system: System, rec: Recorder, r_s: np.ndarray,
+                centering: float, give_up: bool, toward: np.ndarray | None = None
+                ) -> tuple[Status, str]:
+        """Follow the line from r_s to the target from rec's last (q, r), with the null-space
+        pull ``centering`` (the class docstring), within the problem's joint-update cap."""
         q, r = rec.q[-1], rec.r[-1]
-        target, r_s = problem.target, r.copy()
+        target = problem.target
         e0 = problem.error_norm(target - r)
         L = linalg.norm(target - r_s)
         u = (target - r_s) / L if L > 0 else np.zeros(3)
@@ -228,7 +358,7 @@ class CorridorLine(Method):
             ratio = length / max(last_move, 1e-300)
             return last_miss * max(ratio, ratio * ratio)
 
-        for k in range(problem.max_iter):
+        for k in range(rec.joint_updates, problem.max_iter):
             f = target - r
             e = problem.error_norm(f)
             if problem.met(e, e_before):
@@ -255,12 +385,15 @@ class CorridorLine(Method):
             lo, hi = self._box(problem, system, q, rho)
             try:
                 z = None
-                pull = 0.0 if approach else self.centering   # not on the final approach
+                pull = 0.0 if approach else centering   # not on the final approach
                 if problem.enforce_limits and pull > 0:   # null-space pull to mid-range
                     mid, half = (system.upper + system.lower) / 2, (system.upper - system.lower) / 2
                     z = pull * rho * np.clip((mid - q) / np.maximum(half, 1e-12), -1, 1)
                     wraps = continuous_mask(system, q.size)
-                    if wraps is not None:
+                    if toward is not None:   # toward a configuration at the target
+                        gap = joint_step(q, toward, wraps)
+                        z = pull * rho * gap / max(float(np.max(np.abs(gap))), 1e-12)
+                    elif wraps is not None:
                         z[wraps] = 0.0   # no mid-range without limits
                 dq_free, clamped = clamped_step(G, dr, lam, lo, hi, z)
             except SingularJacobian:
@@ -269,6 +402,8 @@ class CorridorLine(Method):
                 dq_free, clamped = np.zeros(q.size), False
             big = float(np.max(np.abs(dq_free)))
             dq = dq_free * (rho / big) if big > rho else dq_free
+            dq = dq * self._short_of_target(G, dq, u, along, L, problem.tol, predicted_miss,
+                                            0.0 if z is None else lever)
             q_new = self.clip(problem, system, q + dq)
             taken = joint_step(q, q_new, continuous_mask(system, q.size))
             if not rec.moved(q, q_new) or float(np.max(np.abs(taken))) < 1e-12:
@@ -320,7 +455,7 @@ class CorridorLine(Method):
                     rec.mark_renewed("secant")
             e_new = problem.error_norm(target - r)
             if (end := watch.update(e_new)) is not None:
-                if end[0] is Status.NO_PROGRESS and not to_goal:
+                if end[0] is Status.NO_PROGRESS and not to_goal and give_up:
                     # give up the line, aim at the target with a fresh G (and a fresh test)
                     to_goal = True
                     watch = own_progress(problem, self.progress_window, self.progress_ratio,
