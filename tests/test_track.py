@@ -275,3 +275,17 @@ def test_interpolation_between_samples():
     assert np.allclose(x[1], [0.25, 0.5, 0.75]) and np.allclose(x[4], [1.0, 2.0, 3.0])
     assert np.allclose(R[2], pin.exp3(0.5 * w), atol=1e-14)
     assert np.allclose(R[1], pin.exp3(0.25 * w), atol=1e-14)
+
+
+def test_catalog_names_as_methods_solve_takes_them():
+    """``track("panda", circle("panda"))`` is the same run as with the loaded Arm; an unknown
+    name is a named error."""
+    import methods
+    import models
+
+    arm = models.load_arm("panda")
+    by_name = methods.track("panda", methods.track.line("panda"), dt=1e-3)
+    by_arm = methods.track(arm, methods.track.line(arm), dt=1e-3)
+    assert np.array_equal(by_name.q, by_arm.q)
+    with pytest.raises(methods.InvalidProblem, match="not a catalog arm"):
+        methods.track.circle("nope")

@@ -125,7 +125,7 @@ def _dx(p: np.ndarray, R: np.ndarray | None, tg: np.ndarray, gain: float, pose: 
     return np.concatenate([dp, w])
 
 
-def track(arm: Arm, path: Any, *, dt: float, v_max: Any = None, a_max: Any = None,
+def track(arm: Arm | str, path: Any, *, dt: float, v_max: Any = None, a_max: Any = None,
           method: "str | Formulation | None" = None, q0: Any = None, system: System | None = None,
           tol: float = DEFAULT_TOL, rot_tol: float = DEFAULT_ROT_TOL, estimator: str | None = None,
           refresh: int | None = None) -> TrackResult:
@@ -141,8 +141,11 @@ def track(arm: Arm, path: Any, *, dt: float, v_max: Any = None, a_max: Any = Non
     (finite differences every ``refresh`` ticks; None: only at the start): the online
     Jacobian on the unknown system.
     """
+    if isinstance(arm, str):
+        from ..solve import _arm
+        arm = _arm(arm)         # a catalog name, as methods.solve takes it (InvalidProblem if none)
     if not isinstance(arm, Arm):
-        raise InvalidParameter(f"arm must be a models.Arm, got {type(arm).__name__}")
+        raise InvalidParameter(f"arm must be a catalog name or a models.Arm, got {type(arm).__name__}")
     path = as_path(path)
     dt = check_dt(dt, path.duration)
     lim = Limits.of(arm, dt, v_max, a_max)

@@ -149,6 +149,12 @@ def quintic(u: np.ndarray) -> np.ndarray:
 DRAWS = 8
 
 
+def _catalog_arm(arm: Arm | str) -> Arm:
+    """``arm``, or the catalog arm of that name (as :func:`methods.solve` takes it)."""
+    from ..solve import _arm
+    return _arm(arm)
+
+
 def _center(arm: Arm, rng: np.random.Generator) -> np.ndarray:
     """Of DRAWS configurations in the middle half of the joint ranges, the one whose 6 x n
     frame Jacobian (rows scaled by the reach: both in metres) has the largest smallest
@@ -205,10 +211,11 @@ def _make(name: str, arm: Arm, q_c: np.ndarray, speed: float, samples_dt: float,
     return Path(times, p, R, name=name, q0=q_c, exact=exact)
 
 
-def line(arm: Arm, seed: int = 0, scale: float = 0.15, speed: float = 0.25,
+def line(arm: Arm | str, seed: int = 0, scale: float = 0.15, speed: float = 0.25,
          samples_dt: float = 1e-3) -> Path:
     """A straight segment of length ``scale`` x reach from g(q_c), out and back:
     x = g(q_c) + L (1 - cos(2 pi s)) / 2 a (at rest at both ends and where it turns)."""
+    arm = _catalog_arm(arm)
     rng = np.random.default_rng(seed)
     q_c = _center(arm, rng)
     a, _ = _frame(rng)
@@ -217,9 +224,10 @@ def line(arm: Arm, seed: int = 0, scale: float = 0.15, speed: float = 0.25,
                  lambda s: (0.5 * L * (1.0 - np.cos(2 * np.pi * s)))[:, None] * a)
 
 
-def circle(arm: Arm, seed: int = 0, scale: float = 0.08, speed: float = 0.25,
+def circle(arm: Arm | str, seed: int = 0, scale: float = 0.08, speed: float = 0.25,
            samples_dt: float = 1e-3) -> Path:
     """One turn of a circle of radius ``scale`` x reach through g(q_c), in a seeded plane."""
+    arm = _catalog_arm(arm)
     rng = np.random.default_rng(seed)
     q_c = _center(arm, rng)
     a, b = _frame(rng)
@@ -232,9 +240,10 @@ def circle(arm: Arm, seed: int = 0, scale: float = 0.08, speed: float = 0.25,
     return _make("circle", arm, q_c, speed, samples_dt, curve)
 
 
-def figure_eight(arm: Arm, seed: int = 0, scale: float = 0.08, speed: float = 0.25,
+def figure_eight(arm: Arm | str, seed: int = 0, scale: float = 0.08, speed: float = 0.25,
                  samples_dt: float = 1e-3) -> Path:
     """A figure-eight through g(q_c): r (sin th a + sin(2 th) / 2 b), th = 2 pi s."""
+    arm = _catalog_arm(arm)
     rng = np.random.default_rng(seed)
     q_c = _center(arm, rng)
     a, b = _frame(rng)
@@ -247,10 +256,11 @@ def figure_eight(arm: Arm, seed: int = 0, scale: float = 0.08, speed: float = 0.
     return _make("figure-eight", arm, q_c, speed, samples_dt, curve)
 
 
-def pose_path(arm: Arm, seed: int = 0, scale: float = 0.1, angle: float = 0.4,
+def pose_path(arm: Arm | str, seed: int = 0, scale: float = 0.1, angle: float = 0.4,
               speed: float = 0.15, rot_speed: float = 0.3, samples_dt: float = 1e-3) -> Path:
     """A straight segment of ``scale`` x reach while the end frame turns by ``angle`` [rad]
     about a seeded world axis: R(t) = exp(s(t) angle [a]x) R(q_c)."""
+    arm = _catalog_arm(arm)
     rng = np.random.default_rng(seed)
     q_c = _center(arm, rng)
     a, b = _frame(rng)
@@ -269,10 +279,11 @@ GENERATORS: dict[str, Callable[..., Path]] = {
 }
 
 
-def joint_path(arm: Arm, q_of_t: Callable[[np.ndarray], np.ndarray], duration: float,
+def joint_path(arm: Arm | str, q_of_t: Callable[[np.ndarray], np.ndarray], duration: float,
                pose: bool = False, samples_dt: float = 1e-3, name: str = "joint-path") -> Path:
     """The path g(q(t)) of a joint trajectory ``q_of_t`` (k times -> k x n): one the arm can
     follow exactly (when q(t) is within its limits)."""
+    arm = _catalog_arm(arm)
     def exact(t: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         Q = q_of_t(np.atleast_1d(t))
         Ts = [arm.placement(q) for q in Q]
