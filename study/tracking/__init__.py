@@ -38,10 +38,15 @@ def render(folder: Path) -> str | None:
                      f"{_fmt(g['pink'])} | {verdict} |")
     known = df[df.system == "known"]
     if len(known):
-        viol = int(known[["viol_position", "viol_velocity", "viol_acceleration"]].to_numpy().sum())
+        cols = ["viol_position", "viol_velocity", "viol_acceleration"]
+        viol = known.groupby("method")[cols].sum().sum(axis=1).astype(int)
         worst = known.groupby("method").max_mm.max()
-        lines += ["", f"Limit violations over every known-system run: {viol}.  Worst max error per "
-                  "formulation [mm]: " + ", ".join(f"{m} {v:.3g}" for m, v in worst.items()) + "."]
+        where = known.loc[known.groupby("method").max_mm.idxmax(), ["method", "arm", "path"]]
+        at = {r.method: f"{r.arm} {r.path}" for r in where.itertuples()}
+        lines += ["", "Limit violations over every known-system run, per formulation: "
+                  + ", ".join(f"{m} {v}" for m, v in viol.items()) + ".  Worst max error per "
+                  "formulation [mm]: " + ", ".join(f"{m} {v:.3g} ({at[m]})" for m, v in worst.items())
+                  + "."]
     for fig, what in (("paths_3d.png", "desired and followed paths"), ("error_known.png", "error over time"),
                       ("closed_loop.png", "closed loop on the plant")):
         if (folder / fig).is_file():
