@@ -29,6 +29,9 @@ from .registry import register
 from .result import IKResult, Recorder, Status
 from .system import System
 
+#: a joint this close to a limit [rad] counts as stopped there (the rescue's trigger)
+LIMIT_HIT = 1e-9
+
 #: the model search of the second rescue: the Python Levenberg-Marquardt of methods.solve's
 #: default rule (no compile on a first use)
 SEARCH_METHOD = "lm:w=0.1"
@@ -128,7 +131,9 @@ class CorridorLine(Method):
     fallen below ``progress_ratio`` times its best of more than ``progress_window`` joint
     updates ago, G is renewed and the line is given up for the target ("goal"); the second time
     the status is ``no_progress``.  With joint limits enforced and ``rescue`` > 0 the line is
-    not given up the first time: the rescue goes back along the joint path taken to q_0 (rule
+    not given up the first time a joint has reached a limit on the way (:meth:`_hit_limit`; a
+    stall with every joint inside its range, a plant's noise floor say, gives it up as
+    before): the rescue goes back along the joint path taken to q_0 (rule
     "retrace": the same end-point path again, so no new deviation; joint updates and
     observations, no Jacobian), then follows the line once more with the null-space pull of
     ``centering`` set to ``rescue`` (joints at their limits are what stops the line: the pull
@@ -270,11 +275,20 @@ class CorridorLine(Method):
     def _solve(self, problem: Problem, system: System, rec: Recorder) -> tuple[Status, str]:
         r_s = rec.r[-1].copy()
         rescue = problem.enforce_limits and self.rescue > 0
-        status, message = self._follow(problem, system, rec, r_s, self.centering, not rescue)
         pulls = [] if not rescue else ["mid-range"] + (["a solution at the target"]
                                                        if self._model(system) else [])
         tried = 0
+
+        def give_up() -> bool:
+            """At a stall: give up the line now (no rescue left, or no joint stopped at a limit
+            since the last start: a plant's noise floor or a singularity, which a rescue does
+            not mend), or return for a rescue."""
+            return not pulls or not self._hit_limit(system, rec.q[tried:])
+
+        status, message = self._follow(problem, system, rec, r_s, self.centering, give_up)
         while pulls and status in (Status.NO_PROGRESS, Status.STALLED):
+            if not self._hit_limit(system, rec.q[tried:]):
+                break
             back = rec.joint_updates - tried
             if rec.joint_updates + back >= problem.max_iter:
                 break
@@ -286,11 +300,26 @@ class CorridorLine(Method):
             # the target only in the last one
             self._retrace(system, rec, back)
             tried = rec.joint_updates
-            status, again = self._follow(problem, system, rec, r_s, self.rescue, not pulls, toward)
+            status, again = self._follow(problem, system, rec, r_s, self.rescue, give_up, toward)
             message = again if status is Status.CONVERGED else (
                 f"{message}; after {back} joint updates back to the start, the line again with "
                 f"pull {self.rescue:g} toward {what}: {again}")
         return status, message
+
+    @staticmethod
+    def _hit_limit(system: System, qs: list[np.ndarray]) -> bool:
+        """Whether a bounded joint reached its limit (within LIMIT_HIT [rad]) on the path
+        ``qs``: what the rescue is for.  A stall with every joint inside its range (the noise
+        floor of a plant, a singularity) takes none."""
+        n = len(system.lower)
+        wrap = continuous_mask(system, n)
+        free = np.zeros(n, bool) if wrap is None else np.asarray(wrap, bool)
+        lo, hi = np.asarray(system.lower, float), np.asarray(system.upper, float)
+        for q in qs:
+            hit = ((q <= lo + LIMIT_HIT) | (q >= hi - LIMIT_HIT)) & ~free
+            if hit.any():
+                return True
+        return False
 
     @staticmethod
     def _model(system: System) -> Any:
@@ -330,8 +359,8 @@ class CorridorLine(Method):
         return best
 
     def _follow(self, problem: Problem, system: System, rec: Recorder, r_s: np.ndarray,
-                centering: float, give_up: bool, toward: np.ndarray | None = None
-                ) -> tuple[Status, str]:
+                centering: float, give_up: "bool | Callable[[], bool]",
+                toward: np.ndarray | None = None) -> tuple[Status, str]:
         """Follow the line from r_s to the target from rec's last (q, r), with the null-space
         pull ``centering`` (the class docstring), within the problem's joint-update cap."""
         q, r = rec.q[-1], rec.r[-1]
@@ -455,7 +484,8 @@ class CorridorLine(Method):
                     rec.mark_renewed("secant")
             e_new = problem.error_norm(target - r)
             if (end := watch.update(e_new)) is not None:
-                if end[0] is Status.NO_PROGRESS and not to_goal and give_up:
+                if end[0] is Status.NO_PROGRESS and not to_goal and (
+                        give_up() if callable(give_up) else give_up):
                     # give up the line, aim at the target with a fresh G (and a fresh test)
                     to_goal = True
                     watch = own_progress(problem, self.progress_window, self.progress_ratio,

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import methods
+import models
 from methods.corridor_line import RULES, clamped_step, damped_step
 from methods.path import arm_batch_fk, path_deviation, path_metrics
 
@@ -244,3 +245,21 @@ def test_final_approach_stays_short_of_the_target(arm_name, q0, target, tol):
     m = path_metrics(arm_batch_fk(arm), res.trace_q, res.trace_r[0], p.target, samples=32,
                      continuous=arm.continuous)
     assert m.overshoot <= tol
+
+
+def test_the_rescue_is_for_joints_stopped_at_a_limit():
+    """The rescue's trigger: a bounded joint at its limit somewhere on the path; a path with
+    every joint inside its range (a plant's noise floor, a singularity) takes none, and a
+    continuous joint has no limit to stop at."""
+    from methods.corridor_line import LIMIT_HIT, CorridorLine
+
+    system = methods.make_system(models.load_arm("panda"), "known")
+    lo, hi = np.asarray(system.lower), np.asarray(system.upper)
+    mid = (lo + hi) / 2
+    assert not CorridorLine._hit_limit(system, [mid, mid + 0.1 * (hi - mid)])
+    at = mid.copy()
+    at[3] = hi[3]
+    assert CorridorLine._hit_limit(system, [mid, at])
+    near = mid.copy()
+    near[5] = lo[5] + 10 * LIMIT_HIT
+    assert not CorridorLine._hit_limit(system, [near])
