@@ -263,3 +263,25 @@ def test_the_rescue_is_for_joints_stopped_at_a_limit():
     near = mid.copy()
     near[5] = lo[5] + 10 * LIMIT_HIT
     assert not CorridorLine._hit_limit(system, [near])
+
+
+def test_no_cut_short_of_the_target_on_a_noisy_plant(paper_arm, monkeypatch):
+    """On a noisy plant the predicted miss is the readings' noise (about 2.5 sigma), so the
+    cut short of the target would shrink every step near it and stop on a lucky reading: it
+    is left out there, and kept on an exact system."""
+    from methods.corridor_line import CorridorLine
+
+    calls = []
+    real = CorridorLine._short_of_target
+
+    def spy(*a, **k):
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(CorridorLine, "_short_of_target", staticmethod(spy))
+    problem = methods.Problem((paper_arm.lower + paper_arm.upper) / 2, PAPER_TARGET, tol=6.5e-3)
+    noisy = methods.make_system(paper_arm, "unknown", noise=5e-4, seed=1)
+    res = methods.get("corridor-line").solve(problem, noisy)
+    assert res.counts.joint_updates > 0 and not calls
+    methods.get("corridor-line").solve(problem, methods.make_system(paper_arm, "unknown"))
+    assert calls
