@@ -175,6 +175,7 @@ def test_priority_on_random_cases(panda, name):
 def test_pink_posture_and_qp_posture_agree_at_matched_weight(panda):
     """Two implementations of the same weighted problem (pink's QP with daqp; OSQP) end at the
     same posture distance."""
+    pytest.importorskip("pink")
     rng = np.random.default_rng(9)
     q0, q1, q_ref = (panda.random_configuration(rng) for _ in range(3))
     problem = methods.Problem(q0, panda.fk(q1), tol=1e-3, enforce_limits=True, max_iter=400,
@@ -246,6 +247,7 @@ def test_nlp_secondary_improves_on_lm_and_keeps_the_task(panda, kind):
 
 
 def test_pink_posture_refuses_other_objectives(panda):
+    pytest.importorskip("pink")
     q0 = (panda.lower + panda.upper) / 2
     problem = methods.Problem(q0, panda.fk(q0) + 0.05, secondary=Secondary("limits"))
     with pytest.raises(methods.UnsupportedTask, match="posture task only"):

@@ -41,7 +41,8 @@ def test_tiny_section_runs_and_renders(tmp_path):
     cfg_path = tmp_path / "tiny.toml"
     cfg_path.write_text(TINY)
     cfg = load(cfg_path)
-    assert len(jobs(cfg)) == 1 + 2 * 3 + 2   # lm; 2 formulations x (none, 2 objectives); peer x 2
+    peer = 2 if "pink-posture" in methods.available() else 0   # the peers extra
+    assert len(jobs(cfg)) == 1 + 2 * 3 + peer   # lm; 2 formulations x (none, 2 objectives); peer x 2
     out = tmp_path / "out"
     assert main(["--config", str(cfg_path), "--out", str(out)]) == 0
     runs = pd.read_csv(out / "runs.csv")

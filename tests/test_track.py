@@ -173,6 +173,7 @@ def test_closed_loop_nominal_and_unknown_counted(panda):
 
 @needs_kernel
 def test_kernel_error_not_above_pink(panda):
+    pytest.importorskip("pink")
     from methods.track.pink_track import track_pink
 
     path = T.figure_eight(panda, seed=4, speed=0.5)

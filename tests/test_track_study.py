@@ -18,7 +18,9 @@ def test_tiny_run_and_render(tmp_path):
     assert {"tracking.csv", "tracking.md", "goals.csv", "goals.md", "paths_3d.png",
             "error_known.png", "closed_loop.png"} <= names
     df = pd.read_csv(out / "tracking.csv")
-    assert len(df) == 3 + 2
+    import importlib.util
+    pink = importlib.util.find_spec("pink") is not None   # the peers extra
+    assert len(df) == 2 + pink + 2   # kernel, pinv (and pink); the loop on two systems
     assert (df[["viol_position", "viol_velocity", "viol_acceleration"]].to_numpy() == 0).all()
     text = render(out)
     assert text is not None and "tracking/tracking.md" in text and "tracking/paths_3d.png" in text

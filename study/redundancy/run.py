@@ -96,7 +96,7 @@ def jobs(cfg: dict[str, Any]) -> list[tuple[Case, str, dict[str, Any], str]]:
                     continue
                 for objective in [NONE] + list(cfg["objectives"]):
                     out.append((case, name, dict(params), objective))
-            if cfg.get("peer") and "posture" in cfg["objectives"]:
+            if cfg.get("peer") and "posture" in cfg["objectives"] and cfg["peer"] in methods.available():
                 out.append((case, cfg["peer"], {}, NONE))
                 out.append((case, cfg["peer"], {}, "posture"))
     return out

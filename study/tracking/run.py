@@ -76,7 +76,9 @@ def _row(res: T.TrackResult, arm: str, path: str, label: str, system: str) -> di
 def compute(cfg: Config, out: Path, progress: bool = True) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     remove_previous_outputs(out)
-    known_runs = len(cfg.arms) * len(cfg.paths) * (len(cfg.methods) + cfg.pink)
+    import importlib.util
+    use_pink = cfg.pink and importlib.util.find_spec("pink") is not None   # the peers extra
+    known_runs = len(cfg.arms) * len(cfg.paths) * (len(cfg.methods) + use_pink)
     loop_runs = len(cfg.loop_methods) * len(cfg.loop_systems)
     prog = Progress("tracking", known_runs + loop_runs, unit="runs", enabled=progress)
     rows, keep = [], {}
@@ -84,7 +86,7 @@ def compute(cfg: Config, out: Path, progress: bool = True) -> list[Path]:
         arm = models.load_arm(arm_name)
         for pname in cfg.paths:
             path = _path(arm, pname, cfg)
-            labels = list(cfg.methods) + (["pink"] if cfg.pink else [])
+            labels = list(cfg.methods) + (["pink"] if use_pink else [])
             for label in labels:
                 if label == "pink":
                     res = track_pink(arm, path, dt=cfg.dt, a_max=cfg.a_max)
