@@ -230,15 +230,14 @@ def test_jobs_argument_and_other_settings_refused(tmp_path, capsys):
 
 def test_the_map_batch_rows_are_methods_solve_rows():
     """The map's batch solve is methods.solve_many: row i equals methods.solve with the row
-    seed, and the fields the map reads are the library's (NaN rotation error for position)."""
+    seed (no rotation error for position)."""
     import methods
-    from study.reach import batch
 
     arm = models.load_arm("panda")
     targets = np.array([[0.4, 0.1, 0.5], [0.3, -0.2, 0.6], [0.1, 0.5, 0.3]])
-    res = batch.solve_many(arm, targets, tol=0.01, restarts=3, seed=5, threads=1)
-    assert np.isnan(res.rot_error).all()
+    res = methods.solve_many(arm, targets, tol=0.01, restarts=3, seed=5, threads=1)
+    assert res.rotation_error is None
     for i, t in enumerate(targets):
         one = methods.solve(arm, t, tol=0.01, restarts=3, seed=methods.row_seed(5, i))
         assert np.array_equal(res.q[i], one.q) and res.converged[i] == one.converged
-        assert abs(res.error[i] - one.error) < 1e-12   # the same q; FK by another route
+        assert abs(res.position_error[i] - one.error) < 1e-12   # the same q; FK by another route

@@ -46,11 +46,12 @@ from typing import Any, Hashable
 
 import numpy as np
 
+import methods
 import models
 from study import engine
 from study.progress import NoProgress, Progress
 
-from . import batch, kinematics
+from . import kinematics
 from .grid import Grid, GridError
 from .kinematics import BatchFK, manipulability_pinocchio, uniform_rotations
 from .workdir import WORK_FOLDER, ReachError, WorkDir
@@ -272,7 +273,7 @@ def flood(ctx: Context, sampled: dict[str, np.ndarray]) -> dict[str, np.ndarray]
             if attempt == 2:
                 near = np.clip(ctx.arm.reach_center, target - cfg.voxel / 2, target + cfg.voxel / 2)
                 target, tol = target + 0.9 * (near - target), cfg.voxel / 20
-            res = batch.solve_many(ctx.arm, target, q0=q0, tol=tol,
+            res = methods.solve_many(ctx.arm, target, q0=q0, tol=tol,
                                    restarts=restarts, max_iter=cfg.max_iter,
                                    seed=_seed(cfg.seed, 2 + 10 * attempt, int(st["wave"])),
                                    threads=ctx.threads)
@@ -340,7 +341,7 @@ def solve_chunk(ctx: Context, sampled: dict[str, np.ndarray], pos: dict[str, np.
     q0 = np.clip(q0, arm.lower, arm.upper)
     targets = np.repeat(ctx.grid.centres(vs), K, axis=0)
     rots = np.tile(ctx.rotations, (len(vs), 1, 1))
-    res = batch.solve_many(arm, targets, rotations=rots, q0=q0, tol=cfg.voxel / 2, rot_tol=cfg.rot_tol,
+    res = methods.solve_many(arm, targets, rotations=rots, q0=q0, tol=cfg.voxel / 2, rot_tol=cfg.rot_tol,
                            restarts=cfg.orient_restarts, max_iter=cfg.max_iter,
                            seed=_seed(cfg.seed, 3, ci), threads=ctx.threads)
     ok = np.zeros((len(allv), K), bool)
@@ -418,7 +419,7 @@ def propagate(ctx: Context, pos: dict[str, np.ndarray], ok: np.ndarray,
             break
         j = np.argmax(src_new[r, :, k], axis=1)
         src = NB[r, j]
-        res = batch.solve_many(arm, centres[r], rotations=ctx.rotations[k], q0=st["q"][src, k],
+        res = methods.solve_many(arm, centres[r], rotations=ctx.rotations[k], q0=st["q"][src, k],
                                tol=cfg.voxel / 2, rot_tol=cfg.rot_tol, restarts=0,
                                max_iter=cfg.max_iter, seed=_seed(cfg.seed, 4, int(st["wave"])),
                                threads=ctx.threads)
