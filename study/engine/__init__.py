@@ -7,6 +7,9 @@ What it runs is a *workload*: a picklable object with
   per worker thread and kept between tasks in a module-level cache keyed by
   ``workload.cache_key()`` (a worker serves many tasks, and many sweeps, from it);
 - ``run(context, job) -> dict``: one row for one job, a ``(method spec, scenario key)`` pair.
+  Optionally ``run_batch(context, jobs) -> list[dict]``: a chunk's rows in job order, for a
+  workload that solves some jobs together (the sweep's ``/many`` rows); the same rows as
+  ``run`` one job at a time would give, but for timing.
   A row must depend on the job only (never on which worker ran it, or what ran before), so
   ``--jobs 1``, ``--jobs N`` and a remote cluster give the same rows.
 
@@ -199,7 +202,8 @@ def run_chunk(workload: Workload, jobs: Sequence[Job], index: int) -> ChunkResul
     """Run one chunk on this worker (the task a Dask worker executes)."""
     ctx, setup_s = context(workload)
     t0 = time.perf_counter()
-    rows = [workload.run(ctx, job) for job in jobs]
+    batch = getattr(workload, "run_batch", None)
+    rows = batch(ctx, jobs) if batch is not None else [workload.run(ctx, job) for job in jobs]
     return ChunkResult(index, rows, _worker_address(), code_version(), setup_s,
                        time.perf_counter() - t0)
 

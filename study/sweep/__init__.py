@@ -41,7 +41,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Sequence
 
 import numpy as np
 import pandas as pd
@@ -56,7 +56,8 @@ from study.engine import EngineError
 from study.engine.store import Store, StoreError, StoreFull, StoreUnwritable, write_csv
 from .report import plot, summarize, summary_markdown
 from .spec import (  # noqa: F401  (the sweep's public names)
-    DEFAULT_MAX_ITER, DEFAULT_RESTARTS, ONE_CALL, TASKS, MethodSpec, OneCall, SweepConfig, SweepError,
+    CALL_SYSTEM, DEFAULT_MAX_ITER, DEFAULT_RESTARTS, MANY_CALL, ONE_CALL, TASKS, ManyCall, MethodSpec,
+    OneCall, SweepConfig, SweepError,
 )
 
 COUNT_FIELDS = ("joint_updates", "jacobian_updates", "observations", "secant_updates",
@@ -156,10 +157,28 @@ class SweepWorkload:
             warm_up(self.cfg, spec)
         return ctx
 
+    def _spec(self, label: str) -> MethodSpec:
+        return next(s for s in self.specs if s.label == label)
+
     def run(self, ctx: _Context, job: tuple[str, int]) -> dict[str, Any]:
         label, i = job
-        spec = next(s for s in self.specs if s.label == label)
-        return solve_target(ctx, spec, int(i))
+        return solve_target(ctx, self._spec(label), int(i))
+
+    def run_batch(self, ctx: _Context, jobs: Sequence[tuple[str, int]]) -> list[dict[str, Any]]:
+        """A chunk's rows in job order: the ``/many`` specs' targets solved together
+        (:func:`solve_targets_together`), every other job one at a time (:meth:`run`)."""
+        rows: list[Any] = [None] * len(jobs)
+        together: dict[str, list[tuple[int, int]]] = {}
+        for j, (label, i) in enumerate(jobs):
+            if self._spec(label).form == "many":
+                together.setdefault(label, []).append((j, int(i)))
+            else:
+                rows[j] = self.run(ctx, (label, i))
+        for label, members in together.items():
+            batch = solve_targets_together(ctx, self._spec(label), [i for _, i in members])
+            for (j, _), row in zip(members, batch):
+                rows[j] = row
+        return rows
 
 
 #: joint updates of the warm-up solve (enough to run every code path of one update)
@@ -244,6 +263,12 @@ def solve_target(ctx: _Context, spec: MethodSpec, i: int) -> dict[str, Any]:
         verdict = judge(ctx.judge_arm, q, target, R_t, cfg)
         if verdict.success:
             break
+    return _row(arm, cfg, spec, i, attempts, verdict, status, totals, wall, target, q, message)
+
+
+def _row(arm: models.Arm, cfg: SweepConfig, spec: MethodSpec, i: int, attempts: int,
+         verdict: Judgement, status: str, totals: dict[str, int], wall: float, target: np.ndarray,
+         q: np.ndarray, message: str) -> dict[str, Any]:
     return {
         "arm": arm.name, "task": cfg.task, "method": spec.label, "target": i,
         "attempts": attempts, "success": verdict.success, "status": status,
@@ -254,6 +279,74 @@ def solve_target(ctx: _Context, spec: MethodSpec, i: int) -> dict[str, Any]:
         "q": " ".join(repr(float(x)) for x in np.asarray(q, float)),
         "message": message.replace("\n", " ")[:300],
     }
+
+
+#: BatchResult's count arrays -> the sweep's count columns (the kernel methods count no
+#: secant updates, solver calls or solver iterations)
+_BATCH_COUNTS = ("joint_updates", "jacobian_updates", "observations")
+
+
+def _batch_message(status: str, max_iter: int) -> str:
+    """The message ``methods.solve`` gives a one-attempt kernel result of this status."""
+    from methods.kernel.methods import STATUS_MESSAGES, STATUSES
+
+    codes = {str(st): c for c, st in enumerate(STATUSES)}
+    if status in codes:
+        return STATUS_MESSAGES[codes[status]].format(max_iter=max_iter)
+    return status.replace("_", " ")
+
+
+def solve_targets_together(ctx: _Context, spec: MethodSpec, targets: Sequence[int]) -> list[dict[str, Any]]:
+    """The rows of a ``/many`` spec (:class:`ManyCall`) on targets ``targets``, with the
+    restart policy of :func:`solve_target`: attempt k is one ``methods.solve_many`` call over
+    the rows not yet judged a success, from their k-th starts.  Each row equals the ``/solve``
+    row of the same method (same q, status, counts and verdict); its wall time is its share
+    of the calls it took part in (each call's time split evenly over its rows).  A method
+    error of a call ends every row of that call with status ``error``, as in
+    :func:`solve_target`."""
+    cfg, arm = ctx.cfg, ctx.arm
+    caller = ctx.solver(spec)
+    N = len(targets)
+    frames = [ctx.judge_arm.placement(target_configuration(arm, cfg.seed, i)) for i in targets]
+    P = np.array([T.translation for T in frames]).reshape(N, 3)
+    R = np.array([T.rotation for T in frames]).reshape(N, 3, 3) if cfg.task == "pose" else None
+    totals = [dict.fromkeys(COUNT_FIELDS, 0) for _ in range(N)]
+    wall, attempts = [0.0] * N, [0] * N
+    status, message = ["error"] * N, [""] * N
+    q = [start_configuration(arm, cfg.seed, i, 0) for i in targets]
+    verdict = [NOT_JUDGED] * N
+    pending = list(range(N))
+    for k in range(cfg.restarts + 1):
+        if not pending:
+            break
+        starts = np.array([start_configuration(arm, cfg.seed, targets[r], k) for r in pending])
+        t0 = time.perf_counter()
+        try:
+            res = caller.solve_rows(P[pending], None if R is None else R[pending], starts, cfg.tol,
+                                    cfg.rot_tol, cfg.max_iter)
+        except methods.MethodError as exc:   # every row of this call ends here
+            share = (time.perf_counter() - t0) / len(pending)
+            for j, r in enumerate(pending):
+                attempts[r] += 1
+                wall[r] += share
+                status[r], message[r], q[r] = "error", f"{type(exc).__name__}: {exc}", starts[j]
+                verdict[r] = NOT_JUDGED
+            break
+        share = (time.perf_counter() - t0) / len(pending)
+        still = []
+        for j, r in enumerate(pending):
+            attempts[r] += 1
+            wall[r] += share
+            for f in _BATCH_COUNTS:
+                totals[r][f] += int(getattr(res, f)[j])
+            status[r], q[r] = str(res.status[j]), res.q[j]
+            message[r] = _batch_message(str(res.status[j]), cfg.max_iter)
+            verdict[r] = judge(ctx.judge_arm, q[r], P[r], None if R is None else R[r], cfg)
+            if not verdict[r].success:
+                still.append(r)
+        pending = still
+    return [_row(arm, cfg, spec, i, attempts[r], verdict[r], status[r], totals[r], wall[r], P[r], q[r],
+                 message[r]) for r, i in enumerate(targets)]
 
 
 # ----------------------------------------------------------------------------- files
@@ -389,6 +482,10 @@ def resolve_methods(names: Iterable[str] | None, task: str, system: str, arm: mo
             why = f"method {spec.name!r} supports task(s) {list(e.tasks)}, not {task!r}"
         elif system not in e.systems:
             why = f"method {spec.name!r} runs on system(s) {list(e.systems)}, not {system!r}"
+        elif spec.one_call and system != CALL_SYSTEM:
+            why = (f"{spec.label!r} calls methods.{'solve_many' if spec.form == 'many' else 'solve'}, "
+                   f"which solves on the arm's {CALL_SYSTEM} model, not the {system!r} system; "
+                   f"give {spec.call_spec!r}")
         elif hasattr(solver, "check_arm"):
             try:
                 solver.check_arm(arm)
