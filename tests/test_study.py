@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import shutil
+
 import pandas as pd
 import pytest
 
@@ -159,9 +161,9 @@ def test_index_quotes_the_tables(small_run):
             assert f"{r.joint_updates} / {r.jacobian_updates}" in index
 
 
-def test_a_rerun_removes_what_it_no_longer_writes(tmp_path, small_config):
+def test_a_rerun_removes_what_it_no_longer_writes(tmp_path, small_config, small_run):
     cfg = load_config(small_config)
-    run_study(cfg, tmp_path, log=lambda *_: None, stages=["calibration"])
+    shutil.copytree(small_run, tmp_path, dirs_exist_ok=True)   # a run with every section
     assert (tmp_path / "calibration_grid.csv").is_file()
     (tmp_path / "notes.txt").write_text("mine")          # not the study's: must survive
     run_study(cfg, tmp_path, log=lambda *_: None, stages=[])
