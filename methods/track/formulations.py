@@ -36,6 +36,7 @@ from dataclasses import dataclass, fields
 from typing import Any, Callable
 
 import numpy as np
+import pinocchio as pin
 
 from .. import linalg
 from ..base import StepFailed
@@ -192,6 +193,79 @@ class Qp(Formulation):
         G = run.jacobian(q, p)
         dt = run.dt
         P = 2.0 * (linalg.gram_t(G) + self.lam * self._I)
+        c = -2.0 * linalg.rmatvec(G, dx / dt)
+        v = self._qp.solve(P, c, self._I, lo / dt, hi / dt)
+        return np.clip(v * dt, lo, hi)
+
+
+@register_formulation("lookahead")
+@dataclass
+class Lookahead(Qp):
+    """The QP with a weighted least norm whose weights look ahead along the known path:
+    min ||G v - dx / dt||^2 + mu v^T W v within the box (W = diag(w), mu [m^2] small: W
+    chooses the motion in the null space, never against the task).  Every tick the joint
+    velocities the path will ask for in the next ``horizon`` ticks (every ``every``-th) are
+    predicted by the weighted least-norm inverse at the present Jacobian,
+
+        v_j = W^-1 G^T (G W^-1 G^T)^-1 (x_{k+j+1} - x_{k+j}) / dt,
+
+    and a joint whose predicted peak |v_ij| exceeds ``rho`` v_max,i has its weight multiplied by
+    ``grow`` (up to ``w_max``), the others divided by ``decay`` (down to 1): the motion moves to
+    the other joints ahead of time, at the rate the acceleration bound allows, instead of
+    when the joint saturates.  (Weighted least norm, Chan & Dubey; here for the velocity
+    limits and driven by the path ahead.)"""
+
+    mu: float = 1e-8
+    horizon: int = 300
+    every: int = 10
+    rho: float = 0.6
+    grow: float = 1.05
+    decay: float = 1.001
+    w_max: float = 1e4
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _positive("mu", self.mu)
+        _positive("rho", self.rho)
+        _positive("w_max", self.w_max)
+        for name in ("grow", "decay"):
+            v = getattr(self, name)
+            number = isinstance(v, (int, float)) and not isinstance(v, bool)
+            if not (number and math.isfinite(v) and v >= 1.0):
+                raise InvalidParameter(f"parameter {name} must be a finite number >= 1, got {v!r}")
+        for name in ("horizon", "every"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
+                raise InvalidParameter(f"parameter {name} must be an integer >= 1, got {v!r}")
+
+    def start(self, run):
+        super().start(run)
+        self._w = np.ones(run.n)
+
+    def _demand(self, run, G: np.ndarray) -> np.ndarray:
+        """Peak predicted |v_i| / v_max,i over the horizon (module docstring)."""
+        tg = run.targets
+        ks = np.arange(run.k + 1, min(run.k + 1 + self.horizon, tg.shape[0]), self.every)
+        if ks.size == 0:
+            return np.zeros(run.n)
+        d = tg[ks, 3:6] - tg[ks, 0:3]
+        if G.shape[0] == 6:
+            w = [pin.log3(linalg.matmul(r[15:24].reshape(3, 3), r[6:15].reshape(3, 3).T)) for r in tg[ks]]
+            d = np.hstack([d, np.array(w)])
+        Gw = G / self._w
+        M = linalg.matmul(Gw, G.T)
+        v = Gw.T @ np.linalg.solve(M + 1e-12 * np.trace(M) * np.eye(M.shape[0]), d.T) / run.dt
+        vm = np.where(np.isfinite(run.v_max), run.v_max, np.inf)
+        return np.max(np.abs(v), axis=1) / vm
+
+    def step(self, run, q, p, dx, lo, hi):
+        G = run.jacobian(q, p)
+        r = self._demand(run, G)
+        up = r > self.rho
+        self._w = np.where(up, np.minimum(self._w * self.grow, self.w_max),
+                           np.maximum(self._w / self.decay, 1.0))
+        dt = run.dt
+        P = 2.0 * (linalg.gram_t(G) + self.mu * np.diag(self._w))
         c = -2.0 * linalg.rmatvec(G, dx / dt)
         v = self._qp.solve(P, c, self._I, lo / dt, hi / dt)
         return np.clip(v * dt, lo, hi)

@@ -27,7 +27,7 @@ import pinocchio as pin
 from models import Arm
 
 from .. import linalg
-from ..base import StepFailed
+from ..base import StepFailed, joint_step
 from ..errors import InvalidParameter, InvalidProblem
 from ..result import Status
 from ..system import InvalidObservation, KnownSystem, System, UnknownSystem
@@ -45,6 +45,8 @@ from .errors import InvalidPath
 DEFAULT_TOL, DEFAULT_ROT_TOL = 1e-2, 5e-2
 #: the formulation used by default where the compiled kernel cannot run (no numba)
 FALLBACK = "pinv"
+#: on a noisy Broyden system, a secant update once the predicted motion reaches this many sigma
+SECANT_NOISE_STEPS = 20.0
 
 
 def as_path(path: Any) -> Path:
@@ -93,12 +95,38 @@ class _Run:
             kind = estimator or ("kalman" if getattr(system, "noise", 0.0) > 0 else "broyden")
             self.online = OnlineJacobian(system, kind, refresh, pose)
         self._R: np.ndarray | None = None
-        #: the desired end position of the current tick
+        #: the desired end position of the current tick, the tick, every tick's packed targets
+        #: (x_k, x_{k+1}, R_k, R_{k+1}: the path is known in advance) and v_max [rad/s]
         self.x_k = np.zeros(3)
+        self.k = 0
+        self.targets = np.zeros((0, 24))
+        self.v_max = np.full(n, np.inf)
+        #: on a noisy Broyden system: the held estimate and the (q, r) of its last update
+        sigma = float(getattr(system, "noise", 0.0))
+        self._secant_step = SECANT_NOISE_STEPS * sigma if system.kind == "broyden" and not pose else 0.0
+        self._held: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def _noisy_secant(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """Broyden's update with a noise-aware step: the secant pair (dq, dr) is taken from the
+        last update's (q, r), and the update is made only once the predicted motion ||G dq||
+        reaches ``SECANT_NOISE_STEPS`` sigma (a tick's motion, well below the noise, would
+        write the readings' noise divided by ||dq|| into G)."""
+        if self._held is None:
+            G = np.array(self.system.renew_jacobian(q, p), float)
+        else:
+            G, qa, pa = self._held
+            dq = joint_step(qa, q, self.system.continuous if self.system.any_continuous else None)
+            if linalg.norm(linalg.matvec(G, dq)) < self._secant_step:
+                return G
+            G = self.system.secant_update(G, dq, p - pa)
+        self._held = (G, np.array(q, float), np.array(p, float))
+        return G
 
     def jacobian(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
         if self.online is not None:
             return self.online(q, p, self._R)
+        if self._secant_step > 0.0:
+            return self._noisy_secant(q, p)
         if self.pose:
             return self.system.pose_jacobian(q)
         return self.system.jacobian(q, p)
@@ -180,6 +208,7 @@ def track(arm: Arm | str, path: Any, *, dt: float, v_max: Any = None, a_max: Any
     times = np.empty(K)
     s_prev = np.zeros(n)
     run = _Run(system, n, dt, pose, estimator, refresh)
+    run.targets, run.v_max = tgt, lim.v_max
     form.start(run)
     status, message, done = st.TRACKED, "", K
     perf = time.perf_counter_ns
@@ -240,7 +269,7 @@ def track(arm: Arm | str, path: Any, *, dt: float, v_max: Any = None, a_max: Any
                     run._R = R
                 else:
                     p, R = system.observe(q), None
-                run.x_k = tgt[k, 0:3]
+                run.x_k, run.k = tgt[k, 0:3], k
                 dx = _dx(p, R, tgt[k], form.gain, pose)
                 lo, hi = step_box(q, s_prev, lim)
                 s = form.step(run, q, p, dx, lo, hi)

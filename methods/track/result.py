@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from ..system import Counts
+from .limits import REL_SLACK
 
 #: statuses of a tracking run
 TRACKED = "tracked"            # every tick within tol (and rot_tol)
@@ -76,6 +77,19 @@ class TrackResult:
     def total_violations(self) -> int:
         return int(sum(self.violations.values()))
 
+    @property
+    def velocity_excess(self) -> float:
+        """How far the run exceeds v_max: max over ticks and joints of |dq| / v_max - 1 (0 when
+        every joint keeps its velocity limit; nan without v_max in ``params``)."""
+        vm = self.params.get("v_max")
+        if vm is None or self.dq.shape[0] < 2:
+            return float("nan") if vm is None else 0.0
+        vm = np.asarray(vm, float)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = np.where(np.isfinite(vm), np.abs(self.dq[1:]) / vm, 0.0)
+        excess = float(np.nanmax(r)) - 1.0
+        return excess if excess > REL_SLACK else 0.0     # the violation count's slack
+
     def tick_percentile(self, p: float) -> float:
         """The p-th percentile of the per-tick time [s] (nan without ticks)."""
         return float(np.percentile(self.tick_time, p)) if self.tick_time.size else float("nan")
@@ -98,6 +112,7 @@ class TrackResult:
             "viol_position": self.violations["position"],
             "viol_velocity": self.violations["velocity"],
             "viol_acceleration": self.violations["acceleration"],
+            "v_excess_pct": 100.0 * self.velocity_excess,
             "tick_median_us": 1e6 * self.tick_percentile(50),
             "tick_p99_us": 1e6 * self.tick_percentile(99),
             "accel_rms": self.smoothness,

@@ -33,7 +33,8 @@ class Config:
 
     arms: list[str] = field(default_factory=lambda: ["panda", "xarm7", "ur5", "kinova"])
     paths: list[str] = field(default_factory=lambda: ["line", "circle", "figure-eight", "pose"])
-    methods: list[str] = field(default_factory=lambda: ["kernel", "pinv", "dls", "qp", "corridor"])
+    methods: list[str] = field(default_factory=lambda: ["kernel", "pinv", "dls", "qp", "lookahead",
+                                                        "corridor"])
     pink: bool = True
     dt: float = 1e-3
     a_max: float = 20.0          # rad/s^2, every joint; v_max: the URDF's
@@ -152,6 +153,7 @@ def goals(df: pd.DataFrame, cfg: Config) -> pd.DataFrame:
         viol = int(known[known.method == "kernel"][VIOLATIONS].to_numpy().sum())
         out.append({"goal": "kernel max error / pink's, worst path", "measured": worst, "bound": 1.0,
                     "pink": 1.0, "pass": ok})
+        out += _same_limits(known)
         out.append({"goal": "kernel limit violations, every path", "measured": viol, "bound": 0,
                     "pink": int(known[known.method == "pink"][VIOLATIONS].to_numpy().sum()),
                     "pass": viol == 0})
@@ -164,6 +166,51 @@ def goals(df: pd.DataFrame, cfg: Config) -> pd.DataFrame:
             out.append({"goal": f"closed loop {prefix}, circle, RMS [mm]", "measured": v,
                         "bound": bound, "pink": float("nan"), "pass": v <= bound and nviol == 0})
     return pd.DataFrame(out)
+
+
+def _same_limits(known: pd.DataFrame) -> list[dict[str, Any]]:
+    """The comparison with pink at the same limits: the kernel against pink where pink keeps
+    them; where pink exceeds them, our best run that keeps them (any formulation, 0 violations)
+    against pink; and how often and how far pink exceeds them."""
+    holds, breaks = [], []
+    for (arm, path), g in known.groupby(["arm", "path"], sort=False):
+        pp = g[g.method == "pink"]
+        if len(pp):
+            (breaks if int(pp[VIOLATIONS].to_numpy().sum()) else holds).append((arm, path, g, pp.iloc[0]))
+    out: list[dict[str, Any]] = []
+    if holds:
+        worst, ok = -np.inf, True
+        for _, _, g, p in holds:
+            kk = g[g.method == "kernel"]
+            if len(kk):
+                k = kk.iloc[0]
+                worst = max(worst, float(k.max_mm) / max(float(p.max_mm), 1e-300))
+                ok &= bool(k.max_mm <= p.max_mm and k.rms_mm <= p.rms_mm and k[VIOLATIONS].sum() == 0)
+        out.append({"goal": f"kernel max error / pink's, the {len(holds)} paths where pink keeps the limits",
+                    "measured": worst, "bound": 1.0, "pink": 1.0, "pass": ok})
+    if breaks:
+        worst, ok, where = -np.inf, True, []
+        for arm, path, g, p in breaks:
+            mine = g[(g.method != "pink") & (g[VIOLATIONS].sum(axis=1) == 0)]
+            if not len(mine):
+                ok = False
+                continue
+            b = mine.loc[mine.max_mm.idxmin()]
+            ratio = float(b.max_mm) / max(float(p.max_mm), 1e-300)
+            worst = max(worst, ratio)
+            ok &= bool(b.max_mm <= p.max_mm and b.rms_mm <= p.rms_mm)
+            where.append(f"{arm} {path}: {b.method} {ratio:.3g}")
+        goal = ("best max error within the limits / pink's, the paths where pink exceeds them ("
+                + "; ".join(where) + ")")
+        out.append({"goal": goal, "measured": worst, "bound": 1.0, "pink": 1.0, "pass": ok})
+    pk = known[known.method == "pink"]
+    if len(pk):
+        nviol = int(pk[VIOLATIONS].to_numpy().sum())
+        excess = float(pk.v_excess_pct.max()) if "v_excess_pct" in pk else float("nan")
+        out.append({"goal": (f"pink limit violations, every path ((tick, joint) pairs; worst {excess:.2g} % "
+                             "above v_max)"), "measured": nviol, "bound": 0, "pink": nviol,
+                    "pass": nviol == 0})
+    return out
 
 
 def _equal(ax: Any, pts: np.ndarray) -> None:
