@@ -108,3 +108,13 @@ def test_broyden_per_tick_under_noise_stays_on_the_path():
     assert res.status == "tracked" and res.total_violations == 0
     assert res.rms_error < 2e-3
     assert 0 < res.counts.secant_updates < res.ticks / 5
+
+
+def test_compiled_lookahead_keeps_the_limits_and_improves_the_kinova_circle(kinova, kinova_circle):
+    path, kw = kinova_circle
+    plain = methods.track(kinova, path, **kw)
+    ahead = methods.track(kinova, path, method="kernel:lookahead=300", **kw)
+    assert plain.params["lookahead"] == 0
+    assert plain.total_violations == 0 and ahead.total_violations == 0
+    assert plain.status == "deviated" and ahead.status == "tracked"
+    assert ahead.max_error < plain.max_error / 5

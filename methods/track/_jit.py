@@ -33,12 +33,17 @@ OUT_ERR, OUT_ROT, OUT_CLAMPED, OUT_SOLVES, OUT_FK = 0, 1, 2, 3, 4
 OUT_SLOTS = 5
 def scratch_shape(n: int, k: int) -> tuple[int, int]:
     """The shape of :func:`tick`'s scratch W for n coordinates and k chain joints."""
-    return 2 * k + 43, max(n, 6)
+    return 2 * k + 45, max(n, 6)
 
 
 #: layout of ``par``
 P_GAIN, P_LAM, P_ITERS, P_ROWS, P_MODE, P_ROTW = 0, 1, 2, 3, 4, 5
-PAR_SLOTS = 6
+#: the look-ahead weights (:func:`lookahead`): samples in ``tgt`` after its 24, rho, grow,
+#: decay, w_max
+P_NLOOK, P_RHO, P_GROW, P_DECAY, P_WMAX = 6, 7, 8, 9, 10
+PAR_SLOTS = 11
+#: ``given`` holds the weights (n) after the observation (12 + 6 n)
+GIVEN_WEIGHTS = 12
 
 
 @njit(cache=_CACHE, inline="always", error_model="numpy")
@@ -325,6 +330,58 @@ def clamp_solve(G, e, m, lam, blo, bhi, ds, free, rest, A, y, L, ds0):
     return nclamped
 
 
+@njit(cache=_CACHE, inline="always", error_model="numpy")
+def lookahead(G, m, tgt, nlook, lim, rotw, wt, rho, grow, decay, wmax, M, L, rest, y, peak):
+    """The weights of the weighted least norm, from the path ahead: for each of the ``nlook``
+    samples d_j (6 floats each after the tick's 24 in ``tgt``: a future tick's displacement,
+    position and rotation vector), v_j = W^-1 G^T (G W^-1 G^T)^-1 d_j; a joint whose peak
+    |v_ij| exceeds rho V_i has its weight multiplied by grow (up to wmax), every other one
+    divided by decay (down to 1).  G W^-1 G^T not definite: the weights are kept."""
+    n = G.shape[1]
+    for a in range(m):
+        for c in range(a + 1):
+            sm = 0.0
+            for b in range(n):
+                sm += G[a, b] * G[c, b] / wt[b]
+            M[a, c] = sm
+            M[c, a] = sm
+    tr = 0.0
+    for a in range(m):
+        tr += M[a, a]
+    for a in range(m):
+        M[a, a] += 1e-12 * tr
+    for a in range(m):
+        rest[a] = 0.0
+    if not chol_solve(M, rest, m, y, L):     # factors M into L once
+        return
+    for b in range(n):
+        peak[b] = 0.0
+    for j in range(nlook):
+        base = 24 + 6 * j
+        for a in range(m):      # y = M^-1 d_j by the factor L (L L^T = M)
+            sm = tgt[base + a] if a < 3 else rotw * tgt[base + a]
+            for t in range(a):
+                sm -= L[a, t] * y[t]
+            y[a] = sm / L[a, a]
+        for a in range(m - 1, -1, -1):
+            sm = y[a]
+            for t in range(a + 1, m):
+                sm -= L[t, a] * y[t]
+            y[a] = sm / L[a, a]
+        for b in range(n):
+            sm = 0.0
+            for a in range(m):
+                sm += G[a, b] * y[a]
+            v = abs(sm) / wt[b]
+            if v > peak[b]:
+                peak[b] = v
+    for b in range(n):
+        if peak[b] > rho * lim[0, b]:
+            wt[b] = min(wt[b] * grow, wmax)
+        else:
+            wt[b] = max(wt[b] / decay, 1.0)
+
+
 @njit(cache=_CACHE, error_model="numpy")
 def tick(q, s_prev, tgt, lim, par, given, out, W, jf, ji, endT):
     """One tick (see the module docstring).  ``tgt`` = (x_k, x_{k+1}, R_k, R_{k+1}) (24);
@@ -345,6 +402,9 @@ def tick(q, s_prev, tgt, lim, par, given, out, W, jf, ji, endT):
     e, rest, y = W[r + 4, 0:6], W[r + 5, 0:6], W[r + 6, 0:6]
     lo, hi, blo, bhi = W[r + 7, 0:n], W[r + 8, 0:n], W[r + 9, 0:n], W[r + 10, 0:n]
     s, ds, x, free, ds0 = W[r + 11, 0:n], W[r + 12, 0:n], W[r + 13, 0:n], W[r + 14, 0:n], W[r + 15, 0:n]
+    peak, dsc = W[r + 16, 0:n], W[r + 17, 0:n]
+    nlook = int(par[P_NLOOK])
+    wt = given[GIVEN_WEIGHTS + 6 * n:GIVEN_WEIGHTS + 7 * n]
     for i in range(n):
         s[i] = 0.0
     box(q, s_prev, lim, lo, hi)
@@ -417,13 +477,28 @@ def tick(q, s_prev, tgt, lim, par, given, out, W, jf, ji, endT):
                 for a in range(3, 6):
                     for b in range(n):
                         G[a, b] *= rotw
-        for i in range(n):
-            blo[i], bhi[i] = lo[i] - s[i], hi[i] - s[i]
+        if nlook > 0:   # the weighted least norm: ds = D u, G D, the box / D, D = W^-1/2
+            if it == 0:
+                lookahead(G, m, tgt, nlook, lim, rotw, wt, par[P_RHO], par[P_GROW], par[P_DECAY],
+                          par[P_WMAX], A, L, rest, y, peak)
+                for b in range(n):
+                    dsc[b] = 1.0 / math.sqrt(wt[b])
+            for a in range(m):
+                for b in range(n):
+                    G[a, b] *= dsc[b]
+            for i in range(n):
+                blo[i], bhi[i] = (lo[i] - s[i]) / dsc[i], (hi[i] - s[i]) / dsc[i]
+        else:
+            for i in range(n):
+                blo[i], bhi[i] = lo[i] - s[i], hi[i] - s[i]
         c = clamp_solve(G, e, m, lam, blo, bhi, ds, free, rest, A, y, L, ds0)
         nsolve += 1
         if c < 0:
             break
         nclamp += c
+        if nlook > 0:
+            for i in range(n):
+                ds[i] *= dsc[i]
         for i in range(n):
             s[i] = min(max(s[i] + ds[i], lo[i]), hi[i])
     for i in range(n):

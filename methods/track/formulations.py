@@ -307,17 +307,39 @@ class Corridor(Formulation):
 @dataclass
 class Kernel(Formulation):
     """The compiled tick: ``iters`` clamp-and-re-solve DLS steps (lam [m^2]) per tick on the
-    model; ``rot_weight`` [m/rad] weighs the rotation rows of a pose."""
+    model; ``rot_weight`` [m/rad] weighs the rotation rows of a pose.  With ``lookahead`` > 0
+    [ticks] the steps are weighted least norm, the weights moved ahead of time from the
+    velocities the path asks for in the next ``lookahead`` ticks (every ``every``-th; rho,
+    grow, decay, w_max as :class:`Lookahead`'s); 0 (the default): the plain minimum norm.
+    (On the kinova circle lookahead = 300 takes the error from 22.8 mm to 1.3 mm within the
+    limits, at twice the tick time; the QP formulation ``lookahead`` reaches 0.0009 mm.)"""
 
     lam: float = 1e-6
     iters: int = 2
     rot_weight: float = 1.0
+    lookahead: int = 0
+    every: int = 10
+    rho: float = 0.6
+    grow: float = 1.05
+    decay: float = 1.001
+    w_max: float = 1e4
     compiled = True
 
     def __post_init__(self) -> None:
         super().__post_init__()
         _nonneg("lam", self.lam)
         _positive("rot_weight", self.rot_weight)
+        _positive("rho", self.rho)
+        _positive("w_max", self.w_max)
+        for name in ("grow", "decay"):
+            v = getattr(self, name)
+            number = isinstance(v, (int, float)) and not isinstance(v, bool)
+            if not (number and math.isfinite(v) and v >= 1.0):
+                raise InvalidParameter(f"parameter {name} must be a finite number >= 1, got {v!r}")
+        for name, least in (("lookahead", 0), ("every", 1)):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= least):
+                raise InvalidParameter(f"parameter {name} must be an integer >= {least}, got {v!r}")
         if not (isinstance(self.iters, int) and not isinstance(self.iters, bool) and 1 <= self.iters <= 20):
             raise InvalidParameter(f"parameter iters must be an integer in [1, 20], got {self.iters!r}")
 

@@ -139,6 +139,23 @@ def _targets(X: np.ndarray, Rd: np.ndarray | None) -> np.ndarray:
     return np.ascontiguousarray(np.hstack([X[:-1], X[1:], Rf[:-1], Rf[1:]]))
 
 
+def _ahead(tgt: np.ndarray, nlook: int, every: int, pose: bool) -> np.ndarray:
+    """The tick rows of the compiled tick with the path ahead: after tick k's 24 floats, the
+    displacements (x_{i+1} - x_i, log(R_{i+1} R_i^T)) of ticks i = k + 1 + j every, j < nlook
+    (zeros past the end): the path is known in advance, so this is read, not predicted."""
+    if nlook == 0:
+        return tgt
+    K = tgt.shape[0]
+    D = np.zeros((K + 1, 6))
+    D[:K, 0:3] = tgt[:, 3:6] - tgt[:, 0:3]
+    if pose:
+        for i in range(K):
+            D[i, 3:6] = pin.log3(linalg.matmul(tgt[i, 15:24].reshape(3, 3), tgt[i, 6:15].reshape(3, 3).T))
+    idx = np.arange(K)[:, None] + 1 + every * np.arange(nlook)[None, :]
+    idx = np.minimum(idx, K)                      # row K: zeros
+    return np.ascontiguousarray(np.hstack([tgt, D[idx].reshape(K, 6 * nlook)]))
+
+
 def _dx(p: np.ndarray, R: np.ndarray | None, tg: np.ndarray, gain: float, pose: bool) -> np.ndarray:
     """The tick's desired displacement (see :mod:`.formulations`)."""
     xk, xk1 = tg[0:3], tg[3:6]
@@ -218,11 +235,14 @@ def track(arm: Arm | str, path: Any, *, dt: float, v_max: Any = None, a_max: Any
         if form.compiled:
             ct = tracker(system.arm if known_kernel else arm)
             lr = lim.rows
+            nlook = -(-form.lookahead // form.every) if form.lookahead else 0
             par = np.array([form.gain, form.lam, form.iters, 6 if pose else 3,
-                            0 if known_kernel else 1, form.rot_weight], float)
-            given = np.zeros(12 + 6 * n)
+                            0 if known_kernel else 1, form.rot_weight, nlook, form.rho, form.grow,
+                            form.decay, form.w_max], float)
+            given = np.zeros(12 + 7 * n)
+            given[12 + 6 * n:] = 1.0          # the look-ahead weights, kept by the tick
             out = np.zeros(n + 5)
-            rows = list(tgt)
+            rows = list(_ahead(tgt, nlook, form.every, pose))
             call = ct.call
             if known_kernel:
                 fk = solves = 0
