@@ -27,7 +27,7 @@ import pinocchio as pin
 from models import Arm
 
 from .. import linalg
-from ..base import StepFailed
+from ..base import StepFailed, joint_step
 from ..errors import InvalidParameter, InvalidProblem
 from ..result import Status
 from ..system import InvalidObservation, KnownSystem, System, UnknownSystem
@@ -45,6 +45,8 @@ from .errors import InvalidPath
 DEFAULT_TOL, DEFAULT_ROT_TOL = 1e-2, 5e-2
 #: the formulation used by default where the compiled kernel cannot run (no numba)
 FALLBACK = "pinv"
+#: on a noisy Broyden system, a secant update once the predicted motion reaches this many sigma
+SECANT_NOISE_STEPS = 20.0
 
 
 def as_path(path: Any) -> Path:
@@ -93,12 +95,38 @@ class _Run:
             kind = estimator or ("kalman" if getattr(system, "noise", 0.0) > 0 else "broyden")
             self.online = OnlineJacobian(system, kind, refresh, pose)
         self._R: np.ndarray | None = None
-        #: the desired end position of the current tick
+        #: the desired end position of the current tick, the tick, every tick's packed targets
+        #: (x_k, x_{k+1}, R_k, R_{k+1}: the path is known in advance) and v_max [rad/s]
         self.x_k = np.zeros(3)
+        self.k = 0
+        self.targets = np.zeros((0, 24))
+        self.v_max = np.full(n, np.inf)
+        #: on a noisy Broyden system: the held estimate and the (q, r) of its last update
+        sigma = float(getattr(system, "noise", 0.0))
+        self._secant_step = SECANT_NOISE_STEPS * sigma if system.kind == "broyden" and not pose else 0.0
+        self._held: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def _noisy_secant(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """Broyden's update with a noise-aware step: the secant pair (dq, dr) is taken from the
+        last update's (q, r), and the update is made only once the predicted motion ||G dq||
+        reaches ``SECANT_NOISE_STEPS`` sigma (a tick's motion, well below the noise, would
+        write the readings' noise divided by ||dq|| into G)."""
+        if self._held is None:
+            G = np.array(self.system.renew_jacobian(q, p), float)
+        else:
+            G, qa, pa = self._held
+            dq = joint_step(qa, q, self.system.continuous if self.system.any_continuous else None)
+            if linalg.norm(linalg.matvec(G, dq)) < self._secant_step:
+                return G
+            G = self.system.secant_update(G, dq, p - pa)
+        self._held = (G, np.array(q, float), np.array(p, float))
+        return G
 
     def jacobian(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
         if self.online is not None:
             return self.online(q, p, self._R)
+        if self._secant_step > 0.0:
+            return self._noisy_secant(q, p)
         if self.pose:
             return self.system.pose_jacobian(q)
         return self.system.jacobian(q, p)
@@ -109,6 +137,23 @@ def _targets(X: np.ndarray, Rd: np.ndarray | None) -> np.ndarray:
     K = X.shape[0] - 1
     Rf = (np.broadcast_to(np.eye(3), (K + 1, 3, 3)) if Rd is None else Rd).reshape(K + 1, 9)
     return np.ascontiguousarray(np.hstack([X[:-1], X[1:], Rf[:-1], Rf[1:]]))
+
+
+def _ahead(tgt: np.ndarray, nlook: int, every: int, pose: bool) -> np.ndarray:
+    """The tick rows of the compiled tick with the path ahead: after tick k's 24 floats, the
+    displacements (x_{i+1} - x_i, log(R_{i+1} R_i^T)) of ticks i = k + 1 + j every, j < nlook
+    (zeros past the end): the path is known in advance, so this is read, not predicted."""
+    if nlook == 0:
+        return tgt
+    K = tgt.shape[0]
+    D = np.zeros((K + 1, 6))
+    D[:K, 0:3] = tgt[:, 3:6] - tgt[:, 0:3]
+    if pose:
+        for i in range(K):
+            D[i, 3:6] = pin.log3(linalg.matmul(tgt[i, 15:24].reshape(3, 3), tgt[i, 6:15].reshape(3, 3).T))
+    idx = np.arange(K)[:, None] + 1 + every * np.arange(nlook)[None, :]
+    idx = np.minimum(idx, K)                      # row K: zeros
+    return np.ascontiguousarray(np.hstack([tgt, D[idx].reshape(K, 6 * nlook)]))
 
 
 def _dx(p: np.ndarray, R: np.ndarray | None, tg: np.ndarray, gain: float, pose: bool) -> np.ndarray:
@@ -180,6 +225,7 @@ def track(arm: Arm | str, path: Any, *, dt: float, v_max: Any = None, a_max: Any
     times = np.empty(K)
     s_prev = np.zeros(n)
     run = _Run(system, n, dt, pose, estimator, refresh)
+    run.targets, run.v_max = tgt, lim.v_max
     form.start(run)
     status, message, done = st.TRACKED, "", K
     perf = time.perf_counter_ns
@@ -189,11 +235,14 @@ def track(arm: Arm | str, path: Any, *, dt: float, v_max: Any = None, a_max: Any
         if form.compiled:
             ct = tracker(system.arm if known_kernel else arm)
             lr = lim.rows
+            nlook = -(-form.lookahead // form.every) if form.lookahead else 0
             par = np.array([form.gain, form.lam, form.iters, 6 if pose else 3,
-                            0 if known_kernel else 1, form.rot_weight], float)
-            given = np.zeros(12 + 6 * n)
+                            0 if known_kernel else 1, form.rot_weight, nlook, form.rho, form.grow,
+                            form.decay, form.w_max], float)
+            given = np.zeros(12 + 7 * n)
+            given[12 + 6 * n:] = 1.0          # the look-ahead weights, kept by the tick
             out = np.zeros(n + 5)
-            rows = list(tgt)
+            rows = list(_ahead(tgt, nlook, form.every, pose))
             call = ct.call
             if known_kernel:
                 fk = solves = 0
@@ -240,7 +289,7 @@ def track(arm: Arm | str, path: Any, *, dt: float, v_max: Any = None, a_max: Any
                     run._R = R
                 else:
                     p, R = system.observe(q), None
-                run.x_k = tgt[k, 0:3]
+                run.x_k, run.k = tgt[k, 0:3], k
                 dx = _dx(p, R, tgt[k], form.gain, pose)
                 lo, hi = step_box(q, s_prev, lim)
                 s = form.step(run, q, p, dx, lo, hi)
