@@ -6,7 +6,6 @@ from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any, Callable
 
-import casadi as ca
 import numpy as np
 
 from .base import Method, Progress, boolean, nonnegative, positive
@@ -16,6 +15,9 @@ from .registry import register
 from .result import Recorder, Status
 from .symbolic_fk import symbolic_fk
 from .system import System
+from .lazy import lazy
+
+ca = lazy("casadi")   # imported at the first use, not on import methods
 
 HESSIANS = ("exact", "limited-memory")
 
@@ -24,42 +26,57 @@ class UnsupportedSystem(MethodError):
     """The method needs the arm's model (symbolic g(q)); the system does not expose one."""
 
 
-class _Iterates(ca.Callback):
-    """IPOPT's intermediate callback: records every accepted iterate, applies the stop rule.
+_ITERATES: list = []
 
-    Returning 1 asks IPOPT to stop (status "User_Requested_Stop").  The solver is built once
-    and cached (see :func:`_build`); ``visit`` is set by each solve to its own closure.
-    """
 
-    def __init__(self, n: int):
-        ca.Callback.__init__(self)
-        self.n = n
-        self.visit: Callable[[np.ndarray], bool] | None = None
-        self.construct("iterates", {})
+def _Iterates(n: int) -> Any:
+    """IPOPT's intermediate callback for n variables (:class:`_IteratesClass`, a subclass of
+    ``casadi.Callback``, defined at the first use so that importing this module does not
+    import CasADi)."""
+    if not _ITERATES:
+        _ITERATES.append(_iterates_class())
+    return _ITERATES[0](n)
 
-    def get_n_in(self):
-        return ca.nlpsol_n_out()
 
-    def get_n_out(self):
-        return 1
+def _iterates_class() -> type:
+    class _IteratesClass(ca.Callback):
+        """IPOPT's intermediate callback: records every accepted iterate, applies the stop rule.
 
-    def get_name_in(self, i):
-        return ca.nlpsol_out(i)
+        Returning 1 asks IPOPT to stop (status "User_Requested_Stop").  The solver is built once
+        and cached (see :func:`_build`); ``visit`` is set by each solve to its own closure.
+        """
 
-    def get_name_out(self, i):
-        return "ret"
+        def __init__(self, n: int):
+            ca.Callback.__init__(self)
+            self.n = n
+            self.visit: Callable[[np.ndarray], bool] | None = None
+            self.construct("iterates", {})
 
-    def get_sparsity_in(self, i):
-        name = ca.nlpsol_out(i)
-        if name in ("x", "lam_x"):
-            return ca.Sparsity.dense(self.n, 1)
-        if name == "f":
-            return ca.Sparsity.dense(1, 1)
-        return ca.Sparsity(0, 0)
+        def get_n_in(self):
+            return ca.nlpsol_n_out()
 
-    def eval(self, arg):
-        visit = self.visit
-        return [1 if visit is not None and visit(np.asarray(arg[0], float).ravel()) else 0]
+        def get_n_out(self):
+            return 1
+
+        def get_name_in(self, i):
+            return ca.nlpsol_out(i)
+
+        def get_name_out(self, i):
+            return "ret"
+
+        def get_sparsity_in(self, i):
+            name = ca.nlpsol_out(i)
+            if name in ("x", "lam_x"):
+                return ca.Sparsity.dense(self.n, 1)
+            if name == "f":
+                return ca.Sparsity.dense(1, 1)
+            return ca.Sparsity(0, 0)
+
+        def eval(self, arg):
+            visit = self.visit
+            return [1 if visit is not None and visit(np.asarray(arg[0], float).ravel()) else 0]
+
+    return _IteratesClass
 
 
 @dataclass
@@ -68,7 +85,7 @@ class _Built:
 
     model: Any              # the Pinocchio model it was built from (kept: identity check)
     fk: ca.Function         # symbolic g(q), also used to evaluate g at the iterates
-    callback: _Iterates
+    callback: Any           # _IteratesClass
     solver: ca.Function
 
 

@@ -34,7 +34,6 @@ from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any
 
-import casadi as ca
 import numpy as np
 
 from .base import Method, Progress, positive
@@ -46,6 +45,9 @@ from .result import Recorder, Status
 from .secondary import _limit_parts
 from .symbolic_fk import symbolic_fk
 from .system import System
+from .lazy import lazy
+
+ca = lazy("casadi")   # imported at the first use, not on import methods
 
 #: added under the square root of the manipulability: sqrt stays differentiable at det = 0
 EPS_DET = 1e-12

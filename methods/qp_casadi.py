@@ -6,7 +6,6 @@ import contextlib
 import io
 from dataclasses import dataclass
 
-import casadi as ca
 import numpy as np
 
 from .errors import InvalidParameter, MethodUnavailable
@@ -15,6 +14,9 @@ from .qp_osqp import TrackingQP
 from .registry import register
 from .result import Status
 from .system import Counts
+from .lazy import lazy
+
+ca = lazy("casadi")   # imported at the first use, not on import methods
 
 #: CasADi conic plugins this method is written for.
 PLUGINS = ("qpoases", "osqp")

@@ -10,8 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import osqp
-import scipy.sparse as sp
 
 from . import linalg
 from .base import (JacobianEveryStep, StepFailed, boolean, continuous_mask, integer, nonnegative, positive,
@@ -20,11 +18,14 @@ from .errors import InvalidParameter
 from .problem import Problem
 from .registry import register
 from .result import Status
+from .lazy import lazy
 from .system import Counts, System
 
-_OK = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
-_INFEASIBLE = (osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE,
-               osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE)
+osqp = lazy("osqp")   # imported at the first QP (with scipy.sparse): not on import methods
+sp = lazy("scipy.sparse")
+#: OSQP's statuses read as a solved step / an infeasible one
+_OK = ("OSQP_SOLVED", "OSQP_SOLVED_INACCURATE")
+_INFEASIBLE = ("OSQP_PRIMAL_INFEASIBLE", "OSQP_PRIMAL_INFEASIBLE_INACCURATE")
 
 
 def tracking_qp(G: np.ndarray, f: np.ndarray, h: float, weight: float,
@@ -141,9 +142,9 @@ class OsqpQP:
         self.counts.solver_calls += 1
         self.counts.solver_iterations += int(info.iter)
         status = osqp.SolverStatus(info.status_val)
-        if status in _OK and res.x is not None and np.all(np.isfinite(res.x)):
+        if status.name in _OK and res.x is not None and np.all(np.isfinite(res.x)):
             return np.asarray(res.x, float)
-        kind = Status.INFEASIBLE if status in _INFEASIBLE else Status.SOLVER_FAILED
+        kind = Status.INFEASIBLE if status.name in _INFEASIBLE else Status.SOLVER_FAILED
         raise StepFailed(kind, f"OSQP: {info.status} after {info.iter} iterations")
 
 

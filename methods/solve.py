@@ -66,7 +66,7 @@ from .problem import Problem
 from .registry import available, entry, get, parse_spec
 from .result import IKResult, Status
 from .system import Counts, KnownSystem
-from .targets import fast_target, parse_target, real_array
+from .targets import parse_target, real_array
 
 DEFAULT_METHOD = "kernel-lm:w=0.1:clamp=true"
 #: the formulation a call with ``posture=`` or ``secondary=`` uses unless ``method`` names one
@@ -260,40 +260,32 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
         phase and the secondary phase together (give it room, e.g. 300).
     """
     if posture is None and secondary is None and (method is None or type(method) is str):   # fast path
-        # arrays, the common case, checked here (for the position task the fast call checks
-        # the dtype and layout, the compiled call the length); other forms by fast_target
-        if type(target) is ndarray and rotation is None and target.ndim == 1:
-            p, R = target, None
-        elif (type(target) is ndarray and type(rotation) is ndarray and target.shape == (3,)
-              and target.dtype is F64 and rotation.dtype is F64 and rotation.shape == (3, 3)):
-            p, R = target, rotation
-        else:
-            p, R = fast_target(target, rotation) or (None, None)
-        if p is not None:
-            nr = R is None
-            # the same settings as the last fast call of this method?
-            last = (method, id(arm))   # per arm object too: calls may alternate between arms
-            a0, t0, r0, re0, mi0, l0, nr0, call = _LAST.get(last, _NO_LAST)
-            if not (arm is a0 and tol is t0 and rot_tol is r0 and restarts is re0 and max_iter is mi0
-                    and limits is l0 and nr is nr0):
-                call = None
-                # exact types only: True == 1 == 1.0 would find the entry of tol=1.0
-                if (type(tol) is float and type(rot_tol) is float and type(restarts) is int
-                        and type(max_iter) is int and type(limits) is bool):
-                    hit = _FAST.get((arm if type(arm) is str else id(arm), method, tol, rot_tol,
-                                     restarts, max_iter, limits, nr))
-                    if hit is not None and (type(arm) is str or hit[0] is arm):
-                        call = hit[1]
-                        if len(_LAST) > LAST_MAX:
-                            _LAST.clear()
-                        _LAST[last] = (arm, tol, rot_tol, restarts, max_iter, limits, nr, call)
-            if call is not None and type(seed) is int and seed >= 0:
-                res = call(p, R, q0, seed)
-                if res is not None:
-                    f = res.__dict__.get("_f")   # (fast kernel, buffer, status code, wall time)
-                    if f[2] if f is not None else res.status is not Status.CONVERGED:
-                        check_reach(_arm(arm), p, tol)   # say why it could not
-                    return res
+        # the task by the target's form (the fast call reads the form itself, or gives None)
+        t = type(target)
+        nr = rotation is None and (t is not ndarray or target.ndim == 1) and (
+            t is ndarray or t is list or t is tuple)
+        # the same settings as the last fast call of this method?
+        last = (method, id(arm))   # per arm object too: calls may alternate between arms
+        a0, t0, r0, re0, mi0, l0, nr0, call = _LAST.get(last, _NO_LAST)
+        if not (arm is a0 and tol is t0 and rot_tol is r0 and restarts is re0 and max_iter is mi0
+                and limits is l0 and nr is nr0):
+            call = None
+            # exact types only: True == 1 == 1.0 would find the entry of tol=1.0
+            if (type(tol) is float and type(rot_tol) is float and type(restarts) is int
+                    and type(max_iter) is int and type(limits) is bool):
+                hit = _FAST.get((arm if type(arm) is str else id(arm), method, tol, rot_tol,
+                                 restarts, max_iter, limits, nr))
+                if hit is not None and (type(arm) is str or hit[0] is arm):
+                    call = hit[1]
+                    if len(_LAST) > LAST_MAX:
+                        _LAST.clear()
+                    _LAST[last] = (arm, tol, rot_tol, restarts, max_iter, limits, nr, call)
+        if call is not None and type(seed) is int and seed >= 0:
+            res = call(target, rotation, q0, seed)
+            if res is not None:
+                if res._f[2]:   # (fast kernel, buffer, status code, wall time): not converged
+                    check_reach(_arm(arm), parse_target(target, rotation)[0], tol)   # say why it could not
+                return res
     a = _arm(arm)
     p, R_t = parse_target(target, rotation)
     tol, rot_tol = _tol("tol", tol), _tol("rot_tol", rot_tol)

@@ -30,13 +30,15 @@ maps it.  Any other joint type raises :class:`SymbolicModelError` naming the joi
 
 from __future__ import annotations
 
-import casadi as ca
 import numpy as np
 import pinocchio as pin
 
 from models import Arm
 
 from .errors import MethodError
+from .lazy import lazy
+
+ca = lazy("casadi")   # imported at the first use, not on import methods
 
 REVOLUTE_AXES = {
     "JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0),

@@ -365,6 +365,39 @@ def test_fast_path_never_overwrites_a_result_someone_holds(panda, goal, pose):
 
 
 @pytest.mark.skipif(not methods.kernel.AVAILABLE, reason=methods.kernel.UNAVAILABLE)
+@pytest.mark.parametrize("form", ["array", "list", "matrix"])
+def test_kept_results_keep_their_numbers_in_a_compact_copy(panda, goal, form):
+    """A caller that keeps every result: once both pooled buffers are held, each result gets
+    a copy of what it reads (out and its trace rows), no larger than that, with the numbers of
+    the same solve on the full path (a fresh Arm object: its fast path starts cold)."""
+    from methods.kernel.methods import OUT
+
+    rng = np.random.default_rng(21)
+    qs = [panda.random_configuration(rng) for _ in range(8)]
+    Ts = [panda.placement(q) for q in qs]
+
+    def given(T):
+        if form == "matrix":
+            return T.homogeneous.copy()
+        return T.translation.tolist() if form == "list" else T.translation.copy()
+
+    full = [methods.solve(panda, given(T), seed=k) for k, T in enumerate(Ts)]
+    arm = models.load_arm("panda")
+    methods.solve(arm, given(Ts[0]))   # builds this arm's fast path
+    kept = [methods.solve(arm, given(T), seed=k) for k, T in enumerate(Ts)]
+    n = panda.dof
+    for k, (res, ref) in enumerate(zip(kept, full)):
+        assert type(res).__name__ == "KernelResult"
+        np.testing.assert_array_equal(res.q, ref.q)
+        assert res.status == ref.status and res.counts == ref.counts and res.message == ref.message
+        np.testing.assert_array_equal(res.trace_q, ref.trace_q)
+        np.testing.assert_array_equal(res.trace_r, ref.trace_r)
+        buf = res._f[1]
+        if k >= 2:   # past the two pooled buffers: the copy holds out and the trace rows only
+            assert buf.size == n + OUT + len(ref.trace_q) * (n + 5)
+
+
+@pytest.mark.skipif(not methods.kernel.AVAILABLE, reason=methods.kernel.UNAVAILABLE)
 def test_two_arm_objects_alternating_both_take_the_fast_path(goal):
     a, b = models.load_arm("panda"), models.load_arm("panda")
     p = goal.translation.copy()

@@ -86,6 +86,7 @@ from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
+import pinocchio as pin
 
 from models import Arm
 
@@ -99,6 +100,7 @@ from ..registry import register, register_unavailable
 from ..result import IKResult, Status
 from ..system import Counts, KnownSystem, System
 from .chain import Chain, build_chain
+from ..targets import _spatialmath
 from .starts import draw_box
 
 #: status codes of the compiled solve, in order
@@ -322,6 +324,7 @@ class ArmKernel:
 
 
 _MISSING = object()
+_SE3 = pin.SE3
 _new = object.__new__
 _LAZY = ("method", "system", "status", "q", "r", "error", "counts", "trace_q", "trace_r", "trace_h",
          "trace_renewed", "wall_time_s", "message", "params", "trace_secant", "rot_error")
@@ -460,51 +463,122 @@ class FastKernel:
         self._entry = compiled_entry(_jit.run)
         self._empty = np.empty(0)
         self.pool = new_pool(self.size)
+        #: a third buffer, used when both of ``pool`` are held (a caller that keeps its
+        #: results): its output is copied into a compact array the result keeps
+        self.scratch = [np.empty(self.size)]
+        #: the target vector of each buffer (pool 0, pool 1, scratch): owned with it
+        self.slots = [target_slot(pose) for _ in range(3)]
 
         self.call = self._closure()
 
     def _closure(self) -> Any:
-        """The call as a closure over its constants (locals are faster than attributes: the
-        whole Python side of a fast solve is about a microsecond).
+        """The call as a closure over its constants (locals are faster than attributes, and a
+        call that follows other work finds few of them in the CPU's caches: every object the
+        Python side touches costs there).
 
-        It calls :func:`._jit.run`'s compiled entry point directly (:func:`compiled_entry`),
-        so the array types numba's dispatcher would check are checked here first: ``q0`` and
-        the target must be 1-D, C-contiguous, native float64 ndarrays (anything else goes to
-        the full path, which converts or refuses it).
+        It takes the target in the forms of :func:`methods.targets.fast_target` and reads it
+        straight into the target vector of its output buffer's slot (:func:`target_slot`;
+        a float64 array position target is passed as it is), then calls :func:`._jit.run`'s
+        compiled entry point directly (:func:`compiled_entry`), so the array types numba's
+        dispatcher would check are checked here first: ``q0`` and the target must be native
+        float64 ndarrays (``q0`` 1-D and C-contiguous; anything else goes to the full path,
+        which converts or refuses it).
 
-        Thread-safe: the closure's constants are only read; the target (pose) is packed into a
-        new array, the output buffer is one nothing else holds (:func:`take_buffer`) and the
-        seed an argument, so calls from several threads give the numbers of the same calls
-        made serially.  The solve runs in slices of ``SLICE_MAX`` evaluations (one call for
-        all but the longest solves), Python handling signals between them: Ctrl-C ends it."""
+        The output buffer: one of the pool's two that nothing else holds (by reference
+        count, :func:`take_buffer`), so ``res = solve(...)`` in a loop never allocates; when
+        both are held (a caller that keeps its results) the scratch buffer, whose used part
+        (out and the last attempt's trace rows, about 1 KB) is then copied for the result --
+        a fresh full-size buffer per kept result cost 3-4 us on a cold cache (new memory);
+        only when the scratch one is held too (threads) a new one.
+
+        Thread-safe: the closure's constants are only read; a slot's target vector is written
+        only by the caller that holds its buffer, the seed is an argument, so calls from
+        several threads give the numbers of the same calls made serially.  The solve runs in
+        slices of ``SLICE_MAX`` evaluations (one call for all but the longest solves), Python
+        handling signals between them: Ctrl-C ends it."""
         run, S, I, size, empty, pose = self._entry, self.S, self.I, self.size, self._empty, self.pose
-        fast, pool = self, self.pool
-        take, clock, concat, ndarray = take_buffer, time.perf_counter, np.concatenate, np.ndarray
-        slice_, paused = SLICE_MAX, PAUSED
+        fast, pool, scratch, slots = self, self.pool, self.scratch, self.slots
+        clock, ndarray, refs, new, SE3 = time.perf_counter, np.ndarray, sys.getrefcount, np.empty, _SE3
+        slice_, paused, idx, n = SLICE_MAX, PAUSED, _POSE_INDEX, self.n
+        rows_at, out, row = n + 4, n + OUT, n + 5
+        triple = _triple
 
-        def call(target: np.ndarray, rotation: Any, q0: Any, seed: int) -> KernelResult | None:
-            if pose:
-                if type(rotation) is not ndarray or rotation.shape != (3, 3):
-                    return None
-                target = concat((target, rotation.reshape(9)))
-            if target.dtype is not F64 or target.ndim != 1 or target.strides[0] != 8:
-                return None
+        def call(target: Any, rotation: Any, q0: Any, seed: int) -> KernelResult | None:
             if q0 is None:
                 q0 = empty
             elif (type(q0) is not ndarray or q0.dtype is not F64 or q0.ndim != 1
                   or q0.strides[0] != 8):
                 return None
-            buf = take(pool, size)
+            # a buffer nothing else holds (its refcount: the list's slot, this name, the argument)
+            k, buf = 0, pool[0]
+            if refs(buf) > 3:
+                k, buf = 1, pool[1]
+                if refs(buf) > 3:
+                    k, buf = 2, scratch[0]
+                    if refs(buf) > 3:
+                        k, buf = 3, new(size)
+            slot = slots[k] if k < 3 else target_slot(pose)
+            t = type(target)
+            if not pose:
+                if t is ndarray:
+                    if target.dtype is not F64 or target.ndim != 1 or target.strides[0] != 8:
+                        return None
+                    tv = target
+                elif (t is list or t is tuple) and rotation is None:
+                    if not triple(target, slot):
+                        return None
+                    tv = slot
+                else:
+                    return None
+            else:
+                tv, P, R, tail, v16 = slot
+                if t is ndarray and target.dtype is F64:
+                    if target.shape == (4, 4) and rotation is None:
+                        target.take(idx, out=v16)   # [p, R row-major, last row]
+                        a, b, c, d = tail.tolist()
+                        if not (a == 0.0 and b == 0.0 and c == 0.0 and d == 1.0):
+                            return None
+                        rotation = R
+                    elif target.shape == (3,):
+                        P[...] = target
+                    else:
+                        return None
+                elif t is SE3 and rotation is None:
+                    P[...] = target.translation
+                    R[...] = target.rotation
+                    rotation = R
+                elif t is list or t is tuple:
+                    if not triple(target, P):
+                        return None
+                elif rotation is None and t.__module__.startswith("spatialmath"):
+                    A = _spatialmath(target)
+                    if type(A) is not ndarray or A.dtype is not F64 or A.shape != (4, 4):
+                        return None
+                    A.take(idx, out=v16)
+                    a, b, c, d = tail.tolist()
+                    if not (a == 0.0 and b == 0.0 and c == 0.0 and d == 1.0):
+                        return None
+                    rotation = R
+                else:
+                    return None
+                if rotation is not R:
+                    if type(rotation) is not ndarray or rotation.dtype is not F64 or rotation.shape != (3, 3):
+                        return None
+                    R[...] = rotation
             try:   # shapes, finiteness and limits are checked inside (a huge seed: OverflowError)
                 t0 = clock()
-                code = run(q0, target, seed, S, I, buf, slice_, False)
+                code = run(q0, tv, seed, S, I, buf, slice_, False)
                 while code == paused:   # Python handles a pending Ctrl-C here
-                    code = run(q0, target, seed, S, I, buf, slice_, True)
+                    code = run(q0, tv, seed, S, I, buf, slice_, True)
                 wall = clock() - t0
             except (TypeError, ValueError, OverflowError):
                 return None
             if code >= BAD_START and code != REFUTED:
                 return None
+            if k == 2:   # the scratch buffer: the result keeps a copy of what it reads (out and
+                # the trace rows written: a kept result's memory is new memory, each page of it
+                # a page fault, so the fewer bytes the better)
+                buf = buf[:out + int(buf[rows_at]) * row].copy()
             res = _new(KernelResult)   # the lazy fields read _f (KernelResult.__init__ is for copies)
             res._f = (fast, buf, code, wall)
             return res
@@ -589,6 +663,42 @@ def take_buffer(pool: list[np.ndarray], size: int, _refs: Any = sys.getrefcount)
 
 #: the dtype the compiled entry takes (native float64: one object, compared by identity)
 F64 = np.dtype(np.float64)
+
+#: where the pose target vector [p, R row-major] and the last row are in a row-major 4 x 4
+#: homogeneous matrix (one ``take`` fills a slot's 16 floats)
+_POSE_INDEX = np.array([3, 7, 11, 0, 1, 2, 4, 5, 6, 8, 9, 10, 12, 13, 14, 15], np.intp)
+
+
+def target_slot(pose: bool) -> Any:
+    """The target vector of one output buffer, as the compiled call takes it: 3 floats
+    (position), or for the pose task (v, P, R, tail, v16): v = [p, R row-major] (12 floats,
+    the first of v16, whose last 4, ``tail``, take a 4 x 4 matrix's last row), P and R views of
+    its position and 3 x 3 rotation."""
+    if not pose:
+        return np.empty(3)
+    v16 = np.empty(16)
+    return v16[:12], v16[:3], v16[3:12].reshape(3, 3), v16[12:], v16
+
+
+def _triple(target: Any, into: np.ndarray) -> bool:
+    """Write a list or tuple of 3 real numbers (float, int or numpy float64; not bool) into
+    ``into``; False for anything else (the full path then converts or refuses it)."""
+    if len(target) != 3:
+        return False
+    x, y, z = target
+    if not (type(x) is float and type(y) is float and type(z) is float):
+        for v in (x, y, z):   # real numbers only (a bool is an int: refused here, named later)
+            if not (type(v) is float or type(v) is int or type(v) is np.float64):
+                return False
+        try:
+            into[0], into[1], into[2] = float(x), float(y), float(z)
+        except OverflowError:   # an int beyond the float range: the full path names it
+            return False
+        return True
+    into[0] = x
+    into[1] = y
+    into[2] = z
+    return True
 
 
 def compiled_entry(dispatcher: Any) -> Any:
