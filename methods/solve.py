@@ -24,7 +24,7 @@ the joint limits (1e-9 slack) when ``limits``.  A method that reports convergenc
 refutes gets status ``max_iter`` and a message saying so.  Which forward kinematics:
 
 - the fast path (a kernel method, the same arm and settings as an earlier call, the target
-  in one of the forms :func:`methods.targets.fast_target` reads -- a 3-vector as a float64
+  in one of the forms the fast call reads (:mod:`methods.targets`) -- a 3-vector as a float64
   array, a list or a tuple, a float64 4 x 4 matrix, a ``pinocchio.SE3``, a spatialmath
   ``SE3`` -- with ``rotation`` None or a float64 3 x 3 array, and ``q0`` a float64 array or
   None): the kernel's own, at

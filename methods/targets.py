@@ -7,16 +7,18 @@ orientation) for the pose task; and, with any of them, ``rotation=`` a 3 x 3 rot
 
 Two readers of the same forms:
 
-- :func:`fast_target`, for the fast path: the common forms converted in a few hundred
-  nanoseconds to what the compiled call takes (a C-contiguous float64 3-vector and a float64
-  3 x 3 array or None), checking only types and shapes (the compiled call checks finiteness
-  and the rotation itself); anything else gives None, and the caller takes the full path;
+- the fast path's, inside :class:`methods.kernel.methods.FastKernel`'s call: the common forms
+  (a float64 array, a list or tuple of 3 real numbers, a float64 4 x 4 matrix, a
+  ``pinocchio.SE3``, a spatialmath ``SE3``; ``rotation=`` a float64 3 x 3 array) written
+  straight into the target vector the compiled call takes, checking only types and shapes
+  (the compiled call checks finiteness and the rotation itself); anything else goes to
+  the full path;
 - :func:`parse_target`, the full path: every form, every entry validated (real numbers only:
   no bool, complex, string or object entries; finite; a proper rotation), each refusal an
   :class:`InvalidProblem` that names the problem.
 
 Both give the same position and rotation for the same input, so a call gives the same result
-whichever path it takes.
+whichever path it takes (tested for every form: ``tests/test_solve_inputs.py``).
 """
 
 from __future__ import annotations
@@ -29,9 +31,6 @@ import pinocchio as pin
 
 from .errors import InvalidProblem
 
-_F64 = np.dtype(np.float64)
-_ndarray = np.ndarray
-_SE3 = pin.SE3
 _FORMS = "a 3-vector, a 4 x 4 homogeneous matrix, a pinocchio.SE3 or a spatialmath SE3"
 
 
@@ -49,69 +48,6 @@ def _spatialmath(x: Any) -> np.ndarray | None:
         return np.asarray(data[0])
     except (AttributeError, TypeError):
         return None
-
-
-def fast_target(target: Any, rotation: Any) -> tuple[np.ndarray, np.ndarray | None] | None:
-    """(p, R) for the fast path from the common forms, or None (the full path decides).
-
-    p: a float64 array of shape (3,), C-contiguous for the position task (for the pose task a
-    view of the caller's matrix may be strided: the call copies p and R into one vector); R: a
-    float64 array of shape (3, 3) or None.  Entries are not checked here: the compiled call
-    refuses non-finite ones and a matrix that is not a rotation, and the full path then names
-    the problem."""
-    t = type(target)
-    R = None
-    if t is _ndarray:
-        return _from_array(target, rotation)
-    if t is list or t is tuple:
-        if len(target) != 3:
-            return None
-        x, y, z = target
-        if not (type(x) is float and type(y) is float and type(z) is float):
-            for v in (x, y, z):   # real numbers only (a bool is an int: refused here, named later)
-                if not (type(v) is float or type(v) is int or type(v) is np.float64):
-                    return None
-        p = np.array((x, y, z))
-        if p.dtype is not _F64:
-            if p.dtype.kind not in "iu":   # an int beyond int64 makes an object array
-                return None
-            p = p.astype(float)
-    elif t is _SE3:
-        if rotation is not None:
-            return None
-        p, R = target.translation, target.rotation
-    elif rotation is None and t.__module__.startswith("spatialmath"):
-        A = _spatialmath(target)
-        return None if type(A) is not _ndarray else _from_array(A, None)
-    else:
-        return None
-    if rotation is None:
-        return p, R
-    if type(rotation) is _ndarray and rotation.dtype is _F64 and rotation.shape == (3, 3):
-        return p, rotation
-    return None
-
-
-def _from_array(target: np.ndarray, rotation: Any) -> tuple[np.ndarray, np.ndarray | None] | None:
-    """:func:`fast_target` of an ndarray: a 3-vector, or a homogeneous 4 x 4 matrix."""
-    if target.dtype is not _F64:
-        return None
-    shape = target.shape
-    if shape == (4, 4):
-        if rotation is not None:
-            return None   # given twice: the full path compares them
-        a, b, c, d = target[3].tolist()
-        if not (a == 0.0 and b == 0.0 and c == 0.0 and d == 1.0):
-            return None
-        # strided views: the pose call copies p and R into one target vector
-        return target[:3, 3], target[:3, :3]
-    if shape != (3,):
-        return None
-    if rotation is None:
-        return target, None
-    if type(rotation) is _ndarray and rotation.dtype is _F64 and rotation.shape == (3, 3):
-        return target, rotation
-    return None
 
 
 def real_array(what: str, value: Any) -> np.ndarray:

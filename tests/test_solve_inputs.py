@@ -304,3 +304,44 @@ def test_every_form_in_threads_equals_a_serial_run(panda):
         t.join()
     for a, b in zip(serial, out):
         np.testing.assert_array_equal(a, b)
+
+
+@needs_kernel
+def test_kept_results_in_threads_equal_a_serial_run(panda):
+    """4 threads that keep every result (so the pooled buffers are held and each call takes
+    the scratch buffer or a new one), switching threads as often as the interpreter allows:
+    every result's q, counts and trace equal the serial run's."""
+    import threading
+
+    rng = np.random.default_rng(23)
+    fast = [f for f in _forms(pin.SE3.Identity()) if f not in FULL_PATH]
+    calls = []
+    for i in range(40):
+        forms = _forms(panda.placement(panda.random_configuration(rng)))
+        calls += [(*forms[f], i) for f in fast]
+    for args, kwargs, i in calls[:len(fast)]:   # build every fast path
+        methods.solve(panda, *args, seed=i, **kwargs)
+    serial = [methods.solve(panda, *a, seed=i, **kw) for a, kw, i in calls]
+    out: list = [None] * len(calls)
+
+    def work(k: int) -> None:
+        for j in range(k, len(calls), 4):
+            a, kw, i = calls[j]
+            out[j] = methods.solve(panda, *a, seed=i, **kw)
+
+    before = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)
+    try:
+        threads = [threading.Thread(target=work, args=(k,)) for k in range(4)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    finally:
+        sys.setswitchinterval(before)
+    for a, b in zip(serial, out):
+        assert type(b).__name__ == "KernelResult"
+        np.testing.assert_array_equal(a.q, b.q)
+        assert a.counts == b.counts and a.status == b.status
+        np.testing.assert_array_equal(a.trace_q, b.trace_q)
+        np.testing.assert_array_equal(a.trace_r, b.trace_r)

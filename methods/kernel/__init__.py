@@ -44,7 +44,10 @@ arguments (:func:`._jit.run`; dispatch costs ~0.06 us per argument).  On the fas
 more: the compiled entry point called without numba's dispatcher, the argument types checked
 in Python instead (-1.2 to -1.6 us after a pink solve), and the output buffer taken from a
 pool of two that nothing else holds instead of ``np.empty`` (-3.5 to -4 us after a pink solve;
-a caller that keeps every result still gets a new buffer per call).
+a caller that keeps every result gets, from a third buffer, a copy of the part its result
+reads, about 1 KB instead of a new 4.5-5 KB buffer per call), and the target read straight into
+that buffer's own target vector (a list, a 4 x 4 matrix, an SE3: no ``np.array`` or
+``np.concatenate`` per call).
 
 Where numba cannot be imported (or ``IKREFORM_NO_NUMBA=1`` is set, which CI uses to test that
 path), the kernel methods are registered as unavailable with the reason, and
