@@ -15,7 +15,8 @@ _LOCK = threading.Lock()
 
 class LazyModule:
     """Stands for the module ``name``: imported at the first attribute read (thread-safe: the
-    import system locks per module), then every read is a plain ``getattr`` on it."""
+    import system locks per module), then every read is a plain ``getattr`` on it, and every
+    write (or deletion) an attribute write on the module."""
 
     __slots__ = ("_name", "_module")
 
@@ -34,6 +35,15 @@ class LazyModule:
 
     def __getattr__(self, attr: str) -> Any:
         return getattr(self._load(), attr)
+
+    def __setattr__(self, attr: str, value: Any) -> None:
+        if attr in LazyModule.__slots__:
+            object.__setattr__(self, attr, value)
+        else:   # on the module itself, as with the module in hand (e.g. a test's monkeypatch)
+            setattr(self._load(), attr, value)
+
+    def __delattr__(self, attr: str) -> None:
+        delattr(self._load(), attr)
 
     def __repr__(self) -> str:
         state = "imported" if self._module is not None else "not imported yet"

@@ -49,6 +49,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
+import sys
 import time
 import warnings
 from typing import Any
@@ -66,6 +67,7 @@ from .problem import Problem
 from .registry import available, entry, get, parse_spec
 from .result import IKResult, Status
 from .system import Counts, KnownSystem
+from .kernel.methods import BAD_START, PAUSED, REFUTED, SLICE_MAX, KernelResult
 from .targets import parse_target, real_array
 
 DEFAULT_METHOD = "kernel-lm:w=0.1:clamp=true"
@@ -91,8 +93,9 @@ _FAST = LRU(32)
 #: cleared past LAST_MAX entries
 _LAST: dict[Any, tuple] = {}
 LAST_MAX = 64
-_NO_LAST = (object(),) * 7 + (None,)
+_NO_LAST = (object(),) * 7 + (None, None)
 ndarray, F64 = np.ndarray, np.dtype(np.float64)
+_refs, _clock, _new = sys.getrefcount, time.perf_counter, object.__new__
 #: the smallest tol [m] and rot_tol [rad] accepted: below it the check would compare
 #: floating-point rounding of the forward kinematics (~1e-16 m on a 1 m arm)
 TOL_MIN = 1e-12
@@ -266,7 +269,7 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
             t is ndarray or t is list or t is tuple)
         # the same settings as the last fast call of this method?
         last = (method, id(arm))   # per arm object too: calls may alternate between arms
-        a0, t0, r0, re0, mi0, l0, nr0, call = _LAST.get(last, _NO_LAST)
+        a0, t0, r0, re0, mi0, l0, nr0, call, inline = _LAST.get(last, _NO_LAST)
         if not (arm is a0 and tol is t0 and rot_tol is r0 and restarts is re0 and max_iter is mi0
                 and limits is l0 and nr is nr0):
             call = None
@@ -276,12 +279,41 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
                 hit = _FAST.get((arm if type(arm) is str else id(arm), method, tol, rot_tol,
                                  restarts, max_iter, limits, nr))
                 if hit is not None and (type(arm) is str or hit[0] is arm):
-                    call = hit[1]
+                    call, inline = hit[1], hit[2]
                     if len(_LAST) > LAST_MAX:
                         _LAST.clear()
-                    _LAST[last] = (arm, tol, rot_tol, restarts, max_iter, limits, nr, call)
+                    _LAST[last] = (arm, tol, rot_tol, restarts, max_iter, limits, nr, call, inline)
         if call is not None and type(seed) is int and seed >= 0:
-            res = call(target, rotation, q0, seed)
+            # the commonest call (a float64 array position target, q0 an array or None, the
+            # last result dropped) made here: a Python call fewer, ~1 us on a cold cache
+            res = None
+            if inline is not None and t is ndarray:   # (inline: the position task only)
+                run, S, I, pool, empty, fast = inline
+                buf = pool[0]   # a pooled buffer nothing else holds: the list, this name, the argument
+                if _refs(buf) > 3:
+                    buf = pool[1]
+                    if _refs(buf) > 3:
+                        buf = None   # both held (kept results): the call's scratch buffer
+                if (buf is not None and target.dtype is F64 and target.strides[0] == 8
+                        and (q0 is None or (type(q0) is ndarray and q0.dtype is F64 and q0.ndim == 1
+                                            and q0.strides[0] == 8))):
+                    if q0 is None:
+                        q0 = empty
+                    try:   # as FastKernel's call (see there)
+                        t0 = _clock()
+                        code = run(q0, target, seed, S, I, buf, SLICE_MAX, False)
+                        while code == PAUSED:   # Python handles a pending Ctrl-C here
+                            code = run(q0, target, seed, S, I, buf, SLICE_MAX, True)
+                        wall = _clock() - t0
+                    except (TypeError, ValueError, OverflowError):
+                        code = BAD_START
+                    if code < BAD_START or code == REFUTED:
+                        res = _new(KernelResult)
+                        res._f = (fast, buf, code, wall)
+                    else:
+                        q0 = None if q0 is empty else q0
+            if res is None:
+                res = call(target, rotation, q0, seed)
             if res is not None:
                 if res._f[2]:   # (fast kernel, buffer, status code, wall time): not converged
                     check_reach(_arm(arm), parse_target(target, rotation)[0], tol)   # say why it could not
@@ -379,7 +411,7 @@ def _remember(arm: str | Arm, a: Arm, m: Any, method: str | None, tol: float, ro
     if hit is None or hit[0] is not a:
         fast = kernel.methods.FastKernel(m, a, tol=tol, rot_tol=rot_tol, max_iter=max_iter,
                                          restarts=restarts, limits=bool(limits), pose=pose)
-        _FAST.put(key, (a, fast.call))
+        _FAST.put(key, (a, fast.call, fast.inline))
 
 
 def _bad_start(a: Arm, q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> str:

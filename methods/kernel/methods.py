@@ -468,6 +468,9 @@ class FastKernel:
         self.scratch = [np.empty(self.size)]
         #: the target vector of each buffer (pool 0, pool 1, scratch): owned with it
         self.slots = [target_slot(pose) for _ in range(3)]
+        #: what :func:`methods.solve` needs to make the commonest call itself (position task,
+        #: an array target, a pooled buffer free), as this call would (None for the pose task)
+        self.inline = None if pose else (self._entry, self.S, self.I, self.pool, self._empty, self)
 
         self.call = self._closure()
 

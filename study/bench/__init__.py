@@ -38,7 +38,8 @@ result; its output buffer from a pool of two, see :func:`methods.kernel.methods.
 here every result is dropped after its check, as ik_LM's solution object is).  The ``/bare``
 row: the fast path's output buffer and compiled call alone.  The ``/kept`` row: the public
 call of its spec (on a second load of the arm, so with its own fast path), every result kept
-to the end: what a caller that stores its results pays (a new buffer per call).
+to the end (appended to a list after the clock): what a caller that stores its results pays
+(its pooled buffers held, each result a compact copy of what it reads).
 
 Input-form rows (``spec/FORM``): the public call of ``spec`` with the target in another form
 than the float64 array (and ``rotation=`` array) of the plain row, made before the clock, the
@@ -200,19 +201,14 @@ def _ours(arm: models.Arm, spec: str, restarts: int, max_iter: int, tol: float,
 def _kept(arm: models.Arm, spec: str, restarts: int, max_iter: int, tol: float,
           rot_tol: float) -> Callable[[Case], Any]:
     """``spec/kept``: the ``spec`` row, but every result is kept until the end of the bench
-    (a caller that stores its results): the fast path's output buffers are then never free,
-    and every call allocates a new one.  ``arm`` must be another object than the ``spec``
-    row's (the fast path, and its buffers, are per arm object)."""
+    (a caller that stores its results): the fast path's pooled output buffers are then never
+    free.  The call is the ``spec`` row's own (the same public call, no wrapper inside the
+    clock); the bench appends each result to ``call.keep`` after the clock.  ``arm`` must be
+    another object than the ``spec`` row's (the fast path, and its buffers, are per arm
+    object)."""
     ours = _ours(arm, spec, restarts, max_iter, tol, rot_tol)
-    kept: list[Any] = []
-
-    def call(case: Case) -> Any:
-        res = ours(case)
-        kept.append(res)   # after the call: only what later calls find held is measured
-        return res
-
-    call.to_user = ours.to_user  # type: ignore[attr-defined]
-    return call
+    ours.keep = []  # type: ignore[attr-defined]
+    return ours
 
 
 def _in_form(case: Case, form: str) -> tuple[Any, np.ndarray | None]:
@@ -336,6 +332,9 @@ def bench_arm(arm_name: str, task: str, specs: list[str], targets: int = 100, re
                 out = call(case)
                 t1 = time.perf_counter()
                 times[label][rep, i] = t1 - t0
+                keep = getattr(call, "keep", None)
+                if keep is not None:   # a /kept row: the result stays alive to the end
+                    keep.append(out)
                 ok[label][rep, i] = judge(judge_arm, call.to_user(out), case.target,  # type: ignore
                                           case.rotation, cfg).success
     ref = times.get(REFERENCE)
