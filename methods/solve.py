@@ -284,34 +284,49 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
                         _LAST.clear()
                     _LAST[last] = (arm, tol, rot_tol, restarts, max_iter, limits, nr, call, inline)
         if call is not None and type(seed) is int and seed >= 0:
-            # the commonest call (a float64 array position target, q0 an array or None, the
-            # last result dropped) made here: a Python call fewer, ~1 us on a cold cache
+            # the commonest calls (a position target as a float64 array or a list or tuple of
+            # floats, q0 an array or None) made here as FastKernel's call would make them: a
+            # Python call fewer, ~1 us on a cold cache; the others by that call
             res = None
-            if inline is not None and t is ndarray:   # (inline: the position task only)
-                run, S, I, pool, empty, fast = inline
-                buf = pool[0]   # a pooled buffer nothing else holds: the list, this name, the argument
+            if inline is not None:   # (the position task only)
+                run, S, I, pool, scratch, slots, empty, fast, o = inline
+                # a buffer nothing else holds (its refcount: the list's slot, this name, the argument)
+                k, buf = 0, pool[0]
                 if _refs(buf) > 3:
-                    buf = pool[1]
-                    if _refs(buf) > 3:
-                        buf = None   # both held (kept results): the call's scratch buffer
-                if (buf is not None and target.dtype is F64 and target.strides[0] == 8
-                        and (q0 is None or (type(q0) is ndarray and q0.dtype is F64 and q0.ndim == 1
-                                            and q0.strides[0] == 8))):
-                    if q0 is None:
-                        q0 = empty
+                    k, buf = 1, pool[1]
+                    if _refs(buf) > 3:   # both held (kept results): the scratch buffer
+                        k, buf = 2, scratch[0]
+                        if _refs(buf) > 3:
+                            buf = None
+                tv = None
+                if buf is None:
+                    pass
+                elif t is ndarray:
+                    if target.dtype is F64 and target.strides[0] == 8:
+                        tv = target
+                elif len(target) == 3:   # a list or tuple of floats: into the buffer's target vector
+                    x, y, z = target
+                    if type(x) is float and type(y) is float and type(z) is float:
+                        tv = slots[k]
+                        tv[0] = x
+                        tv[1] = y
+                        tv[2] = z
+                if tv is not None and (q0 is None or (type(q0) is ndarray and q0.dtype is F64
+                                                      and q0.ndim == 1 and q0.strides[0] == 8)):
+                    q = empty if q0 is None else q0
                     try:   # as FastKernel's call (see there)
                         t0 = _clock()
-                        code = run(q0, target, seed, S, I, buf, SLICE_MAX, False)
+                        code = run(q, tv, seed, S, I, buf, SLICE_MAX, False)
                         while code == PAUSED:   # Python handles a pending Ctrl-C here
-                            code = run(q0, target, seed, S, I, buf, SLICE_MAX, True)
+                            code = run(q, tv, seed, S, I, buf, SLICE_MAX, True)
                         wall = _clock() - t0
                     except (TypeError, ValueError, OverflowError):
                         code = BAD_START
                     if code < BAD_START or code == REFUTED:
+                        if k == 2:   # the result keeps a copy of what it reads (out, trace rows)
+                            buf = buf[:o + int(buf[o - 4]) * (o - 3)].copy()
                         res = _new(KernelResult)
                         res._f = (fast, buf, code, wall)
-                    else:
-                        q0 = None if q0 is empty else q0
             if res is None:
                 res = call(target, rotation, q0, seed)
             if res is not None:

@@ -468,9 +468,11 @@ class FastKernel:
         self.scratch = [np.empty(self.size)]
         #: the target vector of each buffer (pool 0, pool 1, scratch): owned with it
         self.slots = [target_slot(pose) for _ in range(3)]
-        #: what :func:`methods.solve` needs to make the commonest call itself (position task,
-        #: an array target, a pooled buffer free), as this call would (None for the pose task)
-        self.inline = None if pose else (self._entry, self.S, self.I, self.pool, self._empty, self)
+        #: what :func:`methods.solve` needs to make the commonest calls itself (position task:
+        #: an array, list or tuple target), as this call would (None for the pose task); the
+        #: last item is n + OUT (out's length: the trace length at n + 4, its rows n + 5 wide)
+        self.inline = None if pose else (self._entry, self.S, self.I, self.pool, self.scratch,
+                                         self.slots, self._empty, self, self.n + OUT)
 
         self.call = self._closure()
 
