@@ -34,7 +34,9 @@ refutes gets status ``max_iter`` and a message saying so.  Which forward kinemat
   ``IKResult``'s five trace arrays (built lazily, :class:`methods.kernel.methods.KernelResult`)
   is what makes the call a few microseconds.  Everything that does not change between calls
   (arm, method, tolerances, budget) was validated on the first call and packed once
-  (:class:`methods.kernel.methods.FastKernel`); the shapes, finiteness, limits of q0 and the
+  (:class:`methods.kernel.methods.FastKernel`; the position task with an array, list or tuple
+  target is called from here, the other forms through the FastKernel's call: every Python
+  call costs about 1 us on a cold cache); the shapes, finiteness, limits of q0 and the
   rotation's orthonormality are checked inside the compiled call, and any input it refuses
   is handed to the full path, which raises the error that names the problem;
 - every other call (the first one, other target forms, the Python methods): Pinocchio's
@@ -324,7 +326,7 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
                         code = BAD_START
                     if code < BAD_START or code == REFUTED:
                         if k == 2:   # the result keeps a copy of what it reads (out, trace rows)
-                            buf = buf[:o + int(buf[o - 4]) * (o - 3)].copy()
+                            buf = buf[:o + int(buf.item(o - 4)) * (o - 3)].copy()
                         res = _new(KernelResult)
                         res._f = (fast, buf, code, wall)
             if res is None:

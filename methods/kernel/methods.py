@@ -583,7 +583,7 @@ class FastKernel:
             if k == 2:   # the scratch buffer: the result keeps a copy of what it reads (out and
                 # the trace rows written: a kept result's memory is new memory, each page of it
                 # a page fault, so the fewer bytes the better)
-                buf = buf[:out + int(buf[rows_at]) * row].copy()
+                buf = buf[:out + int(buf.item(rows_at)) * row].copy()
             res = _new(KernelResult)   # the lazy fields read _f (KernelResult.__init__ is for copies)
             res._f = (fast, buf, code, wall)
             return res
