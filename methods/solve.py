@@ -420,7 +420,7 @@ def _secondary(posture: Any, secondary: Any) -> Any:
 def _remember(arm: str | Arm, a: Arm, m: Any, method: str | None, tol: float, rot_tol: float,
               restarts: int, max_iter: int, limits: bool, pose: bool) -> None:
     """Keep a :class:`kernel.methods.FastKernel` for these (validated) settings: the next call
-    with the same arm, method and settings and a target form :func:`fast_target` reads takes
+    with the same arm, method and settings and a target form the fast call reads takes
     the fast path."""
     key = (arm if type(arm) is str else id(arm), method, tol, rot_tol, restarts, max_iter, limits,
            not pose)

@@ -481,9 +481,11 @@ class FastKernel:
         call that follows other work finds few of them in the CPU's caches: every object the
         Python side touches costs there).
 
-        It takes the target in the forms of :func:`methods.targets.fast_target` and reads it
-        straight into the target vector of its output buffer's slot (:func:`target_slot`;
-        a float64 array position target is passed as it is), then calls :func:`._jit.run`'s
+        It takes the target in the common forms of :mod:`methods.targets` (a float64 array, a
+        list or tuple of 3 real numbers, a float64 4 x 4 matrix, a ``pinocchio.SE3``, a
+        spatialmath ``SE3``; ``rotation`` a float64 3 x 3 array) and reads it straight into the
+        target vector of its output buffer's slot (:func:`target_slot`; a float64 array
+        position target is passed as it is), then calls :func:`._jit.run`'s
         compiled entry point directly (:func:`compiled_entry`), so the array types numba's
         dispatcher would check are checked here first: ``q0`` and the target must be native
         float64 ndarrays (``q0`` 1-D and C-contiguous; anything else goes to the full path,
