@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 import subprocess
 import sys
 from pathlib import Path
@@ -395,6 +396,9 @@ def test_kept_results_keep_their_numbers_in_a_compact_copy(panda, goal, form):
         buf = res._f[1]
         if k >= 2:   # past the two pooled buffers: the copy holds out and the trace rows only
             assert buf.size == n + OUT + len(ref.trace_q) * (n + 5)
+            back = pickle.loads(pickle.dumps(res))   # and pickles as any result
+            np.testing.assert_array_equal(back.trace_r, ref.trace_r)
+            assert back.counts == ref.counts and back.error == res.error
 
 
 @pytest.mark.skipif(not methods.kernel.AVAILABLE, reason=methods.kernel.UNAVAILABLE)
