@@ -15,7 +15,6 @@ from . import (  # noqa: F401  (registration)
 from . import hqp, nlp_secondary, nullspace, pink_posture, qp_posture, sns, task_priority  # noqa: F401,E402
 from . import peers  # noqa: F401,E402  (external peers: pink, rtb-lm)
 from . import kernel  # noqa: F401,E402  (compiled kernel methods, or unavailable with the reason)
-from . import track  # noqa: F401,E402  (following a path tick by tick: methods.track.track)
 from .base import Method, pinv_step
 from .errors import (
     InvalidParameter, InvalidProblem, MethodError, MethodUnavailable, OutOfReach, UnknownMethod,
@@ -26,7 +25,6 @@ from .registry import available, entry, get, parameters, register, register_unav
 from .result import IKResult, Status
 from .secondary import Secondary
 from .solve import solve
-from .batch import BatchResult, row_seed, solve_many  # noqa: E402
 from .system import (
     Counts, InvalidObservation, KnownSystem, NominalSystem, PlantSystem, System, ToleranceBelowNoise,
     UnknownSystem,
@@ -41,3 +39,26 @@ __all__ = [
     "UnknownParameter", "InvalidParameter", "InvalidProblem", "UnsupportedTask",
     "MethodUnavailable", "OutOfReach", "solve", "Secondary", "solve_many", "BatchResult", "row_seed",
 ]
+
+#: imported at their first use, not by ``import methods`` (a program that only calls
+#: ``methods.solve`` does not pay for them): name -> the submodule it comes from
+_LAZY = {"track": ".track", "batch": ".batch", "BatchResult": ".batch", "row_seed": ".batch",
+         "solve_many": ".batch"}
+
+
+def __getattr__(name: str) -> object:
+    """``methods.track`` (following a path tick by tick) and ``methods.solve_many`` (many
+    targets in one call, with ``BatchResult`` and ``row_seed``), imported at the first read."""
+    where = _LAZY.get(name)
+    if where is None:
+        raise AttributeError(f"module 'methods' has no attribute {name!r}")
+    import importlib
+
+    module = importlib.import_module(where, __name__)
+    value = module if where == "." + name else getattr(module, name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
