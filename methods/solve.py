@@ -24,7 +24,7 @@ the joint limits (1e-9 slack) when ``limits``.  A method that reports convergenc
 refutes gets status ``max_iter`` and a message saying so.  Which forward kinematics:
 
 - the fast path (a kernel method, the same arm and settings as an earlier call, the target
-  in one of the forms :func:`methods.targets.fast_target` reads -- a 3-vector as a float64
+  in one of the forms the fast call reads (:mod:`methods.targets`) -- a 3-vector as a float64
   array, a list or a tuple, a float64 4 x 4 matrix, a ``pinocchio.SE3``, a spatialmath
   ``SE3`` -- with ``rotation`` None or a float64 3 x 3 array, and ``q0`` a float64 array or
   None): the kernel's own, at
@@ -34,7 +34,9 @@ refutes gets status ``max_iter`` and a message saying so.  Which forward kinemat
   ``IKResult``'s five trace arrays (built lazily, :class:`methods.kernel.methods.KernelResult`)
   is what makes the call a few microseconds.  Everything that does not change between calls
   (arm, method, tolerances, budget) was validated on the first call and packed once
-  (:class:`methods.kernel.methods.FastKernel`); the shapes, finiteness, limits of q0 and the
+  (:class:`methods.kernel.methods.FastKernel`; the position task with an array, list or tuple
+  target is called from here, the other forms through the FastKernel's call: every Python
+  call costs about 1 us on a cold cache); the shapes, finiteness, limits of q0 and the
   rotation's orthonormality are checked inside the compiled call, and any input it refuses
   is handed to the full path, which raises the error that names the problem;
 - every other call (the first one, other target forms, the Python methods): Pinocchio's
@@ -49,6 +51,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
+import sys
 import time
 import warnings
 from typing import Any
@@ -66,7 +69,8 @@ from .problem import Problem
 from .registry import available, entry, get, parse_spec
 from .result import IKResult, Status
 from .system import Counts, KnownSystem
-from .targets import fast_target, parse_target, real_array
+from .kernel.methods import BAD_START, PAUSED, REFUTED, SLICE_MAX, KernelResult
+from .targets import parse_target, real_array
 
 DEFAULT_METHOD = "kernel-lm:w=0.1:clamp=true"
 #: the formulation a call with ``posture=`` or ``secondary=`` uses unless ``method`` names one
@@ -91,8 +95,9 @@ _FAST = LRU(32)
 #: cleared past LAST_MAX entries
 _LAST: dict[Any, tuple] = {}
 LAST_MAX = 64
-_NO_LAST = (object(),) * 7 + (None,)
+_NO_LAST = (object(),) * 7 + (None, None)
 ndarray, F64 = np.ndarray, np.dtype(np.float64)
+_refs, _clock, _new = sys.getrefcount, time.perf_counter, object.__new__
 #: the smallest tol [m] and rot_tol [rad] accepted: below it the check would compare
 #: floating-point rounding of the forward kinematics (~1e-16 m on a 1 m arm)
 TOL_MIN = 1e-12
@@ -260,40 +265,76 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
         phase and the secondary phase together (give it room, e.g. 300).
     """
     if posture is None and secondary is None and (method is None or type(method) is str):   # fast path
-        # arrays, the common case, checked here (for the position task the fast call checks
-        # the dtype and layout, the compiled call the length); other forms by fast_target
-        if type(target) is ndarray and rotation is None and target.ndim == 1:
-            p, R = target, None
-        elif (type(target) is ndarray and type(rotation) is ndarray and target.shape == (3,)
-              and target.dtype is F64 and rotation.dtype is F64 and rotation.shape == (3, 3)):
-            p, R = target, rotation
-        else:
-            p, R = fast_target(target, rotation) or (None, None)
-        if p is not None:
-            nr = R is None
-            # the same settings as the last fast call of this method?
-            last = (method, id(arm))   # per arm object too: calls may alternate between arms
-            a0, t0, r0, re0, mi0, l0, nr0, call = _LAST.get(last, _NO_LAST)
-            if not (arm is a0 and tol is t0 and rot_tol is r0 and restarts is re0 and max_iter is mi0
-                    and limits is l0 and nr is nr0):
-                call = None
-                # exact types only: True == 1 == 1.0 would find the entry of tol=1.0
-                if (type(tol) is float and type(rot_tol) is float and type(restarts) is int
-                        and type(max_iter) is int and type(limits) is bool):
-                    hit = _FAST.get((arm if type(arm) is str else id(arm), method, tol, rot_tol,
-                                     restarts, max_iter, limits, nr))
-                    if hit is not None and (type(arm) is str or hit[0] is arm):
-                        call = hit[1]
-                        if len(_LAST) > LAST_MAX:
-                            _LAST.clear()
-                        _LAST[last] = (arm, tol, rot_tol, restarts, max_iter, limits, nr, call)
-            if call is not None and type(seed) is int and seed >= 0:
-                res = call(p, R, q0, seed)
-                if res is not None:
-                    f = res.__dict__.get("_f")   # (fast kernel, buffer, status code, wall time)
-                    if f[2] if f is not None else res.status is not Status.CONVERGED:
-                        check_reach(_arm(arm), p, tol)   # say why it could not
-                    return res
+        # the task by the target's form (the fast call reads the form itself, or gives None)
+        t = type(target)
+        nr = rotation is None and (t is not ndarray or target.ndim == 1) and (
+            t is ndarray or t is list or t is tuple)
+        # the same settings as the last fast call of this method?
+        last = (method, id(arm))   # per arm object too: calls may alternate between arms
+        a0, t0, r0, re0, mi0, l0, nr0, call, inline = _LAST.get(last, _NO_LAST)
+        if not (arm is a0 and tol is t0 and rot_tol is r0 and restarts is re0 and max_iter is mi0
+                and limits is l0 and nr is nr0):
+            call = None
+            # exact types only: True == 1 == 1.0 would find the entry of tol=1.0
+            if (type(tol) is float and type(rot_tol) is float and type(restarts) is int
+                    and type(max_iter) is int and type(limits) is bool):
+                hit = _FAST.get((arm if type(arm) is str else id(arm), method, tol, rot_tol,
+                                 restarts, max_iter, limits, nr))
+                if hit is not None and (type(arm) is str or hit[0] is arm):
+                    call, inline = hit[1], hit[2]
+                    if len(_LAST) > LAST_MAX:
+                        _LAST.clear()
+                    _LAST[last] = (arm, tol, rot_tol, restarts, max_iter, limits, nr, call, inline)
+        if call is not None and type(seed) is int and seed >= 0:
+            # the commonest calls (a position target as a float64 array or a list or tuple of
+            # floats, q0 an array or None) made here as FastKernel's call would make them: a
+            # Python call fewer, ~1 us on a cold cache; the others by that call
+            res = None
+            if inline is not None:   # (the position task only)
+                run, S, I, pool, scratch, slots, empty, fast, o = inline
+                # a buffer nothing else holds (its refcount: the list's slot, this name, the argument)
+                k, buf = 0, pool[0]
+                if _refs(buf) > 3:
+                    k, buf = 1, pool[1]
+                    if _refs(buf) > 3:   # both held (kept results): the scratch buffer
+                        k, buf = 2, scratch[0]
+                        if _refs(buf) > 3:
+                            buf = None
+                tv = None
+                if buf is None:
+                    pass
+                elif t is ndarray:
+                    if target.dtype is F64 and target.strides[0] == 8:
+                        tv = target
+                elif len(target) == 3:   # a list or tuple of floats: into the buffer's target vector
+                    x, y, z = target
+                    if type(x) is float and type(y) is float and type(z) is float:
+                        tv = slots[k]
+                        tv[0] = x
+                        tv[1] = y
+                        tv[2] = z
+                if tv is not None and (q0 is None or (type(q0) is ndarray and q0.dtype is F64
+                                                      and q0.ndim == 1 and q0.strides[0] == 8)):
+                    q = empty if q0 is None else q0
+                    try:   # as FastKernel's call (see there)
+                        t0 = _clock()
+                        code = run(q, tv, seed, S, I, buf, SLICE_MAX, False)
+                        while code == PAUSED:   # Python handles a pending Ctrl-C here
+                            code = run(q, tv, seed, S, I, buf, SLICE_MAX, True)
+                        wall = _clock() - t0
+                    except (TypeError, ValueError, OverflowError):
+                        code = BAD_START
+                    if code < BAD_START or code == REFUTED:
+                        if k == 2:   # the result keeps a copy of what it reads (out, trace rows)
+                            buf = buf[:o + int(buf.item(o - 4)) * (o - 3)].copy()
+                        res = _new(KernelResult)
+                        res._f = (fast, buf, code, wall)
+            if res is None:
+                res = call(target, rotation, q0, seed)
+            if res is not None:
+                if res._f[2]:   # (fast kernel, buffer, status code, wall time): not converged
+                    check_reach(_arm(arm), parse_target(target, rotation)[0], tol)   # say why it could not
+                return res
     a = _arm(arm)
     p, R_t = parse_target(target, rotation)
     tol, rot_tol = _tol("tol", tol), _tol("rot_tol", rot_tol)
@@ -379,7 +420,7 @@ def _secondary(posture: Any, secondary: Any) -> Any:
 def _remember(arm: str | Arm, a: Arm, m: Any, method: str | None, tol: float, rot_tol: float,
               restarts: int, max_iter: int, limits: bool, pose: bool) -> None:
     """Keep a :class:`kernel.methods.FastKernel` for these (validated) settings: the next call
-    with the same arm, method and settings and a target form :func:`fast_target` reads takes
+    with the same arm, method and settings and a target form the fast call reads takes
     the fast path."""
     key = (arm if type(arm) is str else id(arm), method, tol, rot_tol, restarts, max_iter, limits,
            not pose)
@@ -387,7 +428,7 @@ def _remember(arm: str | Arm, a: Arm, m: Any, method: str | None, tol: float, ro
     if hit is None or hit[0] is not a:
         fast = kernel.methods.FastKernel(m, a, tol=tol, rot_tol=rot_tol, max_iter=max_iter,
                                          restarts=restarts, limits=bool(limits), pose=pose)
-        _FAST.put(key, (a, fast.call))
+        _FAST.put(key, (a, fast.call, fast.inline))
 
 
 def _bad_start(a: Arm, q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> str:

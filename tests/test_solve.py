@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 import subprocess
 import sys
 from pathlib import Path
@@ -362,6 +363,42 @@ def test_fast_path_never_overwrites_a_result_someone_holds(panda, goal, pose):
         np.testing.assert_array_equal(res.trace_q, full[k].trace_q)
     for k, q in qs:
         np.testing.assert_array_equal(q, full[k].q)
+
+
+@pytest.mark.skipif(not methods.kernel.AVAILABLE, reason=methods.kernel.UNAVAILABLE)
+@pytest.mark.parametrize("form", ["array", "list", "matrix"])
+def test_kept_results_keep_their_numbers_in_a_compact_copy(panda, goal, form):
+    """A caller that keeps every result: once both pooled buffers are held, each result gets
+    a copy of what it reads (out and its trace rows), no larger than that, with the numbers of
+    the same solve on the full path (a fresh Arm object: its fast path starts cold)."""
+    from methods.kernel.methods import OUT
+
+    rng = np.random.default_rng(21)
+    qs = [panda.random_configuration(rng) for _ in range(8)]
+    Ts = [panda.placement(q) for q in qs]
+
+    def given(T):
+        if form == "matrix":
+            return T.homogeneous.copy()
+        return T.translation.tolist() if form == "list" else T.translation.copy()
+
+    full = [methods.solve(panda, given(T), seed=k) for k, T in enumerate(Ts)]
+    arm = models.load_arm("panda")
+    methods.solve(arm, given(Ts[0]))   # builds this arm's fast path
+    kept = [methods.solve(arm, given(T), seed=k) for k, T in enumerate(Ts)]
+    n = panda.dof
+    for k, (res, ref) in enumerate(zip(kept, full)):
+        assert type(res).__name__ == "KernelResult"
+        np.testing.assert_array_equal(res.q, ref.q)
+        assert res.status == ref.status and res.counts == ref.counts and res.message == ref.message
+        np.testing.assert_array_equal(res.trace_q, ref.trace_q)
+        np.testing.assert_array_equal(res.trace_r, ref.trace_r)
+        buf = res._f[1]
+        if k >= 2:   # past the two pooled buffers: the copy holds out and the trace rows only
+            assert buf.size == n + OUT + len(ref.trace_q) * (n + 5)
+            back = pickle.loads(pickle.dumps(res))   # and pickles as any result
+            np.testing.assert_array_equal(back.trace_r, ref.trace_r)
+            assert back.counts == ref.counts and back.error == res.error
 
 
 @pytest.mark.skipif(not methods.kernel.AVAILABLE, reason=methods.kernel.UNAVAILABLE)
