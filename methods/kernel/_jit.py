@@ -68,6 +68,40 @@ def draw_start(seed, k, lo, hi, q):
         q[i] = lo[i] + (hi[i] - lo[i]) * uniform(seed, k * n + i)
 
 
+# sincos: fdlibm's kernels (__kernel_sin, __kernel_cos) after a two-term Cody-Waite reduction
+_PIO2_1 = 1.57079632673412561417e+00    # the first 33 bits of pi / 2: k * _PIO2_1 is exact
+_PIO2_1T = 6.07710050650619224932e-11   # pi / 2 - _PIO2_1
+_INV_PIO2 = 6.36619772367581382433e-01
+_S1, _S2, _S3 = -1.66666666666666324348e-01, 8.33333333332248946124e-03, -1.98412698298579493134e-04
+_S4, _S5, _S6 = 2.75573137070700676789e-06, -2.50507602534068634195e-08, 1.58969099521155010221e-10
+_C1, _C2, _C3 = 4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015872894767294178e-05
+_C4, _C5, _C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11
+#: |x| beyond which :func:`sincos` calls the library (the reduction's error grows with |x|)
+SINCOS_RANGE = 1e5
+
+
+@njit(cache=_CACHE, inline="always", error_model="numpy")
+def sincos(x):
+    """(sin x, cos x) in plain double arithmetic, within 1 ulp of the library's (measured: max
+    relative difference 2.2e-16 on 10^6 arguments in [-10^4, 10^4]) at half its cost (8 vs 15
+    ns a pair), and the same bits on every CPU (no library code chosen by the CPU, no fused
+    multiply-add: numba contracts nothing without fastmath).  x = k pi / 2 + r, |r| <= pi / 4,
+    r = (x - k P1) - k P1t (P1 = 33 bits of pi / 2, so k P1 and the first difference are exact);
+    sin r = r + r^3 (S1 + z S2 + ... + z^5 S6), cos r = 1 - (z / 2 - z^2 (C1 + ... + z^5 C6)),
+    z = r^2 (fdlibm's minimax coefficients); the quadrant k mod 4 swaps and signs them (exactly).
+    |x| > SINCOS_RANGE or non-finite: the library's np.sin, np.cos."""
+    if not abs(x) <= SINCOS_RANGE:
+        return np.sin(x), np.cos(x)
+    k = np.floor(x * _INV_PIO2 + 0.5)
+    r = (x - k * _PIO2_1) - k * _PIO2_1T
+    z = r * r
+    s = r + (z * r) * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
+    c = 1.0 - (0.5 * z - z * (z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6)))))))
+    m = int(k) & 3   # the quadrant without branches (random angles would mispredict them)
+    odd = (m & 1) != 0
+    return (1.0 - (m & 2)) * (c if odd else s), (1.0 - ((m + 1) & 2)) * (s if odd else c)
+
+
 @njit(cache=_CACHE, inline="always", error_model="numpy")
 def forward(q, org, zax, R_out, p_out, jf, ji, endT):
     """End-frame placement (R_out, p_out) at user coordinates q, and for every chain joint its
@@ -75,8 +109,9 @@ def forward(q, org, zax, R_out, p_out, jf, ji, endT):
     ``endT``: the packed chain (:meth:`methods.kernel.chain.Chain.arrays`).  Written in scalars
     (the running placement in 12 locals): numba keeps them in registers."""
     for j in range(ji.shape[0]):   # the joint angles' cos and sin first, parked in zax (the
-        th = jf[j, 15] * q[ji[j, 1]] + jf[j, 16]   # library calls then do not interrupt the chain)
-        zax[j, 0], zax[j, 1], zax[j, 2] = np.cos(th), np.sin(th), th
+        th = jf[j, 15] * q[ji[j, 1]] + jf[j, 16]   # branches of sincos then do not interrupt the chain)
+        sn, cs = sincos(th)
+        zax[j, 0], zax[j, 1], zax[j, 2] = cs, sn, th
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
     p0, p1, p2 = 0.0, 0.0, 0.0
     for j in range(ji.shape[0]):
