@@ -304,29 +304,32 @@ def step3(G, f, lam, alpha, dq):
     if not a00 > 0.0:
         return False
     d0 = np.sqrt(a00)
-    l10 = a10 / d0
-    l20 = a20 / d0
+    i0 = 1.0 / d0
+    l10 = a10 * i0
+    l20 = a20 * i0
     s = a11 - l10 * l10
     if not s > 0.0:
         return False
     d1 = np.sqrt(s)
-    l21 = (a21 - l20 * l10) / d1
+    i1 = 1.0 / d1
+    l21 = (a21 - l20 * l10) * i1
     s = a22 - l20 * l20
     s -= l21 * l21
     if not s > 0.0:
         return False
     d2 = np.sqrt(s)
+    i2 = 1.0 / d2
     lo, hi = min(np.inf, d0), max(0.0, d0)
     lo, hi = min(lo, d1), max(hi, d1)
     lo, hi = min(lo, d2), max(hi, d2)
     if lo * lo <= SINGULAR_RCOND * hi * hi:
         return False
-    x0 = f[0] / d0
-    x1 = (f[1] - l10 * x0) / d1
-    x2 = ((f[2] - l20 * x0) - l21 * x1) / d2
-    x2 = x2 / d2
-    x1 = (x1 - l21 * x2) / d1
-    x0 = ((x0 - l10 * x1) - l20 * x2) / d0
+    x0 = f[0] * i0
+    x1 = (f[1] - l10 * x0) * i1
+    x2 = ((f[2] - l20 * x0) - l21 * x1) * i2
+    x2 = x2 * i2
+    x1 = (x1 - l21 * x2) * i1
+    x0 = ((x0 - l10 * x1) - l20 * x2) * i0
     for c in range(n):
         v = alpha * (((0.0 + G[0, c] * x0) + G[1, c] * x1) + G[2, c] * x2)
         dq[c] = v
@@ -341,7 +344,8 @@ def step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
     0 (Newton's pseudo-inverse step, alpha = h), E = f'f / 2; the m x m system by Cholesky.
     Returns False (dq untouched) when G G^T + lambda I is numerically singular: a pivot <= 0,
     (smallest / largest pivot)^2 <= SINGULAR_RCOND, or a non-finite value (as
-    :func:`methods.base.solve_spd`).  Three rows: :func:`step3`, the same numbers."""
+    :func:`methods.base.solve_spd`).  Three rows: :func:`step3`, six :func:`step6`: the numbers of
+    :func:`spd_step`, written out in scalars."""
     lam = 0.0
     if rule != NEWTON:
         E = 0.0
@@ -350,13 +354,14 @@ def step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
         lam = w * 0.5 * E + (w_n if rule == SUGIHARA else 0.0)
     if rows == 3:
         return step3(G, f, lam, alpha, dq)
-    return spd_step(G, f, 6, lam, alpha, A, x, dq)   # the literal: LLVM unrolls the row loops
+    return step6(G, f, lam, alpha, dq)
 
 
 @njit(cache=_CACHE, inline="always", error_model="numpy")
 def spd_step(G, f, rows, lam, alpha, A, x, dq):
     """The rest of :func:`step` for ``rows`` rows: A = G G^T + lam I, its Cholesky factor in
-    the lower triangle, x = A^-1 f, dq = alpha G^T x (False: singular or non-finite)."""
+    the lower triangle (the reciprocals of the pivots on the diagonal: the substitutions
+    multiply by them), x = A^-1 f, dq = alpha G^T x (False: singular or non-finite)."""
     n = G.shape[1]
     for i in range(rows):
         for j in range(i + 1):
@@ -373,25 +378,26 @@ def spd_step(G, f, rows, lam, alpha, A, x, dq):
         if not s > 0.0:
             return False
         d = np.sqrt(s)
-        A[j, j] = d
+        inv = 1.0 / d
+        A[j, j] = inv   # the pivot's reciprocal: one division a column, not one an entry
         lo, hi = min(lo, d), max(hi, d)
         for i in range(j + 1, rows):
             s = A[i, j]
             for c in range(j):
                 s -= A[i, c] * A[j, c]
-            A[i, j] = s / d
+            A[i, j] = s * inv
     if lo * lo <= SINGULAR_RCOND * hi * hi:
         return False
     for i in range(rows):   # L y = f, then L^T x = y
         s = f[i]
         for c in range(i):
             s -= A[i, c] * x[c]
-        x[i] = s / A[i, i]
+        x[i] = s * A[i, i]
     for i in range(rows - 1, -1, -1):
         s = x[i]
         for c in range(i + 1, rows):
             s -= A[c, i] * x[c]
-        x[i] = s / A[i, i]
+        x[i] = s * A[i, i]
     for c in range(n):
         s = 0.0
         for i in range(rows):
@@ -400,6 +406,220 @@ def spd_step(G, f, rows, lam, alpha, A, x, dq):
         if not np.isfinite(dq[c]):
             return False
     return True
+
+
+@njit(cache=_CACHE, inline="always", error_model="numpy")
+def step6(G, f, lam, alpha, dq):
+    """:func:`spd_step` for 6 rows (the pose task) written out in scalars (generated): the same
+    operations in the same order as its loops, so the same bits, with the 21 entries of
+    G G^T, the factor and the solution in registers instead of the 6 x 6 scratch."""
+    n = G.shape[1]
+    a00 = 0.0
+    a10 = a11 = 0.0
+    a20 = a21 = a22 = 0.0
+    a30 = a31 = a32 = a33 = 0.0
+    a40 = a41 = a42 = a43 = a44 = 0.0
+    a50 = a51 = a52 = a53 = a54 = a55 = 0.0
+    for c in range(n):
+        g0, g1, g2, g3, g4, g5 = G[0, c], G[1, c], G[2, c], G[3, c], G[4, c], G[5, c]
+        a00 += g0 * g0
+        a10 += g1 * g0
+        a11 += g1 * g1
+        a20 += g2 * g0
+        a21 += g2 * g1
+        a22 += g2 * g2
+        a30 += g3 * g0
+        a31 += g3 * g1
+        a32 += g3 * g2
+        a33 += g3 * g3
+        a40 += g4 * g0
+        a41 += g4 * g1
+        a42 += g4 * g2
+        a43 += g4 * g3
+        a44 += g4 * g4
+        a50 += g5 * g0
+        a51 += g5 * g1
+        a52 += g5 * g2
+        a53 += g5 * g3
+        a54 += g5 * g4
+        a55 += g5 * g5
+    a00 += lam
+    a11 += lam
+    a22 += lam
+    a33 += lam
+    a44 += lam
+    a55 += lam
+    s = a00
+    if not s > 0.0:
+        return False
+    d0 = np.sqrt(s)
+    r0 = 1.0 / d0
+    s = a10
+    l10 = s * r0
+    s = a20
+    l20 = s * r0
+    s = a30
+    l30 = s * r0
+    s = a40
+    l40 = s * r0
+    s = a50
+    l50 = s * r0
+    s = a11
+    s -= l10 * l10
+    if not s > 0.0:
+        return False
+    d1 = np.sqrt(s)
+    r1 = 1.0 / d1
+    s = a21
+    s -= l20 * l10
+    l21 = s * r1
+    s = a31
+    s -= l30 * l10
+    l31 = s * r1
+    s = a41
+    s -= l40 * l10
+    l41 = s * r1
+    s = a51
+    s -= l50 * l10
+    l51 = s * r1
+    s = a22
+    s -= l20 * l20
+    s -= l21 * l21
+    if not s > 0.0:
+        return False
+    d2 = np.sqrt(s)
+    r2 = 1.0 / d2
+    s = a32
+    s -= l30 * l20
+    s -= l31 * l21
+    l32 = s * r2
+    s = a42
+    s -= l40 * l20
+    s -= l41 * l21
+    l42 = s * r2
+    s = a52
+    s -= l50 * l20
+    s -= l51 * l21
+    l52 = s * r2
+    s = a33
+    s -= l30 * l30
+    s -= l31 * l31
+    s -= l32 * l32
+    if not s > 0.0:
+        return False
+    d3 = np.sqrt(s)
+    r3 = 1.0 / d3
+    s = a43
+    s -= l40 * l30
+    s -= l41 * l31
+    s -= l42 * l32
+    l43 = s * r3
+    s = a53
+    s -= l50 * l30
+    s -= l51 * l31
+    s -= l52 * l32
+    l53 = s * r3
+    s = a44
+    s -= l40 * l40
+    s -= l41 * l41
+    s -= l42 * l42
+    s -= l43 * l43
+    if not s > 0.0:
+        return False
+    d4 = np.sqrt(s)
+    r4 = 1.0 / d4
+    s = a54
+    s -= l50 * l40
+    s -= l51 * l41
+    s -= l52 * l42
+    s -= l53 * l43
+    l54 = s * r4
+    s = a55
+    s -= l50 * l50
+    s -= l51 * l51
+    s -= l52 * l52
+    s -= l53 * l53
+    s -= l54 * l54
+    if not s > 0.0:
+        return False
+    d5 = np.sqrt(s)
+    r5 = 1.0 / d5
+    lo, hi = min(np.inf, d0), max(0.0, d0)
+    lo, hi = min(lo, d1), max(hi, d1)
+    lo, hi = min(lo, d2), max(hi, d2)
+    lo, hi = min(lo, d3), max(hi, d3)
+    lo, hi = min(lo, d4), max(hi, d4)
+    lo, hi = min(lo, d5), max(hi, d5)
+    if lo * lo <= SINGULAR_RCOND * hi * hi:
+        return False
+    s = f[0]
+    x0 = s * r0
+    s = f[1]
+    s -= l10 * x0
+    x1 = s * r1
+    s = f[2]
+    s -= l20 * x0
+    s -= l21 * x1
+    x2 = s * r2
+    s = f[3]
+    s -= l30 * x0
+    s -= l31 * x1
+    s -= l32 * x2
+    x3 = s * r3
+    s = f[4]
+    s -= l40 * x0
+    s -= l41 * x1
+    s -= l42 * x2
+    s -= l43 * x3
+    x4 = s * r4
+    s = f[5]
+    s -= l50 * x0
+    s -= l51 * x1
+    s -= l52 * x2
+    s -= l53 * x3
+    s -= l54 * x4
+    x5 = s * r5
+    s = x5
+    x5 = s * r5
+    s = x4
+    s -= l54 * x5
+    x4 = s * r4
+    s = x3
+    s -= l43 * x4
+    s -= l53 * x5
+    x3 = s * r3
+    s = x2
+    s -= l32 * x3
+    s -= l42 * x4
+    s -= l52 * x5
+    x2 = s * r2
+    s = x1
+    s -= l21 * x2
+    s -= l31 * x3
+    s -= l41 * x4
+    s -= l51 * x5
+    x1 = s * r1
+    s = x0
+    s -= l10 * x1
+    s -= l20 * x2
+    s -= l30 * x3
+    s -= l40 * x4
+    s -= l50 * x5
+    x0 = s * r0
+    for c in range(n):
+        s = 0.0
+        s += G[0, c] * x0
+        s += G[1, c] * x1
+        s += G[2, c] * x2
+        s += G[3, c] * x3
+        s += G[4, c] * x4
+        s += G[5, c] * x5
+        v = alpha * s
+        dq[c] = v
+        if not np.isfinite(v):
+            return False
+    return True
+
 
 
 @njit(cache=_CACHE, error_model="numpy")
