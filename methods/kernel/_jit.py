@@ -103,8 +103,9 @@ def sincos(x):
 
 
 @njit(cache=_CACHE, inline="always", error_model="numpy")
-def forward(q, org, zax, R_out, p_out, jf, ji, endT):
-    """End-frame placement (R_out, p_out) at user coordinates q, and for every chain joint its
+def forward(q, org, zax, R_out, p_out, jf, ji, endT, rot):
+    """End-frame placement (R_out, p_out; R_out only where ``rot``: the position task does not
+    read it) at user coordinates q, and for every chain joint its
     world origin ``org[j]`` and world axis ``zax[j]`` (for the Jacobian).  ``jf``, ``ji``,
     ``endT``: the packed chain (:meth:`methods.kernel.chain.Chain.arrays`).  Written in scalars
     (the running placement in 12 locals): numba keeps them in registers."""
@@ -181,6 +182,8 @@ def forward(q, org, zax, R_out, p_out, jf, ji, endT):
     p_out[0] = p0 + r00 * t0 + r01 * t1 + r02 * t2
     p_out[1] = p1 + r10 * t0 + r11 * t1 + r12 * t2
     p_out[2] = p2 + r20 * t0 + r21 * t1 + r22 * t2
+    if not rot:
+        return
     for c in range(3):
         b0, b1, b2 = endT[c], endT[3 + c], endT[6 + c]
         R_out[0, c] = r00 * b0 + r01 * b1 + r02 * b2
@@ -189,12 +192,35 @@ def forward(q, org, zax, R_out, p_out, jf, ji, endT):
 
 
 @njit(cache=_CACHE, inline="always", error_model="numpy")
-def jacobian(org, zax, p_end, rows, jf, ji, G):
+def jacobian(org, zax, p_end, rows, jf, ji, G, direct):
     """Geometric Jacobian of the end frame, world-aligned (Pinocchio's LOCAL_WORLD_ALIGNED):
     column i sums mult_j [z_j x (p_end - o_j); z_j] (revolute) or mult_j [z_j; 0] (prismatic)
-    over the joints j driven by coordinate i.  ``rows`` = 3 (position) or 6 (pose)."""
+    over the joints j driven by coordinate i.  ``rows`` = 3 (position) or 6 (pose); ``direct``
+    (:func:`one_joint_each`): joint j alone drives coordinate j, so each column is one term
+    (0 + x = x: the same numbers, without clearing G first)."""
+    k = ji.shape[0]
+    if direct:   # joint j drives coordinate j alone: its column is written, not summed
+        for j in range(k):
+            m = jf[j, 15]
+            z0, z1, z2 = zax[j, 0], zax[j, 1], zax[j, 2]
+            if ji[j, 0] == 0:
+                d0, d1, d2 = p_end[0] - org[j, 0], p_end[1] - org[j, 1], p_end[2] - org[j, 2]
+                G[0, j] = m * (z1 * d2 - z2 * d1)
+                G[1, j] = m * (z2 * d0 - z0 * d2)
+                G[2, j] = m * (z0 * d1 - z1 * d0)
+                if rows == 6:
+                    G[3, j] = m * z0
+                    G[4, j] = m * z1
+                    G[5, j] = m * z2
+            else:
+                G[0, j] = m * z0
+                G[1, j] = m * z1
+                G[2, j] = m * z2
+                if rows == 6:
+                    G[3, j] = G[4, j] = G[5, j] = 0.0
+        return
     G[:, :] = 0.0
-    for j in range(ji.shape[0]):
+    for j in range(k):
         c, m = ji[j, 1], jf[j, 15]
         z0, z1, z2 = zax[j, 0], zax[j, 1], zax[j, 2]
         if ji[j, 0] == 0:
@@ -210,6 +236,17 @@ def jacobian(org, zax, p_end, rows, jf, ji, G):
             G[0, c] += m * z0
             G[1, c] += m * z1
             G[2, c] += m * z2
+
+
+@njit(cache=_CACHE, inline="always", error_model="numpy")
+def one_joint_each(ji, n):
+    """Whether chain joint j drives user coordinate j alone, for every j (no mimic joints)."""
+    if ji.shape[0] != n:
+        return False
+    for j in range(n):
+        if ji[j, 1] != j:
+            return False
+    return True
 
 
 @njit(cache=_CACHE, inline="always", error_model="numpy")
@@ -815,6 +852,7 @@ def run(q0, target, seed, S, I, buf, budget, resume):
     zax = W3[9 + k6:9 + 2 * k6]
     p = W3[9 + 2 * k6]
     rows = 6 if pose else 3
+    direct = one_joint_each(ji, n)
     G = G6[:rows]
     f = v1[0:6]
     x = v1[6:12]
@@ -867,7 +905,7 @@ def run(q0, target, seed, S, I, buf, budget, resume):
                 length = 0
                 min_before = np.inf
                 prev_done = False
-            forward(q, org, zax, R, p, jf, ji, endT)   # the one call site
+            forward(q, org, zax, R, p, jf, ji, endT, pose)   # the one call site
             obs += 1
             used += 1
             e, ew = error(target_p, target_R, pose, norm, p, R, f, T)   # the one call site
@@ -903,7 +941,7 @@ def run(q0, target, seed, S, I, buf, budget, resume):
             if win >= stall_rho * min_before:
                 status = NO_PROGRESS
         if status < 0:
-            jacobian(org, zax, p, rows, jf, ji, G)
+            jacobian(org, zax, p, rows, jf, ji, G, direct)
             jacs += 1
             trace[length - 1, n + 3] = 1.0
             singular = False
@@ -1067,8 +1105,8 @@ def fk_and_jacobian(q, G, R_out, p_out, jf, ji, endT):
     k = ji.shape[0]
     org = np.empty((k, 3))
     zax = np.empty((k, 3))
-    forward(q, org, zax, R_out, p_out, jf, ji, endT)
-    jacobian(org, zax, p_out, 6, jf, ji, G)
+    forward(q, org, zax, R_out, p_out, jf, ji, endT, True)
+    jacobian(org, zax, p_out, 6, jf, ji, G, one_joint_each(ji, q.shape[0]))
 
 
 @njit(cache=_CACHE, error_model="numpy")
@@ -1084,7 +1122,7 @@ def one_step(q, target_p, target_R, pose, rule, w, w_n, alpha, dq, jf, ji, endT)
     T = np.empty((3, 3))
     f = np.zeros(6)
     G = np.empty((rows, n))
-    forward(q, org, zax, R, p, jf, ji, endT)
+    forward(q, org, zax, R, p, jf, ji, endT, pose)
     error(target_p, target_R, pose, 0, p, R, f, T)
-    jacobian(org, zax, p, rows, jf, ji, G)
+    jacobian(org, zax, p, rows, jf, ji, G, one_joint_each(ji, n))
     return step(G, f, rows, rule, w, w_n, alpha, np.empty((6, 6)), np.empty(6), dq)
