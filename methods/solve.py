@@ -68,7 +68,7 @@ from .result import IKResult, Status
 from .system import Counts, KnownSystem
 from .targets import fast_target, parse_target, real_array
 
-DEFAULT_METHOD = "kernel-lm:w=0.1:clamp=true"
+DEFAULT_METHOD = "kernel-lm:w=0.1:clamp=true:polish=true"
 #: the formulation a call with ``posture=`` or ``secondary=`` uses unless ``method`` names one
 #: (off the fast path; see reports/redundancy)
 REDUNDANCY_METHOD = "task-priority"
@@ -243,7 +243,8 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
         :mod:`methods.targets`).  rotation : 3 x 3 target orientation (or an SE3 / SO3 whose
         rotation is taken); any rotation makes the task ``pose``.
     q0 : first start (default: start 0 of the seeded stream); within the limits when ``limits``.
-    method : registered name or ``name:param=value...`` (default ``kernel-lm:w=0.1:clamp=true``).
+    method : registered name or ``name:param=value...`` (default
+        ``kernel-lm:w=0.1:clamp=true:polish=true``).
     tol [m], rot_tol [rad] : the check's thresholds (and the method's stop rule), >= 1e-12.
     restarts : further attempts after a failed one; max_iter : joint updates per attempt.
     seed : the restart stream (>= 0); limits : keep q within the joint limits.

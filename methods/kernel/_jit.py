@@ -974,6 +974,9 @@ def run(q0, target, seed, S, I, buf, budget, resume):
                         again = True
                 if not again:
                     break
+                # a joint held: the damped step on the reduced system (polish's undamped step
+                # there overshoots: the held column leaves a square, often near-singular system)
+                rule_now, alpha_now = rule, alpha
             if singular:   # after_step: no step from a point within tol, but it meets tol
                 status = CONVERGED if done else SINGULAR
             else:
@@ -1078,25 +1081,32 @@ def many_chunk(c, Q0, TG, seeds, S, I, bufs, rows, bounds, cursor, paused, pobs,
     n = I[0]
     buf = bufs[c]
     used = 0
-    while cursor[c] < bounds[c + 1]:
+    # the chunk's cursor, pause flag and observations in locals, written back once: the
+    # entries of neighbouring chunks share cache lines, so writing them at every row would
+    # move those lines between the threads (false sharing)
+    at, end, was_paused, before = cursor[c], bounds[c + 1], paused[c] != 0, pobs[c]
+    while at < end:
         left = budget - used
         if left <= 0:
             break
-        i = rows[cursor[c]]
-        code = run(Q0[i], TG[i], seeds[i], S, I, buf, left, paused[c] != 0)
+        i = rows[at]
+        code = run(Q0[i], TG[i], seeds[i], S, I, buf, left, was_paused)
         if code == PAUSED:
             pobs[c] = int(buf[n + 3])
             paused[c] = 1
-            used = budget
-            break
-        used += int(buf[n + 3]) - pobs[c]
-        pobs[c] = 0
-        paused[c] = 0
+            cursor[c] = at
+            return 1
+        used += int(buf[n + 3]) - before
+        before = 0
+        was_paused = False
         for j in range(n + OUT):
             OUTS[i, j] = buf[j]
         codes[i] = code
-        cursor[c] += 1
-    return 1 if cursor[c] < bounds[c + 1] else 0
+        at += 1
+    cursor[c] = at
+    pobs[c] = before
+    paused[c] = 1 if was_paused else 0
+    return 1 if at < end else 0
 
 
 @njit(cache=_CACHE, error_model="numpy")

@@ -45,14 +45,20 @@ is handled (Ctrl-C ends any solve within a slice, a few milliseconds).  With a t
 slices are 1, then 8x more per slice up to ``SLICE_MAX``, and the clock is read between them
 (numba's nopython mode has no clock), ending with status ``time_limit`` once it has passed.
 
-Polish (``polish=true``, off by default so the rule stays that of the Python method): within
-100 x tol (and rot_tol) of the target the step is the undamped Newton step (lambda = 0, step
-1; the damped step where that one is singular).  Near the target lambda = w E + w_n is about
-the constant w_n, which leaves the convergence linear: at tol 1e-6 m pose attempts stall a
-few tol short and end ``no_progress`` or ``max_iter``; one or two Newton steps from there
-converge.  On the bench's hard sets (200 targets per arm, one run at load about 10) the pose
-targets ik_LM solves and ``kernel-lm:w=0.1:clamp=true`` misses fell from 7 to 2 with it, the
-random and at-limit sets' success and time ratios unchanged.
+Polish (``polish=true``, off for the registered ``kernel-lm`` so that its rule stays that of
+the Python method; on in :func:`methods.solve`'s default ``kernel-lm:w=0.1:clamp=true:polish=true``):
+within 100 x tol (and rot_tol) of the target the step is the undamped Newton step (lambda = 0,
+step 1; the damped step where that one is singular, and where clamping holds a joint: the
+held column leaves a square, often near-singular system, on which the undamped step
+overshoots -- on a panda pose target at tol 1e-6 m it threw an attempt at 1.6e-5 m back to
+3.7e-2 m).  Near the target lambda = w E + w_n is about the constant w_n, which leaves the
+convergence linear: at tol 1e-6 m pose attempts stall a few tol short and end ``no_progress``
+or ``max_iter``; one or two Newton steps from there converge.  Chosen on the tuning split (the
+bench's hard sets at seed 12345, 200 targets per arm and set, 3 repeats): the pose targets
+ik_LM solves and ``kernel-lm:w=0.1:clamp=true`` misses fell from 3 (tight kinova 2, ur5 1) to
+0, every other set and arm at equal success and time ratio; on the bench's seed 0 from 7 to 2
+(the two left, outstretched and tight panda, end every attempt at a joint limit short of the
+target: the clamped iteration's own minimum there is 1.2e-5 m and 3.3e-4 m).
 
 Periodic joints (a revolute joint whose range is 2 pi or more: continuous joints, which
 :class:`models.Arm` gives as angles in [-pi, pi], and ranges such as ur5's and xarm7's [-2 pi,
@@ -732,8 +738,9 @@ class KernelLm(KernelMethod):
     stall_window, stall_ratio : the no-progress test (window 0: off); pose_stall_window : its
     window for the pose task.  clamp : hold the joints the step pushes beyond a bound they sit
     on, and solve the step again without them (see the module docstring; off by default: the
-    rule of ``lm``).  polish : within 10 x tol (and rot_tol) of the target, take the undamped
-    Newton step (lambda = 0, step 1; the damped step where that one is singular) instead of
+    rule of ``lm``).  polish : within 100 x tol (and rot_tol) of the target, take the undamped
+    Newton step (lambda = 0, step 1; the damped step where that one is singular or a joint is
+    held) instead of
     the damped one, whose constant damping w_n stalls an attempt a few tol short on tight
     tolerances (off by default: the rule of ``lm``).
     """
