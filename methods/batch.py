@@ -14,13 +14,14 @@ counts, whatever the number of threads (tested for 1 and 2).  Row seeds (:func:`
 the generator of :mod:`methods.kernel.starts` (so neighbouring rows and neighbouring seeds get
 unrelated restart streams), shifted to 63 bits (a valid ``seed`` of :func:`methods.solve`).
 
-Kernel methods (the default ``kernel-lm:w=0.1:clamp=true:polish=true``, ``kernel-newton``): one compiled
-loop over the targets (:func:`methods.kernel._jit.run_many`), each row the compiled solve of
-:func:`methods.solve`'s fast path (:func:`methods.kernel._jit.run`), the rows split into
-chunks run in parallel by numba's ``prange`` on ``threads`` threads (default: numba's thread
-count, the machine's cores; numba's threading layer, OpenMP where it is installed).  Other
-methods (and the kernel methods without numba) loop over the rows in Python, calling
-:func:`methods.solve`, behind the same API.
+Kernel methods (the default
+``kernel-lm:w=0.1:clamp=true:polish=true:pose_stall_window=4:pose_stall_ratio=0.9``,
+``kernel-newton``): one compiled loop over the targets (:func:`methods.kernel._jit.run_many`),
+each row the compiled solve of :func:`methods.solve`'s fast path (:func:`methods.kernel._jit.run`),
+the rows split into chunks run in parallel by numba's ``prange`` on ``threads`` threads
+(default: numba's thread count, the machine's cores; numba's threading layer, OpenMP where it
+is installed).  Other methods (and the kernel methods without numba) loop over the rows in
+Python, calling :func:`methods.solve`, behind the same API.
 
 Before any work the whole batch is validated (targets, rotations, q0, the settings): a bad
 row raises :class:`InvalidProblem` naming its index, and nothing runs.  A target beyond the
@@ -68,6 +69,8 @@ SLICE = 20_000
 #: chunks per thread: rows are split into threads x CHUNKS_PER_THREAD chunks, handed out to the
 #: threads one at a time (numba's parallel chunk size 1), so slow rows do not idle a thread
 CHUNKS_PER_THREAD = 8
+#: the dtype of BatchResult.status: fixed-width strings wide enough for every Status value
+STATUS_DTYPE = f"<U{max(len(s.value) for s in Status)}"
 #: the rotation test of a batch row (as :func:`methods.targets.rotation_matrix`)
 ORTHO_TOL = 1e-6
 
@@ -359,7 +362,7 @@ def solve_many(arm: Any, targets: Any, *, rotations: Any = None, q0: Any = None,
     err = np.full(N, math.inf)
     rot_err = np.full(N, math.inf) if R is not None else None
     counts = np.zeros((4, N), np.int64)   # restarts, joint updates, Jacobian updates, observations
-    status = np.full(N, Status.OUT_OF_REACH.value, dtype=object)
+    status = np.full(N, Status.OUT_OF_REACH.value, dtype=STATUS_DTYPE)   # not object: 0.2 us a row
     converged = np.zeros(N, bool)
     done = far.copy()
     deadline = None if deadline_s is None else t_start + deadline_s
@@ -390,7 +393,7 @@ def solve_many(arm: Any, targets: Any, *, rotations: Any = None, q0: Any = None,
             status[i] = Status.TIME_LIMIT.value
         q[i] = Q0[i] if Q0 is not None else kernel.starts.start(int(seeds[i]), 0, lo, hi)
     return BatchResult(arm=a.name, method=name, task=task, q=q, converged=converged,
-                       status=status.astype(str), position_error=err, rotation_error=rot_err,
+                       status=status, position_error=err, rotation_error=rot_err,
                        restarts=counts[0], joint_updates=counts[1], jacobian_updates=counts[2],
                        observations=counts[3], seeds=seeds, wall_time_s=time.perf_counter() - t_start,
                        threads=nthreads, joint_names=list(a.joint_names))
@@ -455,7 +458,7 @@ def _kernel_rows(m: Any, a: Any, P: np.ndarray, R: np.ndarray | None, Q0: np.nda
     counts[2, solved] = o[:, n + 2].astype(np.int64)
     counts[3, solved] = o[:, n + 3].astype(np.int64)
     names = np.array([s.value for s in STATUSES] + [Status.MAX_ITER.value] * 3 + [Status.TIME_LIMIT.value],
-                     dtype=object)   # codes 0-5, BAD_START, REFUTED, BAD_TARGET (refused above), PAUSED
+                     dtype=STATUS_DTYPE)   # codes 0-5, BAD_START, REFUTED, BAD_TARGET (refused above), PAUSED
     status[solved] = names[codes[solved]]
     converged[solved] = codes[solved] == 0
     done[solved] = True

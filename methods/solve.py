@@ -68,7 +68,7 @@ from .result import IKResult, Status
 from .system import Counts, KnownSystem
 from .targets import fast_target, parse_target, real_array
 
-DEFAULT_METHOD = "kernel-lm:w=0.1:clamp=true:polish=true"
+DEFAULT_METHOD = "kernel-lm:w=0.1:clamp=true:polish=true:pose_stall_window=4:pose_stall_ratio=0.9"
 #: the formulation a call with ``posture=`` or ``secondary=`` uses unless ``method`` names one
 #: (off the fast path; see reports/redundancy)
 REDUNDANCY_METHOD = "task-priority"
@@ -156,7 +156,7 @@ def _method(method: str | None) -> Any:
                       f"Python method {twin!r} of the same rule instead", RuntimeWarning, stacklevel=3)
         params = {k: v for k, v in params.items() if k not in ("restarts", "seed", "stall_window",
                                                                  "stall_ratio", "pose_stall_window",
-                                                                 "clamp", "polish")}
+                                                                 "pose_stall_ratio", "clamp", "polish")}
         name = twin
     entry(name)  # unknown / unavailable names raise, naming the registered methods
     m = get(name, **params)
@@ -244,7 +244,7 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
         rotation is taken); any rotation makes the task ``pose``.
     q0 : first start (default: start 0 of the seeded stream); within the limits when ``limits``.
     method : registered name or ``name:param=value...`` (default
-        ``kernel-lm:w=0.1:clamp=true:polish=true``).
+        ``kernel-lm:w=0.1:clamp=true:polish=true:pose_stall_window=4:pose_stall_ratio=0.9``).
     tol [m], rot_tol [rad] : the check's thresholds (and the method's stop rule), >= 1e-12.
     restarts : further attempts after a failed one; max_iter : joint updates per attempt.
     seed : the restart stream (>= 0); limits : keep q within the joint limits.
@@ -412,7 +412,7 @@ def _solve_kernel(m: Any, a: Arm, p: np.ndarray, R_t: np.ndarray | None, q_start
         packed = k.pack(
             tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts, limits=limits, rule=code,
             w=w, w_n=w_n, alpha=alpha, pose=R_t is not None, stall_window=m.window(R_t is not None),
-            stall_ratio=m.stall_ratio, clamp=bool(m.clamp), polish=bool(m.polish))
+            stall_ratio=m.ratio(R_t is not None), clamp=bool(m.clamp), polish=bool(m.polish))
         _PACKED.put(key, (m, packed))
     t0 = time.perf_counter()
     code, out, trace = k.call(q_start, p, R_t, packed, seed)

@@ -873,12 +873,14 @@ def run(q0, target, seed, S, I, buf, budget, resume):
         attempts, updates, jacs, obs, length = (int(out[n]), int(out[n + 1]), int(out[n + 2]),
                                                 int(out[n + 3]), int(out[n + 4]))
         attempt, it, phase, status = int(state[0]), int(state[1]), int(state[7]), int(state[8])
+        slot = it % ring
         e, ew, e0, min_before, prev_done = state[2], state[3], state[4], state[5], state[6] != 0.0
     else:
         for i in range(6):
             f[i] = 0.0
         updates = jacs = obs = attempts = length = 0
         attempt, it, phase, status = 0, 0, 0, MAX_ITER
+        slot = 0
         e = ew = e0 = 0.0
         min_before = np.inf
         prev_done = False
@@ -902,6 +904,7 @@ def run(q0, target, seed, S, I, buf, budget, resume):
                 else:
                     draw_start(seed, attempt, draw_lo, draw_hi, q)
                 it = 0
+                slot = 0   # it % ring, kept without a division per iterate
                 length = 0
                 min_before = np.inf
                 prev_done = False
@@ -916,7 +919,7 @@ def run(q0, target, seed, S, I, buf, budget, resume):
             trace[row, n + 3] = 0.0
             trace[row, n + 4] = np.nan if phase == 0 else alpha
             length = row + 1
-            errs[it % ring] = np.sqrt(e * e + ew * ew)
+            errs[slot] = np.sqrt(e * e + ew * ew)
             if phase == 0:
                 e0 = e
             phase = 2
@@ -931,8 +934,8 @@ def run(q0, target, seed, S, I, buf, budget, resume):
             status = DIVERGED
         elif stall_k > 0 and it >= stall_k and not done:
             # the ring holds iterates it - stall_k .. it (all of this attempt): the window is
-            # every slot but the oldest's (one integer division, not one per slot)
-            old = (it - stall_k) % ring
+            # every slot but the oldest's
+            old = slot + 1 if slot + 1 < ring else 0   # (it - stall_k) % ring = (it + 1) % ring
             min_before = min(min_before, errs[old])
             win = np.inf
             for u in range(ring):
@@ -1000,6 +1003,7 @@ def run(q0, target, seed, S, I, buf, budget, resume):
                     updates += 1
                     prev_done = done
                     it += 1
+                    slot = slot + 1 if slot + 1 < ring else 0
                     phase = 1
         if status >= 0:   # the attempt ends
             if status == CONVERGED:

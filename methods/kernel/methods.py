@@ -46,7 +46,8 @@ slices are 1, then 8x more per slice up to ``SLICE_MAX``, and the clock is read 
 (numba's nopython mode has no clock), ending with status ``time_limit`` once it has passed.
 
 Polish (``polish=true``, off for the registered ``kernel-lm`` so that its rule stays that of
-the Python method; on in :func:`methods.solve`'s default ``kernel-lm:w=0.1:clamp=true:polish=true``):
+the Python method; on in :func:`methods.solve`'s default,
+``kernel-lm:w=0.1:clamp=true:polish=true:pose_stall_window=4:pose_stall_ratio=0.9``):
 within 100 x tol (and rot_tol) of the target the step is the undamped Newton step (lambda = 0,
 step 1; the damped step where that one is singular, and where clamping holds a joint: the
 held column leaves a square, often near-singular system, on which the undamped step
@@ -135,6 +136,12 @@ STALL_WINDOW, STALL_RATIO = 5, 10 ** -0.5
 #: the pose task's window: 5 cut panda pose success on the tuning split (294/300 vs 298/300
 #: without the test), 10 keeps it (298/300) at half the updates (40 vs 79 per target)
 POSE_STALL_WINDOW = 10
+#: the pose task's ratio (as the position task's unless set).  methods.solve's default sets
+#: window 4 and ratio 0.9 with clamp and polish (a pose attempt whose error fell less than 10 %
+#: over 4 updates, a joint-limit trap, ends): on the tuning split panda pose 26.4 -> 23.0
+#: evaluations a target at equal success (2997/3000); the registered defaults stay, as that
+#: setting cost kernel-newton success (96.8 -> 94.5 % of 2,000) and kernel-lm:w=0.1's some
+POSE_STALL_RATIO = STALL_RATIO
 #: kernel method -> the Python method of the same rule (what methods.solve falls back to)
 KERNEL_METHODS = {"kernel-lm": "lm", "kernel-newton": "newton-const"}
 _HAS_RESTARTS_COUNT = "restarts" in {f.name for f in dataclasses.fields(Counts)}
@@ -454,7 +461,7 @@ class FastKernel:
         code, w, w_n, alpha = method.rule()
         packed = self.kernel.pack(tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts,
                                   limits=limits, rule=code, w=w, w_n=w_n, alpha=alpha, pose=pose,
-                                  stall_window=method.window(pose), stall_ratio=method.stall_ratio,
+                                  stall_window=method.window(pose), stall_ratio=method.ratio(pose),
                                   clamp=bool(method.clamp), polish=bool(method.polish))
         self.S, self.I = self.kernel.static(packed)
         self.n = self.kernel.n
@@ -639,6 +646,7 @@ class KernelMethod(Method):
     seed: int = 0
     stall_window: int = STALL_WINDOW
     stall_ratio: float = STALL_RATIO
+    pose_stall_ratio: float = POSE_STALL_RATIO
     pose_stall_window: int = POSE_STALL_WINDOW
     clamp: bool = False
     polish: bool = False
@@ -646,6 +654,10 @@ class KernelMethod(Method):
     def window(self, pose: bool) -> int:
         """The no-progress window of the task (0: off)."""
         return self.pose_stall_window if pose else self.stall_window
+
+    def ratio(self, pose: bool) -> float:
+        """The no-progress ratio of the task."""
+        return self.pose_stall_ratio if pose else self.stall_ratio
 
     def rule(self) -> tuple[int, float, float, float]:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -670,6 +682,7 @@ class KernelMethod(Method):
                 raise InvalidParameter(f"parameter {name} must be an integer in [0, {most:_}], "
                                        f"got {getattr(self, name)!r}")
         positive("stall_ratio", self.stall_ratio, at_most=1.0)
+        positive("pose_stall_ratio", self.pose_stall_ratio, at_most=1.0)
         for name in ("clamp", "polish"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise InvalidParameter(f"parameter {name} must be true or false, got {getattr(self, name)!r}")
@@ -689,7 +702,7 @@ class KernelMethod(Method):
         problem.check_start(system.lower, system.upper)
         rotation = problem.target_rotation if task == "pose" else None
         own = self.window(rotation is not None)   # the method's test, else the problem's
-        window, ratio = (own, self.stall_ratio) if own > 0 else (
+        window, ratio = (own, self.ratio(rotation is not None)) if own > 0 else (
             problem.progress_window or 0, problem.progress_ratio)
         kernel = kernel_for(system.arm)
         code, w, w_n, alpha = self.rule()
@@ -735,7 +748,8 @@ class KernelLm(KernelMethod):
     variant : "sugihara" (lambda = w E + w_n) or "chan-lawrence" (lambda = w E).
     w : weight of E in lambda [1/rad^2]; w_n : constant damping [m^2/rad^2] (Sugihara);
     alpha : step size in (0, 1].  restarts, seed : seeded restarts inside the call;
-    stall_window, stall_ratio : the no-progress test (window 0: off); pose_stall_window : its
+    stall_window, stall_ratio : the no-progress test (window 0: off); pose_stall_window,
+    pose_stall_ratio : its
     window for the pose task.  clamp : hold the joints the step pushes beyond a bound they sit
     on, and solve the step again without them (see the module docstring; off by default: the
     rule of ``lm``).  polish : within 100 x tol (and rot_tol) of the target, take the undamped

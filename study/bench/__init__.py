@@ -90,26 +90,18 @@ import pandas as pd
 
 import methods
 import models
+from methods.solve import DEFAULT_METHOD
 
 from .reference import Case, _ik_lm, machine  # noqa: F401  (re-exported)
 from ..sweep import SweepConfig, judge, seed_c_rand, start_configuration, target_configuration
 
 REFERENCE = "ik_LM"
-DEFAULT_METHODS = ("kernel-lm:w=0.1:clamp=true:polish=true,"
-                   "kernel-lm:w=0.1:clamp=true,"
-                   "kernel-lm:w=0.1,"
-                   "kernel-newton,"
-                   "kernel-lm:w=0.1:clamp=true:polish=true/bare,"
-                   "kernel-lm:w=0.1:clamp=true:polish=true/kept,"
-                   "kernel-lm:w=0.1:clamp=true:polish=true/list,"
-                   "kernel-lm:w=0.1:clamp=true:polish=true/tuple,"
-                   "kernel-lm:w=0.1:clamp=true:polish=true/matrix,"
-                   "kernel-lm:w=0.1:clamp=true:polish=true/se3,"
-                   "kernel-lm:w=0.1:clamp=true:polish=true/sm,"
-                   "lm:w=0.1,"
-                   "newton-const:h=1,"
-                   "rtb-lm,"
-                   "pink")
+#: the rows: methods.solve's default (in every input form), the default before its polish and
+#: pose no-progress settings, the other kernel rules, their Python twins and the peers
+DEFAULT_METHODS = ",".join([DEFAULT_METHOD, "kernel-lm:w=0.1:clamp=true", "kernel-lm:w=0.1", "kernel-newton",
+                            *(f"{DEFAULT_METHOD}/{form}" for form in
+                              ("bare", "kept", "list", "tuple", "matrix", "se3", "sm")),
+                            "lm:w=0.1", "newton-const:h=1", "rtb-lm", "pink"])
 #: input-form rows: suffix -> the tasks it applies to
 FORMS = {"list": ("position", "pose"), "tuple": ("position", "pose"), "matrix": ("pose",),
          "se3": ("pose",), "sm": ("pose",)}
