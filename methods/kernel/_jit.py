@@ -32,6 +32,8 @@ PAUSED = 9
 TRACE_ROWS = 10_000
 #: floats of the resume state at the end of the scratch (see :func:`run`)
 STATE = 9
+#: int64 columns of the packed chain ji (see :meth:`methods.kernel.chain.Chain.arrays`)
+JI = 7
 #: slack of the final check's limit test [rad or m] (as methods.solve.LIMIT_SLACK)
 LIMIT_SLACK = 1e-9
 # step rules
@@ -121,8 +123,22 @@ def forward(q, org, zax, R_out, p_out, jf, ji, endT, rot):
         t0, t1, t2 = jf[j, 9], jf[j, 10], jf[j, 11]
         p0, p1, p2 = (p0 + r00 * t0 + r01 * t1 + r02 * t2, p1 + r10 * t0 + r11 * t1 + r12 * t2,
                       p2 + r20 * t0 + r21 * t1 + r22 * t2)
-        if ji[j, 2] != 0:   # the placement's rotation is the identity: T = R
+        kind = ji[j, 3]
+        if kind == 1:   # the placement's rotation is the identity: T = R
             a00, a01, a02, a10, a11, a12, a20, a21, a22 = r00, r01, r02, r10, r11, r12, r20, r21, r22
+        elif kind == 2:   # a signed permutation (rpy in multiples of pi / 2): column c of T is
+            # column s_c of R times B[s_c, c] = +-1 (selects, not products: the same numbers)
+            s0, s1, s2 = ji[j, 4], ji[j, 5], ji[j, 6]
+            b0, b1, b2 = jf[j, 3 * s0], jf[j, 3 * s1 + 1], jf[j, 3 * s2 + 2]
+            a00 = (r00 if s0 == 0 else (r01 if s0 == 1 else r02)) * b0
+            a10 = (r10 if s0 == 0 else (r11 if s0 == 1 else r12)) * b0
+            a20 = (r20 if s0 == 0 else (r21 if s0 == 1 else r22)) * b0
+            a01 = (r00 if s1 == 0 else (r01 if s1 == 1 else r02)) * b1
+            a11 = (r10 if s1 == 0 else (r11 if s1 == 1 else r12)) * b1
+            a21 = (r20 if s1 == 0 else (r21 if s1 == 1 else r22)) * b1
+            a02 = (r00 if s2 == 0 else (r01 if s2 == 1 else r02)) * b2
+            a12 = (r10 if s2 == 0 else (r11 if s2 == 1 else r12)) * b2
+            a22 = (r20 if s2 == 0 else (r21 if s2 == 1 else r22)) * b2
         else:
             b00, b01, b02 = jf[j, 0], jf[j, 1], jf[j, 2]
             b10, b11, b12 = jf[j, 3], jf[j, 4], jf[j, 5]
@@ -137,9 +153,16 @@ def forward(q, org, zax, R_out, p_out, jf, ji, endT, rot):
             a21 = r20 * b01 + r21 * b11 + r22 * b21
             a22 = r20 * b02 + r21 * b12 + r22 * b22
         x, y, z = jf[j, 12], jf[j, 13], jf[j, 14]
-        z0 = a00 * x + a01 * y + a02 * z
-        z1 = a10 * x + a11 * y + a12 * z
-        z2 = a20 * x + a21 * y + a22 * z
+        if x == 0.0 and y == 0.0:   # an axis along a coordinate axis: one column of T (the
+            z0, z1, z2 = a02 * z, a12 * z, a22 * z   # products with 0 skipped, the same numbers)
+        elif x == 0.0 and z == 0.0:
+            z0, z1, z2 = a01 * y, a11 * y, a21 * y
+        elif y == 0.0 and z == 0.0:
+            z0, z1, z2 = a00 * x, a10 * x, a20 * x
+        else:
+            z0 = a00 * x + a01 * y + a02 * z
+            z1 = a10 * x + a11 * y + a12 * z
+            z2 = a20 * x + a21 * y + a22 * z
         zax[j, 0], zax[j, 1], zax[j, 2] = z0, z1, z2
         if ji[j, 0] == 0:   # revolute: R = T exp(th [a]x)
             org[j, 0], org[j, 1], org[j, 2] = p0, p1, p2
@@ -726,7 +749,7 @@ def run(q0, target, seed, S, I, buf, budget, resume):
     draw_hi, wrap (5 n) | fpar (6) | jf (17 k) | endT (12)] (wrap_i = 1 for an angle whose
     range is 2 pi or more: with limits a step that leaves the range is brought back by a
     multiple of 2 pi, the same joint angle, instead of clipped at the bound),
-    I (int64) = [n, k | ipar (10) | ji (3 k)], fpar = [tol, rot_tol, w, w_n, alpha,
+    I (int64) = [n, k | ipar (10) | ji (JI k)], fpar = [tol, rot_tol, w, w_n, alpha,
     stall_rho], ipar = [pose, norm, after_step, max_iter, restarts, polish, limits, rule,
     stall_k, clamp]; q0: n coordinates, or an
     empty array for start 0 of stream ``seed`` (:func:`draw_start`); target: p_d (3 entries,
@@ -786,7 +809,7 @@ def run(q0, target, seed, S, I, buf, budget, resume):
     jf = S[o + 6:o + 6 + 17 * k].reshape((k, 17))
     endT = S[o + 6 + 17 * k:o + 18 + 17 * k]
     ipar = I[2:12]
-    ji = I[12:12 + 3 * k].reshape((k, 3))
+    ji = I[12:12 + JI * k].reshape((k, JI))
     pose = ipar[0] != 0
     max_iter = ipar[3]
     size = workspace_size(n, k, ipar[8])

@@ -51,16 +51,44 @@ class Chain:
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The chain packed as the compiled functions take it: ``jf`` (k x 17: placement rotation
-        row-major, placement translation, axis, mult, offset), ``ji`` (k x 3: type, user index,
-        1 where the placement's rotation is exactly the identity)
-        and ``endT`` (12: end rotation row-major, end translation)."""
+        row-major, placement translation, axis, mult, offset), ``ji`` (k x 7: type, user index,
+        1 where the placement's rotation is the identity, its kind -- 0 general, 1 the
+        identity, 2 a signed permutation -- and, for kind 2, the row s_c of the nonzero entry
+        of each column c)
+        and ``endT`` (12: end rotation row-major, end translation).
+
+        A placement rotation within PERMUTATION_SNAP of a signed permutation (URDF rpy in
+        multiples of pi / 2, which Pinocchio gives with entries such as cos(pi / 2) = 6e-17)
+        is packed as that permutation exactly: T = R B is then a choice of R's columns and
+        signs (:func:`methods.kernel._jit.forward`)."""
         k = self.jtype.shape[0]
-        jf = np.hstack([self.place_R.reshape(k, 9), self.place_p, self.axis, self.mult[:, None],
+        place = self.place_R.copy()
+        kind = np.zeros(k, np.int64)
+        rows = np.zeros((k, 3), np.int64)
+        for j in range(k):
+            B = signed_permutation(place[j])
+            if B is not None:
+                place[j] = B
+                kind[j] = 1 if np.array_equal(B, np.eye(3)) else 2
+                rows[j] = np.argmax(np.abs(B), axis=0)
+        jf = np.hstack([place.reshape(k, 9), self.place_p, self.axis, self.mult[:, None],
                         self.offset[:, None]])
-        plain = np.all(self.place_R.reshape(k, 9) == np.eye(3).reshape(9), axis=1)
-        ji = np.stack([self.jtype, self.qidx, plain], axis=1).astype(np.int64)
+        ji = np.column_stack([self.jtype, self.qidx, kind == 1, kind, rows]).astype(np.int64)
         endT = np.concatenate([self.end_R.reshape(9), self.end_p])
         return np.ascontiguousarray(jf), np.ascontiguousarray(ji), np.ascontiguousarray(endT)
+
+
+#: how far (max entry) a placement rotation may be from a signed permutation to be packed as one
+PERMUTATION_SNAP = 1e-15
+
+
+def signed_permutation(R: np.ndarray) -> np.ndarray | None:
+    """The signed permutation matrix within PERMUTATION_SNAP of R (entry-wise), or None."""
+    B = np.round(R)
+    if not (np.abs(R - B).max() <= PERMUTATION_SNAP and np.all(np.abs(B).sum(axis=0) == 1)
+            and np.all(np.abs(B).sum(axis=1) == 1) and np.linalg.det(B) > 0):
+        return None
+    return B
 
 
 def _motion_subspace(model: pin.Model, j: int) -> np.ndarray:

@@ -19,7 +19,7 @@ from methods.numba_cache import prepare
 
 _CACHE, _ = prepare(Path(__file__))
 _K = load()
-forward, jacobian = _K.forward, _K.jacobian
+forward, jacobian, one_joint_each = _K.forward, _K.jacobian, _K.one_joint_each
 
 
 @njit(cache=_CACHE, error_model="numpy", parallel=True)
@@ -31,10 +31,10 @@ def batch_fk(Q, jf, ji, endT, P, R, W, want_w):  # pragma: no cover - compiled
     for i in prange(N):
         org = np.empty((k, 3))
         zax = np.empty((k, 3))
-        forward(Q[i], org, zax, R[i], P[i], jf, ji, endT)
+        forward(Q[i], org, zax, R[i], P[i], jf, ji, endT, True)
         if want_w:
             G = np.empty((6, n))
-            jacobian(org, zax, P[i], 6, jf, ji, G)
+            jacobian(org, zax, P[i], 6, jf, ji, G, one_joint_each(ji, n))
             A = G @ G.T
             w = 1.0
             for c in range(6):
