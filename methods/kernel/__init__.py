@@ -38,7 +38,12 @@ reshapes inside the call (the work arrays are cut from the call's one output buf
 reshape costs ~20 ns, as much as an allocation); joint cos/sin computed before the chain
 product, and the products with the zero entries of exp(th [a]x) skipped for axes along a
 coordinate axis and for identity placements (FK 194 -> 102 ns on 6 joints, the same numbers);
-numpy's error model (no division checks); one entry point with one explicit signature and six
+numpy's error model (no division checks); later, on panda at one thread (CPU time, an
+evaluation in the solve 516 -> 419 ns position, 878 -> 634 ns pose): sine and cosine by
+fdlibm's polynomials instead of the library (8 vs 15 ns a pair, the same bits on every CPU),
+placement rotations that are signed permutations taken as column choices (FK 191 -> 167 ns),
+the 6-row step written out in scalars (228 -> 160 ns), Jacobian columns written instead of
+cleared and summed, no integer division per iterate; one entry point with one explicit signature and six
 arguments (:func:`._jit.run`; dispatch costs ~0.06 us per argument).  On the fast path of
 :func:`methods.solve`, where the caches are usually cold (the call follows other work), two
 more: the compiled entry point called without numba's dispatcher, the argument types checked
