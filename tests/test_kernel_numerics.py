@@ -55,3 +55,18 @@ def test_step6_is_spd_step_and_solves_the_damped_system(jit):
     G = np.zeros((6, 7))   # singular: refused, dq untouched
     dq = np.full(7, 3.0)
     assert not jit.step6(G, np.ones(6), 0.0, 1.0, dq) and (dq == 3.0).all()
+
+
+def test_placements_in_multiples_of_a_right_angle_are_packed_as_signed_permutations():
+    import pinocchio as pin
+
+    import models
+    from methods.kernel.chain import build_chain, signed_permutation
+
+    R = pin.rpy.rpyToMatrix(np.pi / 2, 0.0, -np.pi / 2)   # entries such as 6e-17
+    B = signed_permutation(R)
+    assert B is not None and np.abs(B - R).max() < 1e-15 and set(np.unique(B)) <= {-1.0, 0.0, 1.0}
+    assert signed_permutation(pin.rpy.rpyToMatrix(1.5708, 0.0, 0.0)) is None   # not a right angle
+    assert signed_permutation(-np.eye(3)) is None                              # not a rotation
+    jf, ji, endT = build_chain(models.load_arm("panda")).arrays()
+    assert (ji[1:, 3] == 2).all()   # panda's joints 2-7: rpy of +-pi/2 (FK against Pinocchio: test_kernel)
