@@ -15,6 +15,7 @@ from . import (  # noqa: F401  (registration)
 from . import hqp, nlp_secondary, nullspace, pink_posture, qp_posture, sns, task_priority  # noqa: F401,E402
 from . import peers  # noqa: F401,E402  (external peers: pink, rtb-lm)
 from . import kernel  # noqa: F401,E402  (compiled kernel methods, or unavailable with the reason)
+from . import kernel_nullspace  # noqa: F401,E402  (the kernel with a null-space term)
 from . import track  # noqa: F401,E402  (following a path tick by tick: methods.track.track)
 from .base import Method, pinv_step
 from .errors import (

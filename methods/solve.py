@@ -306,6 +306,9 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
     if sec is not None:
         m = _method(REDUNDANCY_METHOD if method is None else method)
         from .redundant import RedundancyMethod
+        if isinstance(m, kernel.methods.KernelMethod) or getattr(m, "name", "") == "kernel-nullspace":
+            from .kernel_nullspace import for_kernel   # the compiled kernel with a null-space term
+            m = for_kernel(m, restarts, seed)
         if not isinstance(m, RedundancyMethod):
             raise InvalidProblem(
                 f"method {m.name!r} takes no secondary objective; use a redundancy formulation "
@@ -333,6 +336,9 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
         res = _solve_kernel(m, a, p, R_t, q_start, tol, rot_tol, restarts, max_iter, seed, limits)
         if type(tol) is float and type(rot_tol) is float and (method is None or type(method) is str):
             _remember(arm, a, m, method, tol, rot_tol, restarts, max_iter, limits, R_t is not None)
+    elif getattr(m, "name", "") == "kernel-nullspace":   # restarts and branches inside its call
+        res = m.solve(Problem(q_start, p, tol=tol, max_iter=max_iter, enforce_limits=limits,
+                              target_rotation=R_t, rot_tol=rot_tol, secondary=sec), _system(a), task)
     else:
         res = _solve_python(m, a, p, R_t, q_start, *_box(a), tol, rot_tol, restarts, max_iter, seed,
                             limits, task, sec)

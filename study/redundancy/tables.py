@@ -25,7 +25,7 @@ MEASURE = {"posture": ("posture_rad", False), "limits": ("margin_path", True),
            "manipulability": ("manipulability", True)}
 REAL = ("panda", "xarm7", "ur5", "kinova")
 #: the lexicographic formulations (the task never traded): the "no loss" goal is theirs
-HIERARCHICAL = ("nullspace", "task-priority", "hqp", "sns", "nlp-secondary")
+HIERARCHICAL = ("nullspace", "task-priority", "hqp", "sns", "nlp-secondary", "kernel-nullspace")
 
 
 def _paired(df: pd.DataFrame, base: pd.DataFrame, col: str) -> tuple[float, float, int]:
