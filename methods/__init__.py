@@ -13,6 +13,7 @@ from . import (  # noqa: F401  (registration)
     corridor_line, corridor_qp, dls, lm, newton_adaptive, newton_const, nlp_casadi, qp_casadi, qp_osqp,
 )
 from . import hqp, nlp_secondary, nullspace, pink_posture, qp_posture, sns, task_priority  # noqa: F401,E402
+from . import qp_posture_casadi  # noqa: F401,E402  (the weighted QP in CasADi)
 from . import peers  # noqa: F401,E402  (external peers: pink, rtb-lm)
 from . import kernel  # noqa: F401,E402  (compiled kernel methods, or unavailable with the reason)
 from . import kernel_nullspace  # noqa: F401,E402  (the kernel with a null-space term)

@@ -69,9 +69,10 @@ from .system import Counts, KnownSystem
 from .targets import fast_target, parse_target, real_array
 
 DEFAULT_METHOD = "kernel-lm:w=0.1:clamp=true"
-#: the formulation a call with ``posture=`` or ``secondary=`` uses unless ``method`` names one
-#: (off the fast path; see reports/redundancy)
-REDUNDANCY_METHOD = "task-priority"
+#: the formulation a call with ``posture=`` or ``secondary=`` uses unless ``method`` names one:
+#: the compiled kernel with a null-space term, the best of 8 converged attempts (it meets every
+#: goal of reports/redundancy); without numba ``task-priority`` (off the fast path)
+REDUNDANCY_METHOD = "kernel-nullspace:branches=8" if kernel.AVAILABLE else "task-priority"
 LIMIT_SLACK = 1e-9
 
 _ARMS: dict[str, Arm] = {}
@@ -256,8 +257,9 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
         :class:`methods.secondary.Secondary`, or the name of an objective ("limits",
         "manipulability"; "posture" with ``posture=``).  Either routes the call off the fast
         path to a redundancy formulation (:mod:`methods.redundant`; default
-        ``REDUNDANCY_METHOD``, or ``method`` if it is one); ``max_iter`` then bounds the task
-        phase and the secondary phase together (give it room, e.g. 300).
+        ``REDUNDANCY_METHOD``, or ``method`` if it is one; a kernel method goes to
+        ``kernel-nullspace``, its restarts and seed those of the call); ``max_iter`` then bounds
+        the task phase and the secondary phase together (per attempt; give it room, e.g. 300).
     """
     if posture is None and secondary is None and (method is None or type(method) is str):   # fast path
         # arrays, the common case, checked here (for the position task the fast call checks

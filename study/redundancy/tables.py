@@ -26,6 +26,7 @@ MEASURE = {"posture": ("posture_rad", False), "limits": ("margin_path", True),
 REAL = ("panda", "xarm7", "ur5", "kinova")
 #: the lexicographic formulations (the task never traded): the "no loss" goal is theirs
 HIERARCHICAL = ("nullspace", "task-priority", "hqp", "sns", "nlp-secondary", "kernel-nullspace")
+WEIGHTED = ("qp-posture", "qp-posture-casadi")
 
 
 def _paired(df: pd.DataFrame, base: pd.DataFrame, col: str) -> tuple[float, float, int]:
@@ -116,11 +117,14 @@ def goal_table(summary: pd.DataFrame, cfg: dict[str, Any]) -> pd.DataFrame:
                  "formulation": ", ".join(HIERARCHICAL),
                  "value": f"{lost} lost, largest error/tol {worst_err:.3g}",
                  "met": "yes" if lost == 0 and worst_err <= 1 else "no"})
-    weighted = summary[summary.method.isin(["qp-posture"]) & (summary.objective != NONE)]
-    rows.append({"goal": "weighted (qp-posture): what it trades (successes lost, largest error/tol)",
-                 "formulation": "qp-posture",
-                 "value": f"{int(weighted.lost_vs_plain.sum())} lost, largest error/tol "
-                          f"{float(weighted.max_error_over_tol.max()):.3g}", "met": "reported"})
+    for name in WEIGHTED:
+        weighted = summary[(summary.method == name) & (summary.objective != NONE)]
+        if weighted.empty:
+            continue
+        rows.append({"goal": f"weighted ({name}): what it trades (successes lost, largest error/tol)",
+                     "formulation": name,
+                     "value": f"{int(weighted.lost_vs_plain.sum())} lost, largest error/tol "
+                              f"{float(weighted.max_error_over_tol.max()):.3g}", "met": "reported"})
     viol = int(summary.violations.sum())
     rows.append({"goal": "limit violations along every path (limits enforced)", "formulation": "all",
                  "value": str(viol), "met": "yes" if viol == 0 else "no"})
