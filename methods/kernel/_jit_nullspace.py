@@ -405,7 +405,7 @@ def solve(q0, tgt, qref, wts, S, jf, ji, endT, fpar, ipar, out, trace, work):
                 # task step, less than SAT_ROOM of what it was asked: the task error this adds is
                 # the LM step's to correct), so it is held at the bound, not short of it
                 for i in range(n):
-                    if sat[i] != 0.0:
+                    if sat[i] != 0.0 and done:   # (before the task is met: held where it is)
                         room = (upper[i] if sat[i] > 0.0 else lower[i]) - q[i] - dq[i]
                         pv[i] = room if room * sat[i] > 0.0 else 0.0
                 # shortened so that it pushes no joint into a limit where the task step does not
