@@ -33,9 +33,9 @@ POSE_METHODS = {"newton-const": {"h": 1.0}, "dls": {"damping": 0.05}, "lm": {"w"
                 "qp-osqp": {"h": 1.0, "dq_max": 0.5}, "qp-casadi": {"h": 1.0, "dq_max": 0.5}}
 #: the redundancy formulations (methods.redundant): without a secondary objective, the task loop
 POSE_METHODS.update({"nullspace": {"damping": 1e-5}, "task-priority": {}, "qp-posture": {}, "hqp": {},
-                     "sns": {}})
+                     "sns": {}, "qp-posture-casadi": {}})
 if methods.kernel.AVAILABLE:   # the compiled every-step-Jacobian rules
-    POSE_METHODS.update({"kernel-lm": {"w": 0.1}, "kernel-newton": {"h": 1.0}})
+    POSE_METHODS.update({"kernel-lm": {"w": 0.1}, "kernel-newton": {"h": 1.0}, "kernel-nullspace": {}})
 
 
 def test_pose_capable_methods_are_the_every_step_ones():
