@@ -92,7 +92,20 @@ STEP_TOL = 1e-6
 
 
 def _compiled() -> Any:
-    from .kernel import _jit_nullspace
+    """:mod:`methods.kernel._jit_nullspace`, compiled at its first import (or loaded from numba's
+    cache): a line on stderr when it compiles and one when it is done."""
+    import sys
+
+    mod = sys.modules.get("methods.kernel._jit_nullspace")
+    if mod is not None:
+        return mod
+    from numba.core import event
+
+    from .kernel.cache import _LOCK, _listener, load
+    load()   # the kernel itself first (its own lines)
+    with _LOCK, event.install_listener("numba:compile", _listener("_jit_nullspace", "solve",
+                                                                  "numba null-space kernel", 60)):
+        from .kernel import _jit_nullspace
     return _jit_nullspace
 
 
