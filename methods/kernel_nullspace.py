@@ -47,7 +47,8 @@ exceed the trace).  Time limit: the compiled call takes an update budget; with
 call: the numbers of a call that finishes are those of one call) until one finishes or the
 clock passes the limit (status ``time_limit``, or ``converged`` with the best attempt so far
 when one had met the task).  Without one, one call, bounded by (restarts + 1) x max_iter
-updates.
+updates (restarts capped at ``MAX_RESTARTS`` = 10^4: Ctrl-C is handled after the call, not
+inside it as in the kernel's sliced solve).
 """
 
 from __future__ import annotations
@@ -86,6 +87,9 @@ STATUSES = {0: Status.CONVERGED, 1: Status.MAX_ITER, 2: Status.SINGULAR, 3: Stat
             4: Status.STALLED, 5: Status.NO_PROGRESS}
 PAUSED, BAD_START = 9, 6
 SLICE_GROWTH = 8
+#: the most attempts after the first: the solve is one compiled call (Ctrl-C is handled only
+#: after it; a time limit re-runs it with growing budgets), so its length is capped
+MAX_RESTARTS = 10_000
 #: the secondary phase ends when the applied secondary step is shorter than this [rad]: 1e-4
 #: (the Python formulations') left posture distances ~1e-4 rad above the local optimum
 STEP_TOL = 1e-6
@@ -156,8 +160,9 @@ class KernelNullspace(RedundancyMethod):
         integer("branches", self.branches, at_least=1)
         for name in ("restarts", "seed", "stall_window", "pose_stall_window"):
             integer(name, getattr(self, name), at_least=0)
-        if self.restarts > kernel.methods.MAX_RESTARTS:
-            raise InvalidParameter(f"parameter restarts must be at most {kernel.methods.MAX_RESTARTS:_}")
+        if self.restarts > MAX_RESTARTS:
+            raise InvalidParameter(f"parameter restarts must be an integer in [0, {MAX_RESTARTS:_}] (one "
+                                   f"compiled call, not interruptible inside), got {self.restarts!r}")
         if self.seed > 2 ** 63 - 1:
             raise InvalidParameter(f"parameter seed must be an integer in [0, 2**63 - 1], got {self.seed!r}")
         if not isinstance(self.own_start, (bool, np.bool_)):

@@ -175,7 +175,8 @@ def test_methods_solve_routes_a_kernel_method_with_an_objective(panda):
 
 def test_bad_inputs_are_named_errors(panda):
     for kw, what in ((dict(gain=-1.0), "gain"), (dict(gain=1.5), "gain"), (dict(branches=0), "branches"),
-                     (dict(restarts=-1), "restarts"), (dict(secondary_iter=2.5), "secondary_iter"),
+                     (dict(restarts=-1), "restarts"), (dict(restarts=10_001), "restarts"),
+                     (dict(secondary_iter=2.5), "secondary_iter"),
                      (dict(own_start=1), "own_start"), (dict(fd_step=0.0), "fd_step"),
                      (dict(w=-0.1), "w")):
         with pytest.raises(methods.InvalidParameter, match=what):
