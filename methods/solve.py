@@ -73,9 +73,10 @@ from .kernel.methods import BAD_START, PAUSED, REFUTED, SLICE_MAX, KernelResult
 from .targets import parse_target, real_array
 
 DEFAULT_METHOD = "kernel-lm:w=0.1:clamp=true:polish=true:pose_stall_window=4:pose_stall_ratio=0.9"
-#: the formulation a call with ``posture=`` or ``secondary=`` uses unless ``method`` names one
-#: (off the fast path; see reports/redundancy)
-REDUNDANCY_METHOD = "task-priority"
+#: the formulation a call with ``posture=`` or ``secondary=`` uses unless ``method`` names one:
+#: the compiled kernel with a null-space term, the best of 8 converged attempts (it meets every
+#: goal of reports/redundancy); without numba ``task-priority`` (off the fast path)
+REDUNDANCY_METHOD = "kernel-nullspace:branches=8" if kernel.AVAILABLE else "task-priority"
 LIMIT_SLACK = 1e-9
 
 _ARMS: dict[str, Arm] = {}
@@ -262,8 +263,9 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
         :class:`methods.secondary.Secondary`, or the name of an objective ("limits",
         "manipulability"; "posture" with ``posture=``).  Either routes the call off the fast
         path to a redundancy formulation (:mod:`methods.redundant`; default
-        ``REDUNDANCY_METHOD``, or ``method`` if it is one); ``max_iter`` then bounds the task
-        phase and the secondary phase together (give it room, e.g. 300).
+        ``REDUNDANCY_METHOD``, or ``method`` if it is one; a kernel method goes to
+        ``kernel-nullspace``, its restarts and seed those of the call); ``max_iter`` then bounds
+        the task phase and the secondary phase together (per attempt; give it room, e.g. 300).
     """
     if posture is None and secondary is None and (method is None or type(method) is str):   # fast path
         # the task by the target's form (the fast call reads the form itself, or gives None)
@@ -348,6 +350,9 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
     if sec is not None:
         m = _method(REDUNDANCY_METHOD if method is None else method)
         from .redundant import RedundancyMethod
+        if isinstance(m, kernel.methods.KernelMethod) or getattr(m, "name", "") == "kernel-nullspace":
+            from .kernel_nullspace import for_kernel   # the compiled kernel with a null-space term
+            m = for_kernel(m, restarts, seed)
         if not isinstance(m, RedundancyMethod):
             raise InvalidProblem(
                 f"method {m.name!r} takes no secondary objective; use a redundancy formulation "
@@ -375,6 +380,9 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
         res = _solve_kernel(m, a, p, R_t, q_start, tol, rot_tol, restarts, max_iter, seed, limits)
         if type(tol) is float and type(rot_tol) is float and (method is None or type(method) is str):
             _remember(arm, a, m, method, tol, rot_tol, restarts, max_iter, limits, R_t is not None)
+    elif getattr(m, "name", "") == "kernel-nullspace":   # restarts and branches inside its call
+        res = m.solve(Problem(q_start, p, tol=tol, max_iter=max_iter, enforce_limits=limits,
+                              target_rotation=R_t, rot_tol=rot_tol, secondary=sec), _system(a), task)
     else:
         res = _solve_python(m, a, p, R_t, q_start, *_box(a), tol, rot_tol, restarts, max_iter, seed,
                             limits, task, sec)
