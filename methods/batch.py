@@ -56,6 +56,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import kernel
+from .cache import LRU
 from .errors import InvalidProblem, UnsupportedTask
 from .result import Status
 from .solve import _arm, _box, _int, _method, _tol, solve
@@ -73,6 +74,24 @@ CHUNKS_PER_THREAD = 8
 STATUS_DTYPE = f"<U{max(len(s.value) for s in Status)}"
 #: the rotation test of a batch row (as :func:`methods.targets.rotation_matrix`)
 ORTHO_TOL = 1e-6
+
+
+#: (arm id, method and parameters, settings) -> (arm, S, I, buffer size, name): the packed
+#: settings and chain a batch's compiled loop reads (read-only there, so shared by concurrent
+#: batches), built once per settings: a small batch would otherwise spend most of its time on it
+_STATICS = LRU(32)
+
+
+def _statics(m: Any, a: Any, tol: float, rot_tol: float, max_iter: int, restarts: int, limits: bool,
+             pose: bool, fast_kernel: Any) -> tuple[np.ndarray, np.ndarray, int, str]:
+    key = (id(a), m.name, repr(sorted(m.params().items())), tol, rot_tol, max_iter, restarts, limits, pose)
+    hit = _STATICS.get(key)
+    if hit is None or hit[0] is not a:
+        fast = fast_kernel(m, a, tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts,
+                           limits=limits, pose=pose)
+        hit = (a, fast.S, fast.I, fast.size, fast.name)
+        _STATICS.put(key, hit)
+    return hit[1], hit[2], hit[3], hit[4]
 
 
 def row_seed(seed: int, i: int) -> int:
@@ -412,8 +431,7 @@ def _kernel_rows(m: Any, a: Any, P: np.ndarray, R: np.ndarray | None, Q0: np.nda
     from .kernel.methods import BAD_START, OUT, PAUSED, REFUTED, STATUSES, FastKernel
 
     run_many = kcache.load_many(serial=threads == 1)   # one thread: no parallel region
-    fast = FastKernel(m, a, tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts,
-                      limits=limits, pose=R is not None)
+    S, I, size, name = _statics(m, a, tol, rot_tol, max_iter, restarts, limits, R is not None, FastKernel)
     N, n = P.shape[0], a.dof
     TG = P if R is None else np.concatenate([P, R.reshape(N, 9)], axis=1)
     TG = np.ascontiguousarray(TG, dtype=float)
@@ -424,22 +442,29 @@ def _kernel_rows(m: Any, a: Any, P: np.ndarray, R: np.ndarray | None, Q0: np.nda
     cursor = bounds[:-1].copy()
     paused = np.zeros(C, np.int64)
     pobs = np.zeros(C, np.int64)
-    bufs = np.empty((C, fast.size))
+    bufs = np.empty((C, size))
     OUTS = np.empty((N, n + OUT))
     codes = np.full(N, -1, np.int64)
-    before = numba.get_num_threads()
     budget = SLICE if deadline is None else 64
-    numba.set_num_threads(threads)
-    try:
-        with numba.parallel_chunksize(1):
-            while len(rows):
-                left = run_many(Q0c, TG, seeds, fast.S, fast.I, bufs, rows, bounds, cursor, paused, pobs,
-                                     budget, OUTS, codes)
-                if left == 0 or (deadline is not None and time.perf_counter() >= deadline):
-                    break
-                budget = min(8 * budget, SLICE)
-    finally:
-        numba.set_num_threads(before)
+
+    def loop(budget: int) -> None:
+        while len(rows):
+            left = run_many(Q0c, TG, seeds, S, I, bufs, rows, bounds, cursor, paused, pobs, budget, OUTS,
+                            codes)
+            if left == 0 or (deadline is not None and time.perf_counter() >= deadline):
+                break
+            budget = min(8 * budget, SLICE)
+
+    if threads == 1:   # the serial loop: no parallel region, no thread settings to set
+        loop(budget)
+    else:
+        before = numba.get_num_threads()
+        numba.set_num_threads(threads)
+        try:
+            with numba.parallel_chunksize(1):
+                loop(budget)
+        finally:
+            numba.set_num_threads(before)
     for c in np.flatnonzero(paused):   # cut by the time limit mid-solve: its state so far
         i = rows[cursor[c]]
         OUTS[i] = bufs[c, :n + OUT]
@@ -462,4 +487,4 @@ def _kernel_rows(m: Any, a: Any, P: np.ndarray, R: np.ndarray | None, Q0: np.nda
     status[solved] = names[codes[solved]]
     converged[solved] = codes[solved] == 0
     done[solved] = True
-    return fast.name
+    return name
