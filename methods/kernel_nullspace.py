@@ -62,14 +62,14 @@ import numpy as np
 
 from . import kernel
 from .base import integer, nonnegative, positive
-from .errors import InvalidParameter, InvalidProblem, UnsupportedTask
+from .errors import InvalidParameter, InvalidProblem
 from .lm import W_N_DEFAULT
 from .problem import Problem
 from .redundant import DIRECTION_MAX, RedundancyMethod
 from .registry import register, register_unavailable
 from .result import IKResult, Status
 from .secondary import GRADIENT_STEP
-from .system import Counts, KnownSystem, System
+from .system import Counts, System
 
 NAME = "kernel-nullspace"
 OBJECTIVE_CODES = {None: 0, "posture": 1, "limits": 2, "manipulability": 3}
@@ -176,17 +176,7 @@ class KernelNullspace(RedundancyMethod):
         raise NotImplementedError("kernel-nullspace runs whole in its compiled call")
 
     def solve(self, problem: Problem, system: System, task: str | None = None) -> IKResult:
-        if task is None:
-            task = "pose" if problem.target_rotation is not None else "position"
-        if task not in self.tasks:
-            raise UnsupportedTask(f"method {self.name!r} supports task(s) {list(self.tasks)}, not {task!r}")
-        if not isinstance(system, KnownSystem):
-            raise InvalidProblem(f"method {self.name!r} is compiled from the arm's model; it runs on "
-                                 f"the known system only, not on {getattr(system, 'kind', system)!r}")
-        if problem.target.shape != (3,):
-            raise InvalidProblem(f"target must have 3 entries, got shape {problem.target.shape}")
-        if task == "pose" and problem.target_rotation is None:
-            raise InvalidProblem("task 'pose' needs problem.target_rotation (3 x 3)")
+        task = kernel.methods.check_call(self, problem, system, task)
         if task == "position" and problem.target_rotation is not None:
             raise InvalidProblem("task 'position' was asked for a problem with a target_rotation: the "
                                  "rotation would be ignored; ask for task 'pose' (or task=None)")

@@ -86,10 +86,14 @@ class QpPosture(RedundancyMethod):
 
     def step(self, qp: OsqpQP, problem: Problem, system: System, q: np.ndarray, G: np.ndarray,
              f: np.ndarray, d: np.ndarray | None) -> np.ndarray:
-        n = q.size
         lo, hi = box(problem, system, q, self.dq_max)
-        P = self.weight * linalg.gram_t(G) + (self.secondary_weight + self.damping) * np.eye(n)
+        P, c = self.objective(G, f, d)
+        return qp.solve(P, c, np.eye(q.size), lo, hi)
+
+    def objective(self, G: np.ndarray, f: np.ndarray, d: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """(P, c) of the step's QP, min 1/2 dq' P dq + c' dq (see the module docstring)."""
+        P = self.weight * linalg.gram_t(G) + (self.secondary_weight + self.damping) * np.eye(G.shape[1])
         c = -self.weight * self.h * linalg.rmatvec(G, f)
         if d is not None:
             c = c - self.secondary_weight * self.gain * d
-        return qp.solve(P, c, np.eye(n), lo, hi)
+        return P, c

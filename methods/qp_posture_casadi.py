@@ -17,7 +17,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import linalg
 from .problem import Problem
 from .qp_casadi import CasadiBoxQP, check_plugin
 from .qp_posture import QpPosture, box
@@ -49,10 +48,5 @@ class QpPostureCasadi(QpPosture):
 
     def step(self, qp: CasadiBoxQP, problem: Problem, system: System, q: np.ndarray, G: np.ndarray,
              f: np.ndarray, d: np.ndarray | None) -> np.ndarray:
-        n = q.size
         lo, hi = box(problem, system, q, self.dq_max)
-        P = self.weight * linalg.gram_t(G) + (self.secondary_weight + self.damping) * np.eye(n)
-        c = -self.weight * self.h * linalg.rmatvec(G, f)
-        if d is not None:
-            c = c - self.secondary_weight * self.gain * d
-        return qp.solve(P, c, lo, hi)
+        return qp.solve(*self.objective(G, f, d), lo, hi)

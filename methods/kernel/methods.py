@@ -753,6 +753,25 @@ def make_counts(run: KernelRun) -> Counts:
     return Counts(run.joint_updates, run.jacobian_updates, run.observations)
 
 
+
+def check_call(method: Method, problem: Problem, system: System, task: str | None) -> str:
+    """The task of a compiled method's ``solve`` call (None: from the problem), checked: one
+    the method supports, the known system (the kernel is compiled from the arm's model), a
+    3-vector target, a rotation for the pose task."""
+    if task is None:
+        task = "pose" if problem.target_rotation is not None else "position"
+    if task not in method.tasks:
+        raise UnsupportedTask(f"method {method.name!r} supports task(s) {list(method.tasks)}, not {task!r}")
+    if not isinstance(system, KnownSystem):
+        raise InvalidProblem(f"method {method.name!r} is compiled from the arm's model; it runs on "
+                             f"the known system only, not on {getattr(system, 'kind', system)!r}")
+    if problem.target.shape != (3,):
+        raise InvalidProblem(f"target must have 3 entries, got shape {problem.target.shape}")
+    if task == "pose" and problem.target_rotation is None:
+        raise InvalidProblem("task 'pose' needs problem.target_rotation (3 x 3)")
+    return task
+
+
 @dataclass
 class KernelMethod(Method):
     """Common frame of the kernel methods: validation as :meth:`Method.solve`, then one
@@ -805,17 +824,7 @@ class KernelMethod(Method):
                 raise InvalidParameter(f"parameter {name} must be true or false, got {getattr(self, name)!r}")
 
     def solve(self, problem: Problem, system: System, task: str | None = None) -> IKResult:
-        if task is None:
-            task = "pose" if problem.target_rotation is not None else "position"
-        if task not in self.tasks:
-            raise UnsupportedTask(f"method {self.name!r} supports task(s) {list(self.tasks)}, not {task!r}")
-        if not isinstance(system, KnownSystem):
-            raise InvalidProblem(f"method {self.name!r} is compiled from the arm's model; it runs on "
-                                 f"the known system only, not on {getattr(system, 'kind', system)!r}")
-        if problem.target.shape != (3,):
-            raise InvalidProblem(f"target must have 3 entries, got shape {problem.target.shape}")
-        if task == "pose" and problem.target_rotation is None:
-            raise InvalidProblem("task 'pose' needs problem.target_rotation (3 x 3)")
+        task = check_call(self, problem, system, task)
         problem.check_start(system.lower, system.upper)
         rotation = problem.target_rotation if task == "pose" else None
         own = self.window(rotation is not None)   # the method's test, else the problem's
