@@ -272,7 +272,9 @@ def one_joint_each(ji, n):
     return True
 
 
-@njit(cache=_CACHE, inline="always", error_model="numpy")
+# called, not inlined at numba's level (pose task only, and long): inlined, the three of log3,
+# spd_step and step6 took the first compile from 11.5 to 14.4 s at no measured speed-up
+@njit(cache=_CACHE, error_model="numpy")
 def log3(R, out):
     """The rotation vector w with exp([w]x) = R (SO(3) log), |w| in [0, pi].
 
@@ -417,7 +419,9 @@ def step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
     return step6(G, f, lam, alpha, dq)
 
 
-@njit(cache=_CACHE, inline="always", error_model="numpy")
+# called, not inlined at numba's level (pose task only, and long): inlined, the three of log3,
+# spd_step and step6 took the first compile from 11.5 to 14.4 s at no measured speed-up
+@njit(cache=_CACHE, error_model="numpy")
 def spd_step(G, f, rows, lam, alpha, A, x, dq):
     """The rest of :func:`step` for ``rows`` rows: A = G G^T + lam I, its Cholesky factor in
     the lower triangle (the reciprocals of the pivots on the diagonal: the substitutions
@@ -468,7 +472,9 @@ def spd_step(G, f, rows, lam, alpha, A, x, dq):
     return True
 
 
-@njit(cache=_CACHE, inline="always", error_model="numpy")
+# called, not inlined at numba's level (pose task only, and long): inlined, the three of log3,
+# spd_step and step6 took the first compile from 11.5 to 14.4 s at no measured speed-up
+@njit(cache=_CACHE, error_model="numpy")
 def step6(G, f, lam, alpha, dq):
     """:func:`spd_step` for 6 rows (the pose task) written out in scalars (generated): the same
     operations in the same order as its loops, so the same bits, with the 21 entries of
