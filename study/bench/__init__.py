@@ -391,11 +391,13 @@ def bench(arms: list[str], specs: list[str] | None = None, pose_arms: list[str] 
 
 
 def format_table(df: pd.DataFrame) -> str:
-    head = (f"{'set':12s} {'arm':8s} {'task':8s} {'row':36s} {'success':>8s} {'median ms':>10s} "
+    """The bench's table as text, its row column as wide as its longest spec (at least 36)."""
+    w = max([36] + [len(str(r)) for r in df["row"]])
+    head = (f"{'set':12s} {'arm':8s} {'task':8s} {'row':{w}s} {'success':>8s} {'median ms':>10s} "
             f"{'p95 ms':>8s} {'mean ms':>8s} {'x ik_LM':>8s} {'spread':>12s}")
     out = [head, "-" * len(head)]
     for _, r in df.iterrows():
-        out.append(f"{r['set']:12s} {r['arm']:8s} {r['task']:8s} {r['row']:36s} "
+        out.append(f"{r['set']:12s} {r['arm']:8s} {r['task']:8s} {r['row']:{w}s} "
                    f"{100 * r['success_rate']:7.1f}% {r['median_ms']:10.4f} {r['p95_ms']:8.3f} "
                    f"{r['mean_ms']:8.3f} {r['ratio']:8.3f} "
                    f"{r['ratio_min']:5.3f}-{r['ratio_max']:5.3f}")

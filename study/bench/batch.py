@@ -21,6 +21,7 @@ passes.  It prints figures; it asserts nothing.
 
 from __future__ import annotations
 
+import gc
 import sys
 import time
 from typing import Any, Callable
@@ -111,6 +112,8 @@ def bench_batch(arm_name: str = "panda", task: str = "position", targets: int = 
     for rep in range(repeats):
         for j in np.random.default_rng([seed, 7, rep]).permutation(len(labels)):
             label = labels[j]
+            qs = None      # the last pass's results freed, and the garbage collected, before the
+            gc.collect()   # clock starts (not counted in the next row's time, whichever it is)
             t0 = time.perf_counter()
             qs = passes[label]()
             times[label].append(time.perf_counter() - t0)
