@@ -139,7 +139,11 @@ class KernelNullspace(RedundancyMethod):
     branches: int = 1
     seed: int = 0
     own_start: bool = True
-    stall_window: int = 5
+    #: 8, not the kernel's 5: the secondary term slows the task phase, and on the suite's tuning
+    #: split (50 scenarios per arm and task) a window of 5 ended every attempt of one ur5 posture
+    #: scenario no_progress (49 of 50, a success lost against the same method without the
+    #: term); 8, 10 and gain 0.25 each kept all 50 and every goal check, 8 is the least change
+    stall_window: int = 8
     pose_stall_window: int = 10
     stall_ratio: float = 10 ** -0.5
     fd_step: float = GRADIENT_STEP
