@@ -73,6 +73,15 @@ def _positive(name: str, value: Any, at_most: float | None = None) -> None:
         raise InvalidParameter(f"parameter {name} must be a finite number {rng}, got {value!r}")
 
 
+def _factors(obj: Any, *names: str) -> None:
+    """Each named parameter a finite number >= 1 (a factor that grows or decays a weight)."""
+    for name in names:
+        v = getattr(obj, name)
+        number = isinstance(v, (int, float)) and not isinstance(v, bool)
+        if not (number and math.isfinite(v) and v >= 1.0):
+            raise InvalidParameter(f"parameter {name} must be a finite number >= 1, got {v!r}")
+
+
 def _nonneg(name: str, value: Any) -> None:
     ok = (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
           and value >= 0)
@@ -228,11 +237,7 @@ class Lookahead(Qp):
         _positive("mu", self.mu)
         _positive("rho", self.rho)
         _positive("w_max", self.w_max)
-        for name in ("grow", "decay"):
-            v = getattr(self, name)
-            number = isinstance(v, (int, float)) and not isinstance(v, bool)
-            if not (number and math.isfinite(v) and v >= 1.0):
-                raise InvalidParameter(f"parameter {name} must be a finite number >= 1, got {v!r}")
+        _factors(self, "grow", "decay")
         for name in ("horizon", "every"):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
@@ -331,11 +336,7 @@ class Kernel(Formulation):
         _positive("rot_weight", self.rot_weight)
         _positive("rho", self.rho)
         _positive("w_max", self.w_max)
-        for name in ("grow", "decay"):
-            v = getattr(self, name)
-            number = isinstance(v, (int, float)) and not isinstance(v, bool)
-            if not (number and math.isfinite(v) and v >= 1.0):
-                raise InvalidParameter(f"parameter {name} must be a finite number >= 1, got {v!r}")
+        _factors(self, "grow", "decay")
         for name, least in (("lookahead", 0), ("every", 1)):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= least):
