@@ -92,3 +92,14 @@ def test_solve_secondary_errors_are_named():
         methods.solve("panda", [0.4, 0.2, 0.5], secondary="limits", posture=q_ref)
     with pytest.raises(methods.InvalidProblem, match="outside the joint limits"):
         methods.solve("panda", [0.4, 0.2, 0.5], posture=np.full(7, 4.0))
+
+
+def test_the_tuning_split_gives_other_scenarios():
+    """``--split tuning`` (the held-out check of the defaults) draws from the suite's tuning
+    seeds: no scenario of it is one of the committed section's (evaluation) scenarios."""
+    cfg = load()
+    cfg.update(scenarios=5, arms=["panda"], pose_arms=["panda"], formulations={}, objectives=[], peer=None)
+    ev = {(c.task, c.seed) for c, *_ in jobs(cfg)}
+    cfg["split"] = "tuning"
+    tu = {(c.task, c.seed) for c, *_ in jobs(cfg)}
+    assert len(ev) == len(tu) == 10 and not ev & tu

@@ -1,4 +1,5 @@
-"""``python -m study.redundancy [--config FILE] [--scenarios N] --out reports/redundancy``."""
+"""``python -m study.redundancy [--config FILE] [--scenarios N] [--split evaluation|tuning]
+--out reports/redundancy``."""
 
 from __future__ import annotations
 
@@ -17,6 +18,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m study.redundancy", description=__doc__)
     ap.add_argument("--config", default=None, help="TOML (default: study/redundancy/default.toml)")
     ap.add_argument("--scenarios", type=int, default=None, help="scenarios per arm and task")
+    ap.add_argument("--split", choices=("evaluation", "tuning"), default="evaluation",
+                    help="the suite's split the scenarios come from (the committed section: "
+                         "evaluation; tuning: a check of the defaults on scenarios it never uses)")
     ap.add_argument("--out", required=True, type=Path)
     args = ap.parse_args(argv)
     cfg = load(args.config)
@@ -24,6 +28,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.scenarios < 1:
             ap.error("--scenarios must be >= 1")
         cfg["scenarios"] = args.scenarios
+    cfg["split"] = args.split
     t0 = time.perf_counter()
     runs = run(cfg)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -34,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     written.append(runs_path)
     summary = summary_table(runs, cfg["baseline"])
     written += write_table(summary, args.out, "summary", "Redundancy: per arm, task, objective, method",
-                           note=f"{cfg['scenarios']} evaluation scenarios per arm and task; known system.")
+                           note=f"{cfg['scenarios']} {args.split} scenarios per arm and task; known system.")
     written += write_table(goal_table(summary, cfg), args.out, "goal", "Redundancy: the goal")
     written.append(improvement_figure(summary, args.out / "improvement.png"))
     write_manifest(args.out, written)

@@ -89,7 +89,7 @@ def jobs(cfg: dict[str, Any]) -> list[tuple[Case, str, dict[str, Any], str]]:
     out = []
     suites = [(a, "position") for a in cfg["arms"]] + [(a, "pose") for a in cfg["pose_arms"]]
     for arm, task in suites:
-        for case in cases(arm, task, n, frac):
+        for case in cases(arm, task, n, frac, split=cfg.get("split", "evaluation")):
             out.append((case, cfg["baseline"], {}, NONE))
             for name, params in cfg["formulations"].items():
                 if task not in methods.entry(name).tasks:

@@ -74,7 +74,7 @@ def cases(arm: str, task: str, n: int, fraction: float, cfg: dict[str, Any] | No
     cfg = cfg or load_config()
     base = suite_scenarios(cfg, arm, split)[:n]
     if len(base) < n:
-        raise SuiteError(f"redundancy: {n} scenarios asked of {arm}, the suite's evaluation split has "
+        raise SuiteError(f"redundancy: {n} scenarios asked of {arm}, the suite's {split} split has "
                          f"{len(base)}")
     out = []
     for sc in base:
