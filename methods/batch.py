@@ -83,11 +83,13 @@ _STATICS = LRU(32)
 
 
 def _statics(m: Any, a: Any, tol: float, rot_tol: float, max_iter: int, restarts: int, limits: bool,
-             pose: bool, fast_kernel: Any) -> tuple[np.ndarray, np.ndarray, int, str]:
+             pose: bool) -> tuple[np.ndarray, np.ndarray, int, str]:
+    from .kernel.methods import FastKernel
+
     key = (id(a), m.name, repr(sorted(m.params().items())), tol, rot_tol, max_iter, restarts, limits, pose)
     hit = _STATICS.get(key)
     if hit is None or hit[0] is not a:
-        fast = fast_kernel(m, a, tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts,
+        fast = FastKernel(m, a, tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts,
                            limits=limits, pose=pose)
         hit = (a, fast.S, fast.I, fast.size, fast.name)
         _STATICS.put(key, hit)
@@ -428,10 +430,10 @@ def _kernel_rows(m: Any, a: Any, P: np.ndarray, R: np.ndarray | None, Q0: np.nda
     import numba
 
     from .kernel import cache as kcache
-    from .kernel.methods import BAD_START, OUT, PAUSED, REFUTED, STATUSES, FastKernel
+    from .kernel.methods import BAD_START, OUT, PAUSED, REFUTED, STATUSES
 
     run_many = kcache.load_many(serial=threads == 1)   # one thread: no parallel region
-    S, I, size, name = _statics(m, a, tol, rot_tol, max_iter, restarts, limits, R is not None, FastKernel)
+    S, I, size, name = _statics(m, a, tol, rot_tol, max_iter, restarts, limits, R is not None)
     N, n = P.shape[0], a.dof
     TG = P if R is None else np.concatenate([P, R.reshape(N, 9)], axis=1)
     TG = np.ascontiguousarray(TG, dtype=float)

@@ -200,8 +200,12 @@ class Qp(Formulation):
 
     def step(self, run, q, p, dx, lo, hi):
         G = run.jacobian(q, p)
+        return self._solve(run, G, dx, lo, hi, self.lam * self._I)
+
+    def _solve(self, run, G, dx, lo, hi, reg):
+        """min ||G v - dx / dt||^2 + v^T reg v over the box [lo, hi] / dt; the joint step v dt."""
         dt = run.dt
-        P = 2.0 * (linalg.gram_t(G) + self.lam * self._I)
+        P = 2.0 * (linalg.gram_t(G) + reg)
         c = -2.0 * linalg.rmatvec(G, dx / dt)
         v = self._qp.solve(P, c, self._I, lo / dt, hi / dt)
         return np.clip(v * dt, lo, hi)
@@ -269,11 +273,7 @@ class Lookahead(Qp):
         up = r > self.rho
         self._w = np.where(up, np.minimum(self._w * self.grow, self.w_max),
                            np.maximum(self._w / self.decay, 1.0))
-        dt = run.dt
-        P = 2.0 * (linalg.gram_t(G) + self.mu * np.diag(self._w))
-        c = -2.0 * linalg.rmatvec(G, dx / dt)
-        v = self._qp.solve(P, c, self._I, lo / dt, hi / dt)
-        return np.clip(v * dt, lo, hi)
+        return self._solve(run, G, dx, lo, hi, self.mu * np.diag(self._w))
 
 
 @register_formulation("corridor")

@@ -181,6 +181,16 @@ def _frame(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     return a, b / np.linalg.norm(b)
 
 
+def _setup(arm: Arm | str, seed: int, scale: float) -> tuple[Arm, np.ndarray, np.ndarray, np.ndarray, float]:
+    """What every generator draws, in this order from ``default_rng(seed)``: the arm, the
+    centre configuration q_c, a random plane (a, b) and the size ``scale`` x reach [m]."""
+    arm = _catalog_arm(arm)
+    rng = np.random.default_rng(seed)
+    q_c = _center(arm, rng)
+    a, b = _frame(rng)
+    return arm, q_c, a, b, scale * arm.reach
+
+
 def _make(name: str, arm: Arm, q_c: np.ndarray, speed: float, samples_dt: float,
           curve: Callable[[np.ndarray], np.ndarray],
           rotation: Callable[[np.ndarray], np.ndarray] | None = None, angle: float = 0.0,
@@ -215,11 +225,7 @@ def line(arm: Arm | str, seed: int = 0, scale: float = 0.15, speed: float = 0.25
          samples_dt: float = 1e-3) -> Path:
     """A straight segment of length ``scale`` x reach from g(q_c), out and back:
     x = g(q_c) + L (1 - cos(2 pi s)) / 2 a (at rest at both ends and where it turns)."""
-    arm = _catalog_arm(arm)
-    rng = np.random.default_rng(seed)
-    q_c = _center(arm, rng)
-    a, _ = _frame(rng)
-    L = scale * arm.reach
+    arm, q_c, a, _, L = _setup(arm, seed, scale)
     return _make("line", arm, q_c, speed, samples_dt,
                  lambda s: (0.5 * L * (1.0 - np.cos(2 * np.pi * s)))[:, None] * a)
 
@@ -227,11 +233,7 @@ def line(arm: Arm | str, seed: int = 0, scale: float = 0.15, speed: float = 0.25
 def circle(arm: Arm | str, seed: int = 0, scale: float = 0.08, speed: float = 0.25,
            samples_dt: float = 1e-3) -> Path:
     """One turn of a circle of radius ``scale`` x reach through g(q_c), in a seeded plane."""
-    arm = _catalog_arm(arm)
-    rng = np.random.default_rng(seed)
-    q_c = _center(arm, rng)
-    a, b = _frame(rng)
-    r = scale * arm.reach
+    arm, q_c, a, b, r = _setup(arm, seed, scale)
 
     def curve(s: np.ndarray) -> np.ndarray:
         th = 2 * np.pi * s
@@ -243,11 +245,7 @@ def circle(arm: Arm | str, seed: int = 0, scale: float = 0.08, speed: float = 0.
 def figure_eight(arm: Arm | str, seed: int = 0, scale: float = 0.08, speed: float = 0.25,
                  samples_dt: float = 1e-3) -> Path:
     """A figure-eight through g(q_c): r (sin th a + sin(2 th) / 2 b), th = 2 pi s."""
-    arm = _catalog_arm(arm)
-    rng = np.random.default_rng(seed)
-    q_c = _center(arm, rng)
-    a, b = _frame(rng)
-    r = scale * arm.reach
+    arm, q_c, a, b, r = _setup(arm, seed, scale)
 
     def curve(s: np.ndarray) -> np.ndarray:
         th = 2 * np.pi * s
@@ -260,11 +258,7 @@ def pose_path(arm: Arm | str, seed: int = 0, scale: float = 0.1, angle: float = 
               speed: float = 0.15, rot_speed: float = 0.3, samples_dt: float = 1e-3) -> Path:
     """A straight segment of ``scale`` x reach while the end frame turns by ``angle`` [rad]
     about a seeded world axis: R(t) = exp(s(t) angle [a]x) R(q_c)."""
-    arm = _catalog_arm(arm)
-    rng = np.random.default_rng(seed)
-    q_c = _center(arm, rng)
-    a, b = _frame(rng)
-    L = scale * arm.reach
+    arm, q_c, a, b, L = _setup(arm, seed, scale)
 
     def rotation(s: np.ndarray) -> np.ndarray:
         return np.stack([pin.exp3(angle * si * b) for si in s])

@@ -290,9 +290,9 @@ def _batch_message(status: str, max_iter: int) -> str:
     """The message ``methods.solve`` gives a one-attempt kernel result of this status."""
     from methods.kernel.methods import STATUS_MESSAGES, STATUSES
 
-    codes = {str(st): c for c, st in enumerate(STATUSES)}
-    if status in codes:
-        return STATUS_MESSAGES[codes[status]].format(max_iter=max_iter)
+    for code, st in enumerate(STATUSES):
+        if str(st) == status:
+            return STATUS_MESSAGES[code].format(max_iter=max_iter)
     return status.replace("_", " ")
 
 
