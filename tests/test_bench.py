@@ -150,3 +150,18 @@ def test_unknown_set_is_a_named_error_and_exit_status_2(capsys):
     assert main(["bench", "--sets", "random,bogus", "--arms", "panda", "--targets", "1"]) == 2
     captured = capsys.readouterr()
     assert "unknown target set 'bogus'" in captured.err and captured.out == ""
+
+
+def test_startup_rows_time_whole_child_processes(monkeypatch):
+    """--startup: the parent's clock is around the whole child, so it is at least the child's
+    own split (import + first solve); the children run with the bytecode cache on."""
+    from study.bench import startup
+
+    monkeypatch.setenv("PYTHONDONTWRITEBYTECODE", "1")
+    assert "PYTHONDONTWRITEBYTECODE" not in startup.child_environment()
+    df = startup.bench_startup("panda", runs=2)
+    row = df.iloc[0]
+    assert bool(row["converged"])
+    assert row["min_s"] <= row["median_s"] <= row["max_s"]
+    assert row["min_s"] >= row["import_methods_s"] + row["first_solve_s"] - 0.05
+    assert row["import_methods_s"] > 0 and row["first_solve_s"] > 0

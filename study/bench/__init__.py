@@ -450,6 +450,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="instead: throughput of the ik_LM loop, the solve loop and solve_many on 1 and 2 "
                         "threads (study/bench/batch.py), on the first of --arms")
     p.add_argument("--batch-targets", type=_positive_int, default=10_000, help="targets of --batch")
+    p.add_argument("--startup", action="store_true",
+                   help="instead: the time of a new process to its first solved target "
+                        "(study/bench/startup.py), on the first of --arms")
+    p.add_argument("--startup-runs", type=_positive_int, default=5, help="processes per row of --startup")
 
 
 class BenchError(ValueError):
@@ -478,6 +482,9 @@ def main(args: argparse.Namespace) -> int:
     if getattr(args, "batch", False):
         from .batch import main_batch
         return main_batch(args)
+    if getattr(args, "startup", False):
+        from .startup import main_startup
+        return main_startup(args)
     arms = [a.strip() for a in args.arms.split(",") if a.strip()]
     pose_arms = [a.strip() for a in args.pose_arms.split(",") if a.strip()]
     specs = [m.strip() for m in args.methods.split(",") if m.strip()]
