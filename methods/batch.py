@@ -206,8 +206,16 @@ def _check_rotations(R: np.ndarray, what: str) -> None:
     if bad.any():
         i = _first_bad(bad)
         raise InvalidProblem(f"{what}[{i}] has non-finite entries: {R[i].tolist()}")
-    RtR = np.einsum("nki,nkj->nij", R, R)
-    bad = (np.abs(RtR - np.eye(3)).max(axis=(1, 2)) > ORTHO_TOL) | ~(np.linalg.det(R) > 0)
+    # R^T R - I from the columns' six dot products and det R = c0 . (c1 x c2), elementwise on
+    # the nine entries as contiguous rows (no per-matrix LAPACK call: 0.03 against 0.6 us a row)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = np.ascontiguousarray(R.reshape(-1, 9).T)
+    dev = np.zeros(R.shape[0])
+    for d in (r00 * r00 + r10 * r10 + r20 * r20 - 1.0, r01 * r01 + r11 * r11 + r21 * r21 - 1.0,
+              r02 * r02 + r12 * r12 + r22 * r22 - 1.0, r00 * r01 + r10 * r11 + r20 * r21,
+              r00 * r02 + r10 * r12 + r20 * r22, r01 * r02 + r11 * r12 + r21 * r22):
+        np.maximum(dev, np.abs(d), out=dev)
+    det = r00 * (r11 * r22 - r12 * r21) - r01 * (r10 * r22 - r12 * r20) + r02 * (r10 * r21 - r11 * r20)
+    bad = (dev > ORTHO_TOL) | ~(det > 0)
     if bad.any():
         i = _first_bad(bad)
         raise InvalidProblem(f"{what}[{i}] is not a rotation matrix (R^T R != I or det R <= 0): "
@@ -475,18 +483,19 @@ def _kernel_rows(m: Any, a: Any, P: np.ndarray, R: np.ndarray | None, Q0: np.nda
     for i in np.flatnonzero(solved & (codes >= BAD_START) & (codes != REFUTED) & (codes != PAUSED)):
         raise InvalidProblem(f"targets[{i}]: the compiled solve refused the row (code {codes[i]}): "
                              f"target {P[i].tolist()}")
-    o = OUTS[solved]
-    q[solved] = o[:, :n]
-    err[solved] = o[:, n + 5]
+    # every row solved (the common case): slices, not copies by a mask
+    at = slice(None) if len(rows) == N and solved.all() else solved
+    o = OUTS[at]
+    c = codes[at]
+    q[at] = o[:, :n]
+    err[at] = o[:, n + 5]
     if rot_err is not None:
-        rot_err[solved] = o[:, n + 6]
-    counts[0, solved] = o[:, n].astype(np.int64) - 1
-    counts[1, solved] = o[:, n + 1].astype(np.int64)
-    counts[2, solved] = o[:, n + 2].astype(np.int64)
-    counts[3, solved] = o[:, n + 3].astype(np.int64)
+        rot_err[at] = o[:, n + 6]
+    counts[:, at] = o[:, n:n + 4].T   # float counts, exact integers: cast on assignment
+    counts[0, at] -= 1
     names = np.array([s.value for s in STATUSES] + [Status.MAX_ITER.value] * 3 + [Status.TIME_LIMIT.value],
                      dtype=STATUS_DTYPE)   # codes 0-5, BAD_START, REFUTED, BAD_TARGET (refused above), PAUSED
-    status[solved] = names[codes[solved]]
-    converged[solved] = codes[solved] == 0
-    done[solved] = True
+    status[at] = names[c]
+    converged[at] = c == 0
+    done[at] = True
     return name

@@ -309,3 +309,25 @@ def test_a_process_may_fork_after_a_one_thread_batch():
                          timeout=600)
     assert out.returncode == 0, out.stderr
     assert "child 0" in out.stdout, (out.stdout, out.stderr)
+
+
+@pytest.mark.parametrize("bad", ["reflection", "shear", "scale"])
+def test_the_rotation_check_names_the_first_bad_row_as_numpy_would(bad):
+    """The elementwise check (six column dot products, det by the triple product) against
+    numpy's R^T R and det on the same rows: the first row either refutes is the one named."""
+    from scipy.spatial.transform import Rotation
+
+    R = Rotation.random(50, random_state=3).as_matrix()
+    for i in (17, 31):
+        if bad == "reflection":
+            R[i] = R[i] @ np.diag([1.0, 1.0, -1.0])
+        elif bad == "shear":
+            R[i, 0, 1] += 3e-6
+        else:
+            R[i] *= 1 + 2e-6
+    dev = np.abs(np.einsum("nki,nkj->nij", R, R) - np.eye(3)).max(axis=(1, 2))
+    ref = (dev > 1e-6) | ~(np.linalg.det(R) > 0)
+    assert np.flatnonzero(ref).tolist() == [17, 31]
+    with pytest.raises(methods.InvalidProblem, match=r"rotations\[17\] is not a rotation"):
+        methods.batch._check_rotations(R, "rotations")
+    methods.batch._check_rotations(Rotation.random(50, random_state=4).as_matrix(), "rotations")
