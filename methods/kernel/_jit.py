@@ -12,7 +12,8 @@ positions [m], rotation errors [rad].
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import carray, njit, prange, types
+from numba.extending import intrinsic
 
 from .cache import prepare
 
@@ -48,6 +49,28 @@ _GAMMA = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
 _M2 = np.uint64(0x94D049BB133111EB)
 _S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
+
+
+@intrinsic
+def _data(typingctx, arr):
+    """The data pointer of a contiguous array (a ``CPointer`` of its dtype), for
+    :func:`_borrow`."""
+    if not isinstance(arr, types.Array):
+        return None
+
+    def codegen(context, builder, signature, args):
+        return context.make_array(signature.args[0])(context, builder, args[0]).data
+
+    return types.CPointer(arr.dtype)(arr), codegen
+
+
+@njit(cache=_CACHE, inline="always", error_model="numpy")
+def _borrow(a):
+    """The 1-d contiguous array ``a`` again, as an array that does not own its memory (no
+    meminfo): its views and reshapes then skip numba's reference counting, an atomic increment
+    and decrement each (measured: 10 views and a reshape 46 -> 21 ns).  The same memory, the
+    same numbers; valid while ``a`` lives (the caller's argument: the whole call)."""
+    return carray(_data(a), a.shape[0])
 
 
 @njit(cache=_CACHE, error_model="numpy")
@@ -807,6 +830,9 @@ def run(q0, target, seed, S, I, buf, budget, resume):
     (nothing run) for a start of the wrong length, non-finite or (with limits) outside them;
     BAD_TARGET for a non-finite target, or a rotation with max |R^T R - I| > 1e-6 or det R <= 0.
     """
+    # the arguments as arrays that do not own their memory: the ~40 views below are then free
+    # of reference counting (:func:`_borrow`)
+    q0, target, S, I, buf = _borrow(q0), _borrow(target), _borrow(S), _borrow(I), _borrow(buf)
     n, k = I[0], I[1]
     lower, upper, draw_lo, draw_hi = S[:n], S[n:2 * n], S[2 * n:3 * n], S[3 * n:4 * n]
     wrap = S[4 * n:5 * n]
