@@ -238,8 +238,8 @@ def _rows_of(targets: Any) -> tuple[np.ndarray, np.ndarray | None]:
     if A is not None and A.dtype.kind != "O":   # object entries (SE3, huge ints): row by row
         A = real_array("targets", A)
         if A.ndim == 2 and A.shape[1] == 3:
-            bad = ~np.isfinite(A).all(axis=1)
-            if bad.any():
+            bad = None if np.isfinite(A).all() else ~np.isfinite(A).all(axis=1)   # rows: only if one is
+            if bad is not None:
                 i = _first_bad(bad)
                 raise InvalidProblem(f"targets[{i}] has non-finite entries: {A[i].tolist()}")
             return np.ascontiguousarray(A), None
@@ -326,11 +326,14 @@ def _starts(a: Any, q0: Any, N: int, limits: bool) -> np.ndarray | None:
     if Q.shape != (N, n):
         raise InvalidProblem(f"q0 must be ({n},) or ({N}, {n}) joint coordinates for arm {a.name!r}, "
                              f"got shape {Q.shape}")
-    bad = ~np.isfinite(Q).all(axis=1)
+    # whole-array tests where every row is fine (the common case); the rows only if one is not
+    fine = bool(np.isfinite(Q).all()) and (not limits or bool(((Q >= a.lower - 1e-12)
+                                                              & (Q <= a.upper + 1e-12)).all()))
+    bad = np.zeros(N, bool) if fine else ~np.isfinite(Q).all(axis=1)
     if bad.any():
         i = _first_bad(bad)
         raise InvalidProblem(f"q0[{i}] has non-finite entries: {Q[i].tolist()}")
-    if limits:
+    if limits and not fine:
         out = (Q < a.lower - 1e-12) | (Q > a.upper + 1e-12)
         bad = out.any(axis=1)
         if bad.any():
@@ -384,14 +387,16 @@ def solve_many(arm: Any, targets: Any, *, rotations: Any = None, q0: Any = None,
     Q0 = _starts(a, q0, N, limits)
     seeds = row_seeds(seed, N)
     c = a.reach_center
-    d = np.sqrt(((P - c) ** 2).sum(axis=1))
+    dx, dy, dz = np.ascontiguousarray((P - c).T)   # (x^2 + y^2) + z^2: the order of a sum over the row
+    d = np.sqrt(dx * dx + dy * dy + dz * dz)
     far = d > a.reach + tol
     n = a.dof
     q = np.empty((N, n))
     err = np.full(N, math.inf)
     rot_err = np.full(N, math.inf) if R is not None else None
     counts = np.zeros((4, N), np.int64)   # restarts, joint updates, Jacobian updates, observations
-    status = np.full(N, Status.OUT_OF_REACH.value, dtype=STATUS_DTYPE)   # not object: 0.2 us a row
+    status = np.empty(N, dtype=STATUS_DTYPE)   # not object: 0.2 us a row; every row is written:
+    status[far] = Status.OUT_OF_REACH.value    # the solved ones below, the others at the end
     converged = np.zeros(N, bool)
     done = far.copy()
     deadline = None if deadline_s is None else t_start + deadline_s
@@ -443,8 +448,7 @@ def _kernel_rows(m: Any, a: Any, P: np.ndarray, R: np.ndarray | None, Q0: np.nda
     run_many = kcache.load_many(serial=threads == 1)   # one thread: no parallel region
     S, I, size, name = _statics(m, a, tol, rot_tol, max_iter, restarts, limits, R is not None)
     N, n = P.shape[0], a.dof
-    TG = P if R is None else np.concatenate([P, R.reshape(N, 9)], axis=1)
-    TG = np.ascontiguousarray(TG, dtype=float)
+    RR = np.empty((N, 0)) if R is None else R.reshape(N, 9)   # (both contiguous: validated so)
     Q0c = np.empty((N, 0)) if Q0 is None else Q0
     rows = np.flatnonzero(~far).astype(np.int64)
     C = max(1, min(len(rows), threads * CHUNKS_PER_THREAD))
@@ -453,14 +457,15 @@ def _kernel_rows(m: Any, a: Any, P: np.ndarray, R: np.ndarray | None, Q0: np.nda
     paused = np.zeros(C, np.int64)
     pobs = np.zeros(C, np.int64)
     bufs = np.empty((C, size))
+    tgs = np.empty((C, 12))
     OUTS = np.empty((N, n + OUT))
     codes = np.full(N, -1, np.int64)
     budget = SLICE if deadline is None else 64
 
     def loop(budget: int) -> None:
         while len(rows):
-            left = run_many(Q0c, TG, seeds, S, I, bufs, rows, bounds, cursor, paused, pobs, budget, OUTS,
-                            codes)
+            left = run_many(Q0c, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, paused, pobs, budget,
+                            OUTS, codes)
             if left == 0 or (deadline is not None and time.perf_counter() >= deadline):
                 break
             budget = min(8 * budget, SLICE)

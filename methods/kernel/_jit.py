@@ -1090,14 +1090,15 @@ def run(q0, target, seed, S, I, buf, budget, resume):
 
 
 @njit(cache=_CACHE, parallel=True, nogil=True, error_model="numpy")
-def run_many(Q0, TG, seeds, S, I, bufs, rows, bounds, cursor, paused, pobs, budget, OUTS, codes):
+def run_many(Q0, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, paused, pobs, budget, OUTS, codes):
     """The compiled loop of :func:`methods.solve_many`: solve the targets
     ``rows[bounds[c]:bounds[c + 1]]`` of every chunk c, the chunks in parallel (``prange``),
     each with its own scratch row ``bufs[c]``.
 
-    Row i is :func:`run` (``Q0[i]``, ``TG[i]``, ``seeds[i]``, S, I): Q0 is N x n starts
-    (or N x 0: start 0 of stream ``seeds[i]``), TG N x 3 (position) or N x 12 ([p, R row-major],
-    pose).  Its out (q, attempts, joint updates, Jacobian updates, observations, trace length,
+    Row i is :func:`run` (``Q0[i]``, target, ``seeds[i]``, S, I): Q0 is N x n starts
+    (or N x 0: start 0 of stream ``seeds[i]``); the target is ``P[i]`` (N x 3, position: RR is
+    N x 0) or [``P[i]``, ``RR[i]``] (RR N x 9, R row-major: pose), put together in the chunk's
+    ``tgs[c]`` (C x 12).  Its out (q, attempts, joint updates, Jacobian updates, observations, trace length,
     the two final errors, the loop's status) is copied to ``OUTS[i]`` and its return code
     (:func:`._jit.run`'s: CONVERGED after the final check, REFUTED, the loop's status) to
     ``codes[i]``.
@@ -1117,28 +1118,32 @@ def run_many(Q0, TG, seeds, S, I, bufs, rows, bounds, cursor, paused, pobs, budg
     """
     left_chunks = 0
     for c in prange(bounds.shape[0] - 1):
-        left_chunks += many_chunk(c, Q0, TG, seeds, S, I, bufs, rows, bounds, cursor, paused, pobs,
-                                  budget, OUTS, codes)
+        left_chunks += many_chunk(c, Q0, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, paused,
+                                  pobs, budget, OUTS, codes)
     return left_chunks
 
 
 @njit(cache=_CACHE, nogil=True, error_model="numpy")
-def run_many_serial(Q0, TG, seeds, S, I, bufs, rows, bounds, cursor, paused, pobs, budget, OUTS, codes):
+def run_many_serial(Q0, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, paused, pobs, budget, OUTS,
+                    codes):
     """:func:`run_many` on the calling thread, no parallel region (``threads=1``: no OpenMP
     runtime started, so the process may still fork()); the same rows, the same numbers."""
     left_chunks = 0
     for c in range(bounds.shape[0] - 1):
-        left_chunks += many_chunk(c, Q0, TG, seeds, S, I, bufs, rows, bounds, cursor, paused, pobs,
-                                  budget, OUTS, codes)
+        left_chunks += many_chunk(c, Q0, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, paused,
+                                  pobs, budget, OUTS, codes)
     return left_chunks
 
 
 @njit(cache=_CACHE, inline="always", error_model="numpy")
-def many_chunk(c, Q0, TG, seeds, S, I, bufs, rows, bounds, cursor, paused, pobs, budget, OUTS, codes):
+def many_chunk(c, Q0, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, paused, pobs, budget, OUTS,
+               codes):
     """Chunk c of :func:`run_many` (its rows in order, at most ``budget`` evaluations);
     returns 1 when the chunk is not finished, else 0."""
     n = I[0]
     buf = bufs[c]
+    pose = RR.shape[1] != 0
+    tg = tgs[c]
     used = 0
     # the chunk's cursor, pause flag and observations in locals, written back once: the
     # entries of neighbouring chunks share cache lines, so writing them at every row would
@@ -1149,7 +1154,14 @@ def many_chunk(c, Q0, TG, seeds, S, I, bufs, rows, bounds, cursor, paused, pobs,
         if left <= 0:
             break
         i = rows[at]
-        code = run(Q0[i], TG[i], seeds[i], S, I, buf, left, was_paused)
+        if pose:
+            for j in range(3):
+                tg[j] = P[i, j]
+            for j in range(9):
+                tg[3 + j] = RR[i, j]
+            code = run(Q0[i], tg, seeds[i], S, I, buf, left, was_paused)
+        else:
+            code = run(Q0[i], P[i], seeds[i], S, I, buf, left, was_paused)
         if code == PAUSED:
             pobs[c] = int(buf[n + 3])
             paused[c] = 1
