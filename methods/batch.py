@@ -458,14 +458,14 @@ def _kernel_rows(m: Any, a: Any, P: np.ndarray, R: np.ndarray | None, Q0: np.nda
     pobs = np.zeros(C, np.int64)
     bufs = np.empty((C, size))
     tgs = np.empty((C, 12))
-    OUTS = np.empty((N, n + OUT))
+    W = rot_err if rot_err is not None else np.empty(N)   # (position: the rotation error unused)
     codes = np.full(N, -1, np.int64)
     budget = SLICE if deadline is None else 64
 
     def loop(budget: int) -> None:
         while len(rows):
             left = run_many(Q0c, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, paused, pobs, budget,
-                            OUTS, codes)
+                            q, err, W, counts, codes)
             if left == 0 or (deadline is not None and time.perf_counter() >= deadline):
                 break
             budget = min(8 * budget, SLICE)
@@ -482,22 +482,18 @@ def _kernel_rows(m: Any, a: Any, P: np.ndarray, R: np.ndarray | None, Q0: np.nda
             numba.set_num_threads(before)
     for c in np.flatnonzero(paused):   # cut by the time limit mid-solve: its state so far
         i = rows[cursor[c]]
-        OUTS[i] = bufs[c, :n + OUT]
+        o = bufs[c, :n + OUT]
+        q[i], err[i], W[i] = o[:n], o[n + 5], o[n + 6]
+        counts[:, i] = o[n:n + 4]
+        counts[0, i] -= 1
         codes[i] = PAUSED
     solved = codes >= 0
     for i in np.flatnonzero(solved & (codes >= BAD_START) & (codes != REFUTED) & (codes != PAUSED)):
         raise InvalidProblem(f"targets[{i}]: the compiled solve refused the row (code {codes[i]}): "
                              f"target {P[i].tolist()}")
-    # every row solved (the common case): slices, not copies by a mask
-    at = slice(None) if len(rows) == N and solved.all() else solved
-    o = OUTS[at]
+    # (q, the errors and the counts are written by the compiled loop itself)
+    at = slice(None) if len(rows) == N and solved.all() else solved   # all solved: a slice, not a mask
     c = codes[at]
-    q[at] = o[:, :n]
-    err[at] = o[:, n + 5]
-    if rot_err is not None:
-        rot_err[at] = o[:, n + 6]
-    counts[:, at] = o[:, n:n + 4].T   # float counts, exact integers: cast on assignment
-    counts[0, at] -= 1
     names = np.array([s.value for s in STATUSES] + [Status.MAX_ITER.value] * 3 + [Status.TIME_LIMIT.value],
                      dtype=STATUS_DTYPE)   # codes 0-5, BAD_START, REFUTED, BAD_TARGET (refused above), PAUSED
     status[at] = names[c]

@@ -1090,7 +1090,8 @@ def run(q0, target, seed, S, I, buf, budget, resume):
 
 
 @njit(cache=_CACHE, parallel=True, nogil=True, error_model="numpy")
-def run_many(Q0, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, paused, pobs, budget, OUTS, codes):
+def run_many(Q0, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, paused, pobs, budget, Q, E, W, K,
+             codes):
     """The compiled loop of :func:`methods.solve_many`: solve the targets
     ``rows[bounds[c]:bounds[c + 1]]`` of every chunk c, the chunks in parallel (``prange``),
     each with its own scratch row ``bufs[c]``.
@@ -1098,9 +1099,10 @@ def run_many(Q0, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, paused, po
     Row i is :func:`run` (``Q0[i]``, target, ``seeds[i]``, S, I): Q0 is N x n starts
     (or N x 0: start 0 of stream ``seeds[i]``); the target is ``P[i]`` (N x 3, position: RR is
     N x 0) or [``P[i]``, ``RR[i]``] (RR N x 9, R row-major: pose), put together in the chunk's
-    ``tgs[c]`` (C x 12).  Its out (q, attempts, joint updates, Jacobian updates, observations, trace length,
-    the two final errors, the loop's status) is copied to ``OUTS[i]`` and its return code
-    (:func:`._jit.run`'s: CONVERGED after the final check, REFUTED, the loop's status) to
+    ``tgs[c]`` (C x 12).  Its out is written to the results: q to ``Q[i]`` (N x n), the final
+    position and rotation errors to ``E[i]`` and ``W[i]``, the counts (restarts = attempts - 1,
+    joint updates, Jacobian updates, observations) to ``K[:, i]`` (4 x N int64), and its return
+    code (:func:`._jit.run`'s: CONVERGED after the final check, REFUTED, the loop's status) to
     ``codes[i]``.
 
     Slices: each chunk makes at most ``budget`` evaluations (forward kinematics) in this call;
@@ -1109,8 +1111,8 @@ def run_many(Q0, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, paused, po
     numbers as one call.  ``cursor[c]`` is the chunk's next position in ``rows`` (start at
     ``bounds[c]``).  Returns the number of chunks not finished: the caller calls again (reading
     the clock and handling signals in between) until it is 0.  Each chunk writes only its own
-    entries of ``bufs``, ``cursor``, ``paused``, ``pobs`` and the rows of ``OUTS`` / ``codes``
-    it solves: no shared state.
+    entries of ``bufs``, ``cursor``, ``paused``, ``pobs`` and the rows of the results it
+    solves: no shared state.
 
     Here, beside :func:`run`, so that numba's cache of it (keyed by this file) is renewed
     whenever the solve changes; compiled at its first call (by the first batch, not at import:
@@ -1119,24 +1121,24 @@ def run_many(Q0, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, paused, po
     left_chunks = 0
     for c in prange(bounds.shape[0] - 1):
         left_chunks += many_chunk(c, Q0, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, paused,
-                                  pobs, budget, OUTS, codes)
+                                  pobs, budget, Q, E, W, K, codes)
     return left_chunks
 
 
 @njit(cache=_CACHE, nogil=True, error_model="numpy")
-def run_many_serial(Q0, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, paused, pobs, budget, OUTS,
-                    codes):
+def run_many_serial(Q0, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, paused, pobs, budget, Q, E, W,
+                    K, codes):
     """:func:`run_many` on the calling thread, no parallel region (``threads=1``: no OpenMP
     runtime started, so the process may still fork()); the same rows, the same numbers."""
     left_chunks = 0
     for c in range(bounds.shape[0] - 1):
         left_chunks += many_chunk(c, Q0, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, paused,
-                                  pobs, budget, OUTS, codes)
+                                  pobs, budget, Q, E, W, K, codes)
     return left_chunks
 
 
 @njit(cache=_CACHE, inline="always", error_model="numpy")
-def many_chunk(c, Q0, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, paused, pobs, budget, OUTS,
+def many_chunk(c, Q0, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, paused, pobs, budget, Q, E, W, K,
                codes):
     """Chunk c of :func:`run_many` (its rows in order, at most ``budget`` evaluations);
     returns 1 when the chunk is not finished, else 0."""
@@ -1170,8 +1172,12 @@ def many_chunk(c, Q0, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, pause
         used += int(buf[n + 3]) - before
         before = 0
         was_paused = False
-        for j in range(n + OUT):
-            OUTS[i, j] = buf[j]
+        for j in range(n):
+            Q[i, j] = buf[j]
+        E[i], W[i] = buf[n + 5], buf[n + 6]
+        K[0, i] = int(buf[n]) - 1
+        for j in range(1, 4):
+            K[j, i] = int(buf[n + j])
         codes[i] = code
         at += 1
     cursor[c] = at
