@@ -6,7 +6,8 @@
 >>> res.rms_error, res.violations, res.tick_percentile(50)  # doctest: +SKIP
 
 :mod:`.path` (the path type and its generators), :mod:`.limits` (the per-tick box),
-:mod:`.formulations` (pinv, dls, qp, corridor, kernel), :mod:`._jit` / :mod:`.compiled` (the
+:mod:`.formulations` (pinv, dls, qp, lookahead, corridor, kernel), :mod:`.mpc` (the
+receding-horizon plan), :mod:`._jit` / :mod:`.compiled` (the
 compiled tick), :mod:`.estimate` (online Jacobians on a plant), :mod:`.loop` (the loop),
 :mod:`.pink_track` (pink at the same dt and limits, as a peer), :mod:`.result`.
 """
@@ -18,6 +19,7 @@ import types
 
 from .errors import InvalidLimits, InvalidPath, InvalidTimeStep, UnknownFormulation
 from .formulations import FORMULATIONS, Formulation, formulations, make, register_formulation
+from . import mpc as _mpc  # noqa: F401 - registers the formulation 'mpc'
 from .limits import Limits, step_box, violations
 from .path import GENERATORS, Path, circle, figure_eight, joint_path, line, pose_path
 from .result import STATUSES, TrackResult

@@ -101,6 +101,8 @@ class _Run:
         self.k = 0
         self.targets = np.zeros((0, 24))
         self.v_max = np.full(n, np.inf)
+        #: the run's limits (:class:`.limits.Limits`; set by :func:`track`)
+        self.limits: Limits | None = None
         #: on a noisy Broyden system: the held estimate and the (q, r) of its last update
         sigma = float(getattr(system, "noise", 0.0))
         self._secant_step = SECANT_NOISE_STEPS * sigma if system.kind == "broyden" and not pose else 0.0
@@ -225,7 +227,7 @@ def track(arm: Arm | str, path: Any, *, dt: float, v_max: Any = None, a_max: Any
     times = np.empty(K)
     s_prev = np.zeros(n)
     run = _Run(system, n, dt, pose, estimator, refresh)
-    run.targets, run.v_max = tgt, lim.v_max
+    run.targets, run.v_max, run.limits = tgt, lim.v_max, lim
     form.start(run)
     status, message, done = st.TRACKED, "", K
     perf = time.perf_counter_ns
