@@ -18,25 +18,26 @@ the start, re-linearised ``warmup`` times):
                                                                J's angular rows x w_rot)
 
 (J the world-aligned Jacobian; targets past the path's end are its end), and the plan is the
-QP in u (and t)
+QP in u
 
-    min   1/2 sum_b l_b ||E_b||^2 + 1/2 smooth sum_b ||u_{b+1} - u_b||^2 / L_b + w_max t
+    min   1/2 sum_b l_b ||E_b||^2 + 1/2 smooth sum_b ||u_{b+1} - u_b||^2 / L_b
     s.t.  lo <= u_0 <= hi        (the tick's exact box of :func:`methods.track.limits.step_box`,
                                   braking bound included)
-          |u_b| <= v_max dt,  |u_{b+1} - u_b| <= L_b a_max dt^2,  lower <= Q_b <= upper
-          d^T E_b,pos <= t       (only with w_max > 0: d = +-x, +-y, +-z, the 8 cube diagonals
-                                  and the direction of f(qr_b)'s position part, an outer
-                                  polyhedron of ||E_b,pos|| <= t: the max error over the plan)
+          |u_b| <= v_max dt,  |u_{b+1} - u_b| <= L_b a_max dt^2,
+          lower <= Q_b <= upper  (the rows of the joints whose limit is within v_max dt j_b)
 
 (l_b = (L_{b-1} + L_b) / 2 the ticks node b stands for, so the sum approximates the sum of
 squares over the horizon's ticks; errors in um and urad).  Where a joint will be asked for
 more than v_max, the errors of the ticks after the saturation are in the plan before it
 comes, so the plan leaves the path a little *before* the joint saturates and the error
 ahead of the saturation and the lag behind it share the load; a per-tick formulation sees
-only the next tick and lags.  DAQP (dense active set, warm-started from the last tick's
-working set) solves it; the first step is clipped into the tick's box, so the limits are
-kept exactly.  The positions only bound the plan: if they make the QP infeasible it is
-solved once more without them.
+only the next tick and lags.  (An epigraph of the max position error over the plan,
+d^T E_b <= t for a polyhedron of directions d, w t added to the cost, was tried on the
+tuning paths: up to w = 10 / um it moved the max position error by less than 1 %, and at
+1000 / um DAQP failed, so it is not here.)  DAQP (dense
+active set, warm-started from the last tick's active set) solves it; the first step is
+clipped into the tick's box, so the limits are kept exactly.  The positions only bound the
+plan: if they make the QP infeasible it is solved once more without them.
 
 The predictions (g and J at the plan's nodes) are the model's: counted as observations and
 Jacobian updates of the known system, the only system this formulation runs on.  ``gain`` is
@@ -45,6 +46,7 @@ unused (the plan starts from the observed q_k and measures its errors itself).
 
 from __future__ import annotations
 
+import importlib.util
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,16 +54,13 @@ import pinocchio as pin
 
 from .. import linalg
 from ..base import StepFailed
-from ..errors import InvalidParameter, UnsupportedTask
+from ..errors import InvalidParameter, MethodUnavailable, UnsupportedTask
 from ..result import Status
 from ..system import KnownSystem
 from .formulations import Formulation, _nonneg, _positive, register_formulation
 
-#: the errors of the QP in these units [m, rad] (um, urad): t is in um
+#: the errors and steps of the QP in this unit [m, rad] (um, urad)
 UNIT = 1e-6
-#: the fixed directions of the position epigraph: the axes and the cube diagonals (+- each)
-_DIAG = np.array([[1, 1, 1], [1, 1, -1], [1, -1, 1], [-1, 1, 1]], float) / np.sqrt(3.0)
-DIRECTIONS = np.vstack([np.eye(3), _DIAG])
 #: DAQP's bound for "no bound" and its exit flags that give a usable solution
 BIG = 1e20
 _OK = (1, 2)
@@ -105,15 +104,13 @@ def sums(j: np.ndarray) -> np.ndarray:
 class Mpc(Formulation):
     """Receding-horizon plan of the next ``horizon`` ticks in blocks of ``block`` ticks
     (module docstring): the sum of squares of the errors over the plan, ``w_rot`` [m/rad] the
-    weight of the rotation error, ``smooth`` [1] of the step changes, ``w_max`` [1/um] of the
-    max position error over the plan (0: none); ``warmup`` re-linearisations at the first
-    tick, ``solver_max_iter`` DAQP's iteration limit."""
+    weight of the rotation error, ``smooth`` [1] of the step changes; ``warmup``
+    re-linearisations at the first tick, ``solver_max_iter`` DAQP's iteration limit."""
 
-    horizon: int = 400
-    block: int = 20
-    w_rot: float = 0.1
+    horizon: int = 300
+    block: int = 40
+    w_rot: float = 1.0
     smooth: float = 1e-2
-    w_max: float = 0.0
     warmup: int = 5
     solver_max_iter: int = 1000
 
@@ -127,11 +124,13 @@ class Mpc(Formulation):
             raise InvalidParameter(f"parameter block must be at most horizon ({self.horizon}), "
                                    f"got {self.block!r}")
         _positive("w_rot", self.w_rot)
-        for name in ("smooth", "w_max"):
-            _nonneg(name, getattr(self, name))
+        _nonneg("smooth", self.smooth)
 
     # -- set-up ------------------------------------------------------------------------
     def start(self, run):
+        if importlib.util.find_spec("daqp") is None:
+            raise MethodUnavailable("tracking method 'mpc' solves its plan with DAQP, which is not "
+                                    "installed (pip install daqp; it is in the peers extra)")
         if not isinstance(run.system, KnownSystem):
             raise UnsupportedTask(f"tracking method 'mpc' predicts along its plan with the model: it "
                                   f"runs on the known system only, not on {run.system.kind!r}")
@@ -149,9 +148,7 @@ class Mpc(Formulation):
         r = self._r = 6 if run.pose else 3
         nu = (B + 1) * n
         self._nu = nu
-        self._epi = self.w_max > 0
-        nz = nu + int(self._epi)
-        self._nz = nz
+        nz = nu
         # the weights of the errors: l_b per node, the rotation rows in um-equivalents
         lw = (np.concatenate([[0.0], L]) + np.concatenate([L, [0.0]]))[1:] / 2
         self._lam = np.repeat(lw, r)
@@ -212,50 +209,27 @@ class Mpc(Formulation):
     def _qp(self, q: np.ndarray, qr: np.ndarray, F: np.ndarray, Jv: np.ndarray, lo: np.ndarray,
             hi: np.ndarray) -> np.ndarray:
         """The node steps u (B+1 x n) [rad] of the plan (module docstring)."""
-        n, B, r, nu, nz = self._run.n, self._B, self._r, self._nu, self._nz
+        n, B, r, nu = self._run.n, self._B, self._r, self._nu
         # E = F + J (Q - qr) / UNIT = F0 + G u,  Q = q + UNIT S u,  G_b = S_b (x) J_b; the
         # products by blocks, G^T L G = sum_b S_b^T S_b (x) J_b^T L_b J_b (einsum's own loops)
         S = self._S
         F0 = F.reshape(B, r) + np.einsum("bci,bi->bc", Jv, (q - qr) / UNIT)
         lam = self._lam.reshape(B, r)
         M = np.einsum("bci,bc,bcj->bij", Jv, lam, Jv)
-        H = np.zeros((nz, nz))
         Huu = np.einsum("bk,blij->kilj", S, np.einsum("bl,bij->blij", S, M)).reshape(nu, nu)
-        H[:nu, :nu] = Huu + self._Hs
-        H[:nu, :nu] += 1e-9 * np.trace(Huu) / nu * np.eye(nu)
-        f = np.zeros(nz)
-        f[:nu] = np.einsum("bk,bi->ki", S, np.einsum("bci,bc->bi", Jv, lam * F0)).ravel()
-        ub = np.concatenate([self._ub_u, self._d_hi])
+        H = Huu + self._Hs + 1e-9 * np.trace(Huu) / nu * np.eye(nu)
+        f = np.einsum("bk,bi->ki", S, np.einsum("bci,bc->bi", Jv, lam * F0)).ravel()
+        ub = self._ub_u.copy()
         lb = -ub
         ub[:n], lb[:n] = hi / UNIT, lo / UNIT
         dn, up = np.tile(self._lower - q, B), np.tile(self._upper - q, B)
         near = (-dn < self._travel) | (up < self._travel)
         pos_lo, pos_hi = dn[near] / UNIT, up[near] / UNIT
         A = np.vstack([self._A0, self._Pk[near]]) if near.any() else self._A0
-        a, npos = nz + self._A0.shape[0], int(near.sum())      # the position rows in b*
-        if self._epi:
-            H[nu, nu] = 1e-6
-            f[nu] = self.w_max
-            Gp = np.einsum("bk,bci->bcki", S, Jv[:, :3]).reshape(B, 3, nu)
-            Fp = F0[:, :3]
-            fr = F.reshape(B, r)[:, :3]
-            nf = np.linalg.norm(fr, axis=1, keepdims=True)
-            pred = np.where(nf > 0, fr / np.where(nf > 0, nf, 1.0), 0.0)
-            dirs = np.concatenate([np.broadcast_to(DIRECTIONS, (B, 7, 3)),
-                                   -np.broadcast_to(DIRECTIONS, (B, 7, 3)), pred[:, None]], axis=1)
-            rows = np.einsum("bdc,bcu->bdu", dirs, Gp).reshape(-1, nu)
-            off = np.einsum("bdc,bc->bd", dirs, Fp).ravel()
-            epi = np.hstack([rows, -np.ones((rows.shape[0], 1))])
-            A = np.vstack([A, epi])
-            e_lo, e_hi = np.full(off.size, -BIG), -off
-            ub = np.concatenate([ub, [BIG]])
-            lb = np.concatenate([lb, [0.0]])
-            # simple bounds: u, then t; general rows: changes, positions, epigraph
-            bu = np.concatenate([ub[:nu], ub[-1:], self._d_hi, pos_hi, e_hi])
-            bl = np.concatenate([lb[:nu], lb[-1:], -self._d_hi, pos_lo, e_lo])
-        else:
-            bu = np.concatenate([ub[:nu], self._d_hi, pos_hi])
-            bl = np.concatenate([lb[:nu], -self._d_hi, pos_lo])
+        a, npos = nu + self._A0.shape[0], int(near.sum())      # the position rows in b*
+        # simple bounds: u; general rows: the step changes, the plan's positions near a limit
+        bu = np.concatenate([ub[:nu], self._d_hi, pos_hi])
+        bl = np.concatenate([lb[:nu], -self._d_hi, pos_lo])
         x = self._daqp(H, f, A, bu, bl)
         if x is None:        # infeasible: the plan's positions, solved once without them
             self.relaxed += 1
@@ -263,7 +237,7 @@ class Mpc(Formulation):
             x = self._daqp(H, f, A, bu, bl, cold=True)
             if x is None:
                 raise StepFailed(Status.INFEASIBLE, "the plan's QP is infeasible within the tick's box")
-        return x[:nu].reshape(B + 1, n) * UNIT
+        return x.reshape(B + 1, n) * UNIT
 
     def _daqp(self, H, f, A, bu, bl, cold: bool = False) -> np.ndarray | None:
         import daqp

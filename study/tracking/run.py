@@ -34,7 +34,7 @@ class Config:
     arms: list[str] = field(default_factory=lambda: ["panda", "xarm7", "ur5", "kinova"])
     paths: list[str] = field(default_factory=lambda: ["line", "circle", "figure-eight", "pose"])
     methods: list[str] = field(default_factory=lambda: ["kernel", "pinv", "dls", "qp", "lookahead",
-                                                        "corridor"])
+                                                        "corridor", "mpc"])
     pink: bool = True
     dt: float = 1e-3
     a_max: float = 20.0          # rad/s^2, every joint; v_max: the URDF's
@@ -79,7 +79,10 @@ def compute(cfg: Config, out: Path, progress: bool = True) -> list[Path]:
     remove_previous_outputs(out)
     import importlib.util
     use_pink = cfg.pink and importlib.util.find_spec("pink") is not None   # the peers extra
-    known_runs = len(cfg.arms) * len(cfg.paths) * (len(cfg.methods) + use_pink)
+    # mpc solves its plan with DAQP (the peers extra): left out without it
+    labels = [m for m in cfg.methods if importlib.util.find_spec("daqp") is not None
+              or T.make(m).name != "mpc"] + (["pink"] if use_pink else [])
+    known_runs = len(cfg.arms) * len(cfg.paths) * len(labels)
     loop_runs = len(cfg.loop_methods) * len(cfg.loop_systems)
     prog = Progress("tracking", known_runs + loop_runs, unit="runs", enabled=progress)
     rows, keep = [], {}
@@ -87,7 +90,6 @@ def compute(cfg: Config, out: Path, progress: bool = True) -> list[Path]:
         arm = models.load_arm(arm_name)
         for pname in cfg.paths:
             path = _path(arm, pname, cfg)
-            labels = list(cfg.methods) + (["pink"] if use_pink else [])
             for label in labels:
                 if label == "pink":
                     res = track_pink(arm, path, dt=cfg.dt, a_max=cfg.a_max)
