@@ -146,3 +146,16 @@ def test_unknown_parameter_and_systems_other_than_the_known_one(kinova):
     err = UnsupportedTask if HAS_DAQP else MethodUnavailable
     with pytest.raises(err, match="mpc"):
         methods.track(true, path, dt=1e-3, system=system, method="mpc")
+
+
+@needs_daqp
+def test_the_plans_model_evaluations_are_counted(kinova):
+    """Each tick observes q_k once (the loop) and the model at the plan's B nodes (g and J),
+    the first tick ``warmup`` more times."""
+    path = _saturating_pose_path(kinova, ratio=0.3, duration=0.05)
+    res = methods.track(kinova, path, dt=1e-3, a_max=20.0, method="mpc:horizon=30:block=10:warmup=3")
+    K = res.q.shape[0] - 1
+    B = nodes(30, 10).size - 1
+    assert res.counts.observations == K + B * (K + 3)
+    assert res.counts.jacobian_updates == B * (K + 3)
+    assert res.counts.solver_calls >= K + 3

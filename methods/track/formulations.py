@@ -22,6 +22,9 @@ and a Jacobian source ``run.jacobian(q)`` (counted by the system).  G = dg/dq.
               renewed only when the observed p leaves the corridor: farther than ``corridor``
               [m] from the desired x_k, or from the prediction p_{k-1} + G s_{k-1}.
               Clamp-and-re-solve DLS step.
+``lookahead`` the QP with a weighted least norm driven by the path ahead (its docstring).
+``mpc``       a receding-horizon plan of the next ticks, its first step applied
+              (:mod:`methods.track.mpc`).
 ``kernel``    the compiled tick (:mod:`methods.track._jit`): ``iters`` clamp-and-re-solve DLS
               steps per tick (or the step scaled into the box where that leaves less
               residual) from the model's forward kinematics and Jacobian (a corrector
