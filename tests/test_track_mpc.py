@@ -50,14 +50,15 @@ def test_plan_positions_are_the_sums_of_the_interpolated_steps(horizon, block):
 @needs_daqp
 @settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 10_000), v=st.floats(0.05, 3.0), a=st.floats(0.5, 50.0),
-       speed=st.floats(0.05, 2.0), horizon=st.integers(2, 80), block=st.integers(1, 30))
+       speed=st.floats(0.05, 2.0), horizon=st.integers(2, 300), block=st.integers(1, 60))
 def test_mpc_keeps_the_limits_on_random_paths(seed, v, a, speed, horizon, block):
     arm = models.load_arm("panda")
     gen = list(T.GENERATORS.values())[seed % 4]
     path = gen(arm, seed=seed, speed=speed, samples_dt=5e-3)
     path = T.Path(path.times[:40], path.positions[:40],
                   None if path.rotations is None else path.rotations[:40], q0=path.q0)
-    method = f"mpc:horizon={horizon}:block={min(block, horizon)}"
+    block = min(max(block, -(-horizon // 60)), horizon)     # at most 60 + 6 nodes
+    method = f"mpc:horizon={horizon}:block={block}"
     res = methods.track(arm, path, dt=5e-3, v_max=v, a_max=a, method=method)
     assert res.status in ("tracked", "deviated", "out_of_reach"), res.message
     assert res.violations == {"position": 0, "velocity": 0, "acceleration": 0}, res.violations
@@ -130,7 +131,8 @@ def test_mpc_within_the_limits_below_pink_on_the_kinova_pose(kinova):
 @pytest.mark.parametrize("spec, match", [
     ("mpc:horizon=0", "horizon"), ("mpc:horizon=2.5", "horizon"), ("mpc:block=0", "block"),
     ("mpc:horizon=10:block=20", "block"), ("mpc:w_rot=0", "w_rot"), ("mpc:smooth=-1", "smooth"),
-    ("mpc:smooth=nan", "smooth"), ("mpc:warmup=-1", "warmup"), ("mpc:solver_max_iter=0", "solver_max_iter"),
+    ("mpc:smooth=nan", "smooth"), ("mpc:warmup=-1", "warmup"),
+    ("mpc:horizon=1000:block=5", "nodes"), ("mpc:solver_max_iter=0", "solver_max_iter"),
 ])
 def test_bad_parameters_are_named_errors(spec, match):
     with pytest.raises(InvalidParameter, match=match):

@@ -61,6 +61,8 @@ from .formulations import Formulation, _nonneg, _positive, register_formulation
 
 #: the errors and steps of the QP in this unit [m, rad] (um, urad)
 UNIT = 1e-6
+#: the most nodes a plan may have (its QP is dense: (nodes x joints) variables)
+MAX_NODES = 100
 #: DAQP's bound for "no bound" and its exit flags that give a usable solution
 BIG = 1e20
 _OK = (1, 2)
@@ -105,14 +107,15 @@ class Mpc(Formulation):
     """Receding-horizon plan of the next ``horizon`` ticks in blocks of ``block`` ticks
     (module docstring): the sum of squares of the errors over the plan, ``w_rot`` [m/rad] the
     weight of the rotation error, ``smooth`` [1] of the step changes; ``warmup``
-    re-linearisations at the first tick, ``solver_max_iter`` DAQP's iteration limit."""
+    re-linearisations at the first tick, ``solver_max_iter`` DAQP's iteration limit.  The
+    plan has at most ``MAX_NODES`` nodes (log2(block) + horizon / block + 1)."""
 
     horizon: int = 300
     block: int = 40
     w_rot: float = 1.0
     smooth: float = 1e-2
     warmup: int = 5
-    solver_max_iter: int = 1000
+    solver_max_iter: int = 10000
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -123,6 +126,10 @@ class Mpc(Formulation):
         if self.block > self.horizon:
             raise InvalidParameter(f"parameter block must be at most horizon ({self.horizon}), "
                                    f"got {self.block!r}")
+        count = nodes(self.horizon, self.block).size
+        if count > MAX_NODES:
+            raise InvalidParameter(f"parameters horizon = {self.horizon} and block = {self.block} give a "
+                                   f"plan of {count} nodes; at most {MAX_NODES} (a longer block)")
         _positive("w_rot", self.w_rot)
         _nonneg("smooth", self.smooth)
 
