@@ -110,11 +110,31 @@ def test_broyden_per_tick_under_noise_stays_on_the_path():
     assert 0 < res.counts.secant_updates < res.ticks / 5
 
 
-def test_compiled_lookahead_keeps_the_limits_and_improves_the_kinova_circle(kinova, kinova_circle):
+def test_default_kernel_follows_the_kinova_circle_within_the_limits(kinova, kinova_circle):
+    """The exact box-constrained step (no look-ahead): tracked within the limits, to a tenth of
+    a millimetre (the greedy clamp-and-re-solve step that never released a joint deviated by
+    22.8 mm here), and within pink's error where pink exceeds v_max."""
     path, kw = kinova_circle
     plain = methods.track(kinova, path, **kw)
-    ahead = methods.track(kinova, path, method="kernel:lookahead=300", **kw)
     assert plain.params["lookahead"] == 0
-    assert plain.total_violations == 0 and ahead.total_violations == 0
-    assert plain.status == "deviated" and ahead.status == "tracked"
-    assert ahead.max_error < plain.max_error / 5
+    assert plain.total_violations == 0 and plain.velocity_excess == 0.0
+    assert plain.status == "tracked" and plain.max_error < 1e-4
+    if HAS_PINK:
+        from methods.track.pink_track import track_pink
+
+        pk = track_pink(kinova, path, **kw)
+        assert pk.total_violations > 0
+        assert plain.max_error <= pk.max_error and plain.rms_error <= pk.rms_error
+
+
+def test_compiled_lookahead_predicted_every_tenth_tick_keeps_the_limits(kinova, kinova_circle):
+    """The look-ahead weights in the compiled tick, the demand predicted every 10th tick (the
+    marks kept in between): limits kept; the weights did move (the run differs from the plain
+    one, whose weights stay 1)."""
+    path, kw = kinova_circle
+    plain = methods.track(kinova, path, **kw)
+    ahead = methods.track(kinova, path, method="kernel:lookahead=300:predict_every=10", **kw)
+    assert ahead.params["predict_every"] == 10
+    assert ahead.total_violations == 0 and ahead.velocity_excess == 0.0
+    assert ahead.status == "tracked"
+    assert np.max(np.abs(ahead.q - plain.q)) > 1e-3

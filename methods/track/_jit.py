@@ -8,10 +8,12 @@ last arguments.  :func:`tick` makes one step s (q_{k+1} = q_k + s) of the tracke
    (:func:`box`, the same bounds as :func:`methods.track.limits.step_box`);
 2. the tick's target T = g(q_k) + (x_{k+1} - x_k) + gain (x_k - g(q_k))  (x_{k+1} itself at
    gain 1; for a pose, R_T = exp(log(R_{k+1} R_k^T) + gain log(R_k R(q_k)^T)) R(q_k));
-3. ``iters`` damped least-squares steps toward T within the box (clamp and re-solve, or the
-   unconstrained step scaled into the box where that leaves less residual: :func:`clamp_solve`),
+3. ``iters`` damped least-squares steps toward T, each the exact minimiser of
+   ||G ds - e||^2 + lam ||ds||^2 within the box (an active-set method: :func:`box_lsq`),
    each from the forward kinematics and Jacobian at q_k + s (the first
    from the given observation and Jacobian instead, ``mode = 1``, in a closed loop on a plant);
+   with the look-ahead (``P_NLOOK`` > 0) weighted, ||G ds - e||^2 + lam ds^T W ds, W the
+   weights :func:`lookahead` moves ahead of time along the path;
 4. on the model (``mode = 0``) the forward kinematics at q_k + s: the tick's error.
 
 Units: q [rad or m], positions [m], rotations as row-major 3 x 3, errors [m] and [rad].
@@ -31,6 +33,8 @@ _CACHE, _DIR = prepare(__import__("pathlib").Path(__file__))
 #: layout of ``out``: s (n), then these slots
 OUT_ERR, OUT_ROT, OUT_CLAMPED, OUT_SOLVES, OUT_FK = 0, 1, 2, 3, 4
 OUT_SLOTS = 5
+
+
 def scratch_shape(n: int, k: int) -> tuple[int, int]:
     """The shape of :func:`tick`'s scratch W for n coordinates and k chain joints."""
     return 2 * k + 45, max(n, 6)
@@ -39,11 +43,18 @@ def scratch_shape(n: int, k: int) -> tuple[int, int]:
 #: layout of ``par``
 P_GAIN, P_LAM, P_ITERS, P_ROWS, P_MODE, P_ROTW = 0, 1, 2, 3, 4, 5
 #: the look-ahead weights (:func:`lookahead`): samples in ``tgt`` after its 24, rho, grow,
-#: decay, w_max
-P_NLOOK, P_RHO, P_GROW, P_DECAY, P_WMAX = 6, 7, 8, 9, 10
-PAR_SLOTS = 11
-#: ``given`` holds the weights (n) after the observation (12 + 6 n)
+#: decay, w_max, the prediction renewed every P_PERIOD-th tick
+P_NLOOK, P_RHO, P_GROW, P_DECAY, P_WMAX, P_PERIOD = 6, 7, 8, 9, 10, 11
+PAR_SLOTS = 12
+#: ``given``: the observation (p 3, R 9, G 6 n) from this slot, then the look-ahead state kept
+#: by the tick: the weights (n, start 1), the marks of :func:`lookahead` (n, start 0) and the
+#: ticks to the next prediction (1, start 0)
 GIVEN_WEIGHTS = 12
+
+
+def given_size(n: int) -> int:
+    """The length of :func:`tick`'s ``given`` for n coordinates."""
+    return GIVEN_WEIGHTS + 8 * n + 1
 
 
 @njit(cache=_CACHE, inline="always", error_model="numpy")
@@ -239,25 +250,102 @@ def chol_solve(A, b, m, x, L):
 
 
 @njit(cache=_CACHE, inline="always", error_model="numpy")
-def residual(G, e, m, ds):
-    """||G ds - e||^2."""
-    r = 0.0
+def face_solve(G, e, m, lam, act, x, z, rest, A, y, L):
+    """The minimiser z of ||G z - e||^2 + lam ||z||^2 on the face z_C = x_C (C: the joints
+    with act != 0, held at x): with r = e - G_C x_C,
+
+        z_F = G_F^T (G_F G_F^T + lam I)^-1 r        (|F| >= m: the m x m system), or
+        z_F = (G_F^T G_F + lam I)^-1 G_F^T r        (|F| < m: the |F| x |F| one, in A, L),
+
+    the same z, from the smaller (better conditioned) system.  False if it is not definite."""
+    n = G.shape[1]
+    nf = 0
+    for b in range(n):
+        z[b] = x[b]
+        if act[b] == 0.0:
+            nf += 1
     for a in range(m):
-        t = -e[a]
-        for b in range(G.shape[1]):
-            t += G[a, b] * ds[b]
-        r += t * t
-    return r
+        s = e[a]
+        for b in range(n):
+            if act[b] != 0.0:
+                s -= G[a, b] * x[b]
+        rest[a] = s
+    if nf == 0:
+        return True
+    if nf >= m:
+        for a in range(m):
+            for c in range(a + 1):
+                s = 0.0
+                for b in range(n):
+                    if act[b] == 0.0:
+                        s += G[a, b] * G[c, b]
+                A[a, c] = s
+                A[c, a] = s
+            A[a, a] += lam
+        if not chol_solve(A, rest, m, y, L):
+            return False
+        for b in range(n):
+            if act[b] == 0.0:
+                s = 0.0
+                for a in range(m):
+                    s += G[a, b] * y[a]
+                z[b] = s
+        return True
+    t = 0
+    for bt in range(n):         # A = G_F^T G_F + lam I, y = G_F^T r (nf < m <= 6 rows)
+        if act[bt] != 0.0:
+            continue
+        u = 0
+        for bu in range(bt + 1):
+            if act[bu] == 0.0:
+                s = 0.0
+                for a in range(m):
+                    s += G[a, bt] * G[a, bu]
+                A[t, u] = s
+                A[u, t] = s
+                u += 1
+        A[t, t] += lam
+        s = 0.0
+        for a in range(m):
+            s += G[a, bt] * rest[a]
+        y[t] = s
+        t += 1
+    if not chol_solve(A, y, nf, y, L):      # in place: x[i] is written after b[i] is read
+        return False
+    t = 0
+    for b in range(n):
+        if act[b] == 0.0:
+            z[b] = y[t]
+            t += 1
+    return True
+
+
+#: the most face solves of :func:`box_lsq`'s second phase: ``RELEASE_ROUNDS`` n + 3
+RELEASE_ROUNDS = 3
 
 
 @njit(cache=_CACHE, inline="always", error_model="numpy")
-def clamp_solve(G, e, m, lam, blo, bhi, ds, free, rest, A, y, L, ds0):
-    """ds = G_F^T (G_F G_F^T + lam I)^-1 (e - G_C ds_C) over the free joints F; joints whose
-    step leaves [blo, bhi] are clamped at the bound they cross (C) and the rest solved again,
-    at most n + 1 rounds, then clipped.  Where joints were clamped, the unconstrained step
-    ds0 scaled toward c = clip(0, blo, bhi) into the box, c + alpha (ds0 - c), is taken
-    instead when it leaves a smaller residual ||G ds - e||.  Returns the number of clamped
-    joints (-1: the system was not definite, ds = 0)."""
+def box_lsq(G, e, m, lam, blo, bhi, ds, act, z, rest, A, y, L):
+    """ds = argmin ||G ds - e||^2 + lam ||ds||^2 subject to blo <= ds <= bhi (G: m x n, the
+    first m rows), by an active-set method on the n joint steps; act[i] = -1 / +1 marks a
+    joint held at blo / bhi, 0 a free one.
+
+    1. Greedy start: the unconstrained step G^T (G G^T + lam I)^-1 e; every free joint that
+       leaves the box is held at the bound it crosses and the free ones solved again on that
+       face (:func:`face_solve`), at most n + 1 rounds.  Where no joint leaves the box this
+       is the whole answer (lam as given).
+    2. Otherwise (lam at least 1e-12 ||G||_F^2 from here on, definite) the primal active-set
+       iteration from that feasible point: on a face's minimiser, the gradient
+       g = G^T (G ds - e) + lam ds is the held joints' KKT multiplier; a joint held at bhi
+       with g_i > tol (or at blo with g_i < -tol; tol = 1e-12 max_i (|G|^T (|G ds| + |e|) +
+       lam |ds|)_i, the rounding scale of g) would lower the objective by moving inward, and
+       the worst of them is released.  Each face solve z is then approached from ds,
+       ds + alpha (z - ds) with the largest alpha in [0, 1] inside the box; a joint that
+       blocks is held at its bound.  Every step keeps ds feasible and lowers the objective;
+       at most :data:`RELEASE_ROUNDS` n + 3 face solves, then ds (feasible) as it is.
+
+    Returns the number of joints held at a bound (-1: the first phase's system was not
+    definite, ds = 0)."""
     n = G.shape[1]
     floor = 0.0
     for a in range(m):
@@ -265,78 +353,97 @@ def clamp_solve(G, e, m, lam, blo, bhi, ds, free, rest, A, y, L, ds0):
             floor += G[a, b] * G[a, b]
     floor = 1e-12 * max(floor, 1.0)
     for i in range(n):
-        free[i] = 1
+        act[i] = 0.0
         ds[i] = 0.0
-    nclamped = 0
+    lam_r = lam
+    moved = False
     for rnd in range(n + 1):
-        for a in range(m):
-            s = e[a]
-            for b in range(n):
-                if free[b] == 0:
-                    s -= G[a, b] * ds[b]
-            rest[a] = s
-        lam_r = lam if rnd == 0 else max(lam, floor)
-        for a in range(m):
-            for c in range(a + 1):
-                s = 0.0
-                for b in range(n):
-                    if free[b] != 0:
-                        s += G[a, b] * G[c, b]
-                A[a, c] = s
-                A[c, a] = s
-            A[a, a] += lam_r
-        if not chol_solve(A, rest, m, y, L):
+        if not face_solve(G, e, m, lam_r, act, ds, z, rest, A, y, L):
             for i in range(n):
                 ds[i] = 0.0
             return -1
         moved = False
         for b in range(n):
-            if free[b] != 0:
-                s = 0.0
-                for a in range(m):
-                    s += G[a, b] * y[a]
-                ds[b] = s
-        if rnd == 0:
-            for b in range(n):
-                ds0[b] = ds[b]
-        for b in range(n):
-            if free[b] != 0:
-                if ds[b] > bhi[b]:
-                    ds[b], free[b], moved = bhi[b], 0, True
-                    nclamped += 1
-                elif ds[b] < blo[b]:
-                    ds[b], free[b], moved = blo[b], 0, True
-                    nclamped += 1
+            if act[b] == 0.0:
+                if z[b] > bhi[b]:
+                    ds[b], act[b], moved = bhi[b], 1.0, True
+                elif z[b] < blo[b]:
+                    ds[b], act[b], moved = blo[b], -1.0, True
+                else:
+                    ds[b] = z[b]
         if not moved:
             break
+        lam_r = max(lam, floor)
+    held = 0
     for b in range(n):
-        ds[b] = min(max(ds[b], blo[b]), bhi[b])
-    if nclamped > 0:   # the scaled alternative: c + alpha (ds0 - c)
-        alpha = 1.0
+        if act[b] != 0.0:
+            held += 1
+    if held == 0:
+        return 0
+    lam_r = max(lam, floor)
+    stationary = not moved          # ds is its face's minimiser
+    for rnd in range(RELEASE_ROUNDS * n + 3):
+        if stationary:
+            for a in range(m):      # rest = G ds - e, y = |G ds| + |e| (scratch)
+                r = 0.0
+                for c in range(n):
+                    r += G[a, c] * ds[c]
+                rest[a] = r - e[a]
+                y[a] = abs(r) + abs(e[a])
+            scale = 0.0
+            for b in range(n):      # z = the gradient g, scale its rounding scale
+                sg, sc = lam_r * ds[b], lam_r * abs(ds[b])
+                for a in range(m):
+                    sg += G[a, b] * rest[a]
+                    sc += abs(G[a, b]) * y[a]
+                z[b] = sg
+                scale = max(scale, sc)
+            tol = 1e-12 * scale
+            worst, wg = -1, tol
+            for b in range(n):
+                gb = z[b] * act[b]      # > 0: the held joint would lower the objective inward
+                if gb > wg:
+                    worst, wg = b, gb
+            if worst < 0:
+                break
+            act[worst] = 0.0
+        if not face_solve(G, e, m, lam_r, act, ds, z, rest, A, y, L):
+            break
+        alpha, blk, side = 1.0, -1, 0.0
         for b in range(n):
-            c = min(max(0.0, blo[b]), bhi[b])
-            d = ds0[b] - c
-            if d > 0.0:
-                alpha = min(alpha, (bhi[b] - c) / d)
-            elif d < 0.0:
-                alpha = min(alpha, (blo[b] - c) / d)
+            if act[b] == 0.0:
+                d = z[b] - ds[b]
+                if z[b] > bhi[b] and d > 0.0:
+                    t = (bhi[b] - ds[b]) / d
+                    if t < alpha:
+                        alpha, blk, side = t, b, 1.0
+                elif z[b] < blo[b] and d < 0.0:
+                    t = (blo[b] - ds[b]) / d
+                    if t < alpha:
+                        alpha, blk, side = t, b, -1.0
         alpha = max(alpha, 0.0)
         for b in range(n):
-            c = min(max(0.0, blo[b]), bhi[b])
-            ds0[b] = min(max(c + alpha * (ds0[b] - c), blo[b]), bhi[b])
-        if residual(G, e, m, ds0) < residual(G, e, m, ds):
-            for b in range(n):
-                ds[b] = ds0[b]
-    return nclamped
+            if act[b] == 0.0:
+                ds[b] = z[b] if blk < 0 else ds[b] + alpha * (z[b] - ds[b])
+        if blk >= 0:
+            ds[blk] = bhi[blk] if side > 0.0 else blo[blk]
+            act[blk] = side
+        stationary = blk < 0
+    held = 0
+    for b in range(n):
+        ds[b] = min(max(ds[b], blo[b]), bhi[b])
+        if act[b] != 0.0:
+            held += 1
+    return held
 
 
 @njit(cache=_CACHE, inline="always", error_model="numpy")
-def lookahead(G, m, tgt, nlook, lim, rotw, wt, rho, grow, decay, wmax, M, L, rest, y, peak):
+def lookahead(G, m, tgt, nlook, lim, rotw, wt, rho, M, L, rest, y, peak, up):
     """The weights of the weighted least norm, from the path ahead: for each of the ``nlook``
     samples d_j (6 floats each after the tick's 24 in ``tgt``: a future tick's displacement,
     position and rotation vector), v_j = W^-1 G^T (G W^-1 G^T)^-1 d_j; a joint whose peak
-    |v_ij| exceeds rho V_i has its weight multiplied by grow (up to wmax), every other one
-    divided by decay (down to 1).  G W^-1 G^T not definite: the weights are kept."""
+    |v_ij| exceeds rho V_i is marked up[i] = 1 (its weight to grow), every other one 0 (to
+    decay).  G W^-1 G^T not definite: the marks are kept."""
     n = G.shape[1]
     for a in range(m):
         for c in range(a + 1):
@@ -376,18 +483,16 @@ def lookahead(G, m, tgt, nlook, lim, rotw, wt, rho, grow, decay, wmax, M, L, res
             if v > peak[b]:
                 peak[b] = v
     for b in range(n):
-        if peak[b] > rho * lim[0, b]:
-            wt[b] = min(wt[b] * grow, wmax)
-        else:
-            wt[b] = max(wt[b] / decay, 1.0)
+        up[b] = 1.0 if peak[b] > rho * lim[0, b] else 0.0
 
 
 @njit(cache=_CACHE, error_model="numpy")
 def tick(q, s_prev, tgt, lim, par, given, out, W, jf, ji, endT):
     """One tick (see the module docstring).  ``tgt`` = (x_k, x_{k+1}, R_k, R_{k+1}) (24);
     ``par`` (:data:`PAR_SLOTS`); ``given`` = (p, R, G) observed at q_k (3 + 9 + 6 n; read
-    when ``mode = 1``); ``out`` = (s (n), error, rotation error, clamped joints, solves, FK
-    evaluations); ``W`` the scratch (:func:`scratch_shape`).  Updates in place: q <- q + s,
+    when ``mode = 1``), then the look-ahead state (:data:`GIVEN_WEIGHTS`, :func:`given_size`);
+    ``out`` = (s (n), error, rotation error, joints held at a bound (summed over the steps),
+    solves, FK evaluations); ``W`` the scratch (:func:`scratch_shape`).  Updates in place: q <- q + s,
     s_prev <- s."""
     n, k = q.shape[0], ji.shape[0]
     gain, lam = par[P_GAIN], par[P_LAM]
@@ -401,10 +506,11 @@ def tick(q, s_prev, tgt, lim, par, given, out, W, jf, ji, endT):
     p, pT, w, w2 = W[r, 0:3], W[r + 1, 0:3], W[r + 2, 0:3], W[r + 3, 0:3]
     e, rest, y = W[r + 4, 0:6], W[r + 5, 0:6], W[r + 6, 0:6]
     lo, hi, blo, bhi = W[r + 7, 0:n], W[r + 8, 0:n], W[r + 9, 0:n], W[r + 10, 0:n]
-    s, ds, x, free, ds0 = W[r + 11, 0:n], W[r + 12, 0:n], W[r + 13, 0:n], W[r + 14, 0:n], W[r + 15, 0:n]
+    s, ds, x, act, z = W[r + 11, 0:n], W[r + 12, 0:n], W[r + 13, 0:n], W[r + 14, 0:n], W[r + 15, 0:n]
     peak, dsc = W[r + 16, 0:n], W[r + 17, 0:n]
     nlook = int(par[P_NLOOK])
-    wt = given[GIVEN_WEIGHTS + 6 * n:GIVEN_WEIGHTS + 7 * n]
+    g0 = GIVEN_WEIGHTS + 6 * n
+    wt, up = given[g0:g0 + n], given[g0 + n:g0 + 2 * n]
     for i in range(n):
         s[i] = 0.0
     box(q, s_prev, lim, lo, hi)
@@ -479,9 +585,16 @@ def tick(q, s_prev, tgt, lim, par, given, out, W, jf, ji, endT):
                         G[a, b] *= rotw
         if nlook > 0:   # the weighted least norm: ds = D u, G D, the box / D, D = W^-1/2
             if it == 0:
-                lookahead(G, m, tgt, nlook, lim, rotw, wt, par[P_RHO], par[P_GROW], par[P_DECAY],
-                          par[P_WMAX], A, L, rest, y, peak)
-                for b in range(n):
+                if given[g0 + 2 * n] <= 0.0:      # the prediction, every P_PERIOD-th tick
+                    lookahead(G, m, tgt, nlook, lim, rotw, wt, par[P_RHO], A, L, rest, y, peak, up)
+                    given[g0 + 2 * n] = par[P_PERIOD] - 1.0
+                else:
+                    given[g0 + 2 * n] -= 1.0
+                for b in range(n):      # every tick: the marked weights grow, the others decay
+                    if up[b] != 0.0:
+                        wt[b] = min(wt[b] * par[P_GROW], par[P_WMAX])
+                    else:
+                        wt[b] = max(wt[b] / par[P_DECAY], 1.0)
                     dsc[b] = 1.0 / math.sqrt(wt[b])
             for a in range(m):
                 for b in range(n):
@@ -491,7 +604,7 @@ def tick(q, s_prev, tgt, lim, par, given, out, W, jf, ji, endT):
         else:
             for i in range(n):
                 blo[i], bhi[i] = lo[i] - s[i], hi[i] - s[i]
-        c = clamp_solve(G, e, m, lam, blo, bhi, ds, free, rest, A, y, L, ds0)
+        c = box_lsq(G, e, m, lam, blo, bhi, ds, act, z, rest, A, y, L)
         nsolve += 1
         if c < 0:
             break

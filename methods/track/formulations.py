@@ -22,11 +22,12 @@ and a Jacobian source ``run.jacobian(q)`` (counted by the system).  G = dg/dq.
               renewed only when the observed p leaves the corridor: farther than ``corridor``
               [m] from the desired x_k, or from the prediction p_{k-1} + G s_{k-1}.
               Clamp-and-re-solve DLS step.
-``kernel``    the compiled tick (:mod:`methods.track._jit`): ``iters`` clamp-and-re-solve DLS
-              steps per tick (or the step scaled into the box where that leaves less
-              residual) from the model's forward kinematics and Jacobian (a corrector
-              after the first), or one from the observation and the Jacobian estimate in a
-              closed loop on a plant.  The default.
+``kernel``    the compiled tick (:mod:`methods.track._jit`): ``iters`` damped least-squares
+              steps per tick, each the exact minimiser of ||G ds - e||^2 + lam ||ds||^2
+              within the box (an active-set method: clamp, then release the joints whose
+              KKT multiplier has the wrong sign), from the model's forward kinematics and
+              Jacobian (a corrector after the first), or one from the observation and the
+              Jacobian estimate in a closed loop on a plant.  The default.
 """
 
 from __future__ import annotations
@@ -311,13 +312,19 @@ class Corridor(Formulation):
 @register_formulation("kernel")
 @dataclass
 class Kernel(Formulation):
-    """The compiled tick: ``iters`` clamp-and-re-solve DLS steps (lam [m^2]) per tick on the
-    model; ``rot_weight`` [m/rad] weighs the rotation rows of a pose.  With ``lookahead`` > 0
-    [ticks] the steps are weighted least norm, the weights moved ahead of time from the
-    velocities the path asks for in the next ``lookahead`` ticks (every ``every``-th; rho,
-    grow, decay, w_max as :class:`Lookahead`'s); 0 (the default): the plain minimum norm.
-    (On the kinova circle lookahead = 300 takes the error from 22.8 mm to 1.3 mm within the
-    limits, at twice the tick time; the QP formulation ``lookahead`` reaches 0.0009 mm.)"""
+    """The compiled tick: ``iters`` damped least-squares steps (lam [m^2]) per tick on the
+    model, each the exact minimiser of ||G ds - e||^2 + lam ||ds||^2 within the box
+    (:func:`methods.track._jit.box_lsq`); ``rot_weight`` [m/rad] weighs the rotation rows of
+    a pose.  With ``lookahead`` > 0 [ticks] the steps are weighted least norm,
+    ||G ds - e||^2 + lam ds^T W ds, the weights moved ahead of time from the velocities the
+    path asks for in the next ``lookahead`` ticks (every ``every``-th; rho, grow, decay,
+    w_max as :class:`Lookahead`'s), that demand predicted every ``predict_every``-th tick
+    (the joints marked to grow or decay kept in between; the weights move every tick);
+    0 (the default): the plain minimum norm.  (With the exact step the default follows the
+    kinova circle to 0.0131 mm within the limits, pink 0.0134 mm beyond them; the greedy
+    clamp it replaces deviated by 22.8 mm.  The look-ahead weights do not help the exact
+    step, 0.41 mm there; the ``lookahead`` QP gives 0.70 mm solved to OSQP's eps 1e-10, its
+    0.0009 mm only at eps 1e-7.)"""
 
     lam: float = 1e-6
     iters: int = 2
@@ -328,6 +335,7 @@ class Kernel(Formulation):
     grow: float = 1.05
     decay: float = 1.001
     w_max: float = 1e4
+    predict_every: int = 1
     compiled = True
 
     def __post_init__(self) -> None:
@@ -337,7 +345,7 @@ class Kernel(Formulation):
         _positive("rho", self.rho)
         _positive("w_max", self.w_max)
         _factors(self, "grow", "decay")
-        for name, least in (("lookahead", 0), ("every", 1)):
+        for name, least in (("lookahead", 0), ("every", 1), ("predict_every", 1)):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= least):
                 raise InvalidParameter(f"parameter {name} must be an integer >= {least}, got {v!r}")

@@ -234,13 +234,14 @@ def track(arm: Arm | str, path: Any, *, dt: float, v_max: Any = None, a_max: Any
     try:
         if form.compiled:
             ct = tracker(system.arm if known_kernel else arm)
+            jm = compiled.jit()
             lr = lim.rows
             nlook = -(-form.lookahead // form.every) if form.lookahead else 0
             par = np.array([form.gain, form.lam, form.iters, 6 if pose else 3,
                             0 if known_kernel else 1, form.rot_weight, nlook, form.rho, form.grow,
-                            form.decay, form.w_max], float)
-            given = np.zeros(12 + 7 * n)
-            given[12 + 6 * n:] = 1.0          # the look-ahead weights, kept by the tick
+                            form.decay, form.w_max, form.predict_every], float)
+            given = np.zeros(jm.given_size(n))   # the look-ahead state after the observation
+            given[jm.GIVEN_WEIGHTS + 6 * n:jm.GIVEN_WEIGHTS + 7 * n] = 1.0   # the weights
             out = np.zeros(n + 5)
             rows = list(_ahead(tgt, nlook, form.every, pose))
             call = ct.call
