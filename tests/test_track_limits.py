@@ -138,3 +138,17 @@ def test_compiled_lookahead_predicted_every_tenth_tick_keeps_the_limits(kinova, 
     assert ahead.total_violations == 0 and ahead.velocity_excess == 0.0
     assert ahead.status == "tracked"
     assert np.max(np.abs(ahead.q - plain.q)) > 1e-3
+
+
+def test_compiled_step_equals_the_qp_solved_tightly_on_the_kinova_circle(kinova, kinova_circle):
+    """One step a tick (iters = 1) of the same problem, min ||G s - dx||^2 + lam ||s||^2 in the
+    box: the compiled tick's active-set solve and OSQP to eps 1e-10 (an independent solver)
+    give the same joint trajectory where the velocity limits bind, and the same error."""
+    path, kw = kinova_circle
+    k = methods.track(kinova, path, method="kernel:iters=1", **kw)
+    q = methods.track(kinova, path, method="qp:lam=1e-6:eps_abs=1e-10:eps_rel=1e-10:solver_max_iter=100000",
+                      **kw)
+    assert k.total_violations == 0 and q.total_violations == 0
+    assert np.max(np.abs(k.q - q.q)) < 1e-4
+    assert k.max_error == pytest.approx(q.max_error, rel=0.02)
+    assert k.rms_error == pytest.approx(q.rms_error, rel=0.02)

@@ -22,12 +22,12 @@ and a Jacobian source ``run.jacobian(q)`` (counted by the system).  G = dg/dq.
               renewed only when the observed p leaves the corridor: farther than ``corridor``
               [m] from the desired x_k, or from the prediction p_{k-1} + G s_{k-1}.
               Clamp-and-re-solve DLS step.
-``kernel``    the compiled tick (:mod:`methods.track._jit`): ``iters`` damped least-squares
-              steps per tick, each the exact minimiser of ||G ds - e||^2 + lam ||ds||^2
-              within the box (an active-set method: clamp, then release the joints whose
-              KKT multiplier has the wrong sign), from the model's forward kinematics and
-              Jacobian (a corrector after the first), or one from the observation and the
-              Jacobian estimate in a closed loop on a plant.  The default.
+``kernel``    the compiled tick (:mod:`methods.track._jit`): ``iters`` clamp-and-re-solve DLS
+              steps per tick made exact (a held joint whose KKT multiplier has the wrong
+              sign released again: the minimiser of ||G ds - e||^2 + lam ||ds||^2 within
+              the box) from the model's forward kinematics and Jacobian (a corrector
+              after the first), or one from the observation and the Jacobian estimate in a
+              closed loop on a plant.  The default.
 """
 
 from __future__ import annotations
