@@ -15,17 +15,19 @@ pytestmark = pytest.mark.skipif(bool(compiled.UNAVAILABLE), reason=compiled.UNAV
 lsq_linear = pytest.importorskip("scipy.optimize").lsq_linear
 
 
-def box_lsq(G: np.ndarray, e: np.ndarray, lam: float, lo: np.ndarray,
-            hi: np.ndarray) -> tuple[np.ndarray, int]:
-    """The compiled solver with its scratch (as the tick lays it out: 6-row A and L)."""
+def box_lsq(G: np.ndarray, e: np.ndarray, lam: float, lo: np.ndarray, hi: np.ndarray,
+            rounds: int | None = None) -> tuple[np.ndarray, int]:
+    """The compiled solver with its scratch (as the tick lays it out: 6-row A and L); rounds
+    None: the exact step's."""
     from methods.track import _jit
 
     m, n = G.shape
     ds, act, z = np.zeros(n), np.zeros(n), np.zeros(n)
     rest, y = np.zeros(6), np.zeros(6)
     A, L = np.zeros((6, 6)), np.zeros((6, 6))
+    rounds = _jit.release_rounds(n) if rounds is None else rounds
     held = _jit.box_lsq(np.ascontiguousarray(G), np.ascontiguousarray(e), m, float(lam), lo, hi, ds,
-                        act, z, rest, A, y, L)
+                        act, z, rest, A, y, L, rounds)
     return ds, int(held)
 
 
@@ -108,7 +110,10 @@ def test_seeded_problems_need_releases_and_are_solved():
         ref = reference(G, e, lam, lo, hi)
         assert np.allclose(ds, ref, rtol=0, atol=1e-7)
         f = objective(G, e, lam, ref)
-        worse += objective(G, e, lam, greedy(G, e, lam, lo, hi)) > f * (1 + 1e-6) + 1e-12
+        old = greedy(G, e, lam, lo, hi)
+        worse += objective(G, e, lam, old) > f * (1 + 1e-6) + 1e-12
+        start, _ = box_lsq(G, e, lam, lo, hi, rounds=0)      # no release: the greedy clamp
+        assert np.allclose(start, old, rtol=0, atol=1e-7)
     assert worse >= 30
 
 

@@ -152,3 +152,19 @@ def test_compiled_step_equals_the_qp_solved_tightly_on_the_kinova_circle(kinova,
     assert np.max(np.abs(k.q - q.q)) < 1e-4
     assert k.max_error == pytest.approx(q.max_error, rel=0.02)
     assert k.rms_error == pytest.approx(q.rms_error, rel=0.02)
+
+
+def test_default_kernel_on_a_noisy_broyden_plant_keeps_the_greedy_step():
+    """On a plant the step comes from an estimated Jacobian and noisy readings: the greedy
+    clamp there (the exact box minimiser fits the noise through the null space: on this
+    seed the joints drift by 1.5 rad and the error reaches 16 mm, 3.6 mm RMS); the default
+    stays on the circle within the limits."""
+    nominal = models.load_arm("panda")
+    true = perturbed_arm(nominal, 1e-3, math.radians(0.2), seed=2)
+    path = T.circle(nominal, seed=2, speed=0.25)
+    system = methods.make_system(true, "broyden", noise=5e-4, seed=2, probe=0.02)
+    res = methods.track(true, path, dt=1e-3, a_max=20.0, system=system, method="kernel:gain=0.1")
+    assert res.params["exact_on_plant"] is False
+    assert res.status == "tracked" and res.total_violations == 0
+    assert res.rms_error < 1e-3
+    assert np.max(np.ptp(res.q, axis=0)) < 1.0

@@ -45,7 +45,9 @@ P_GAIN, P_LAM, P_ITERS, P_ROWS, P_MODE, P_ROTW = 0, 1, 2, 3, 4, 5
 #: the look-ahead weights (:func:`lookahead`): samples in ``tgt`` after its 24, rho, grow,
 #: decay, w_max, the prediction renewed every P_PERIOD-th tick
 P_NLOOK, P_RHO, P_GROW, P_DECAY, P_WMAX, P_PERIOD = 6, 7, 8, 9, 10, 11
-PAR_SLOTS = 12
+#: the release rounds of each step (:func:`box_lsq`; :func:`release_rounds` for the exact step)
+P_RELEASE = 12
+PAR_SLOTS = 13
 #: ``given``: the observation (p 3, R 9, G 6 n) from this slot, then the look-ahead state kept
 #: by the tick: the weights (n, start 1), the marks of :func:`lookahead` (n, start 0) and the
 #: ticks to the next prediction (1, start 0)
@@ -320,12 +322,17 @@ def face_solve(G, e, m, lam, act, x, z, rest, A, y, L):
     return True
 
 
-#: the most face solves of :func:`box_lsq`'s second phase: ``RELEASE_ROUNDS`` n + 3
+#: the most face solves of :func:`box_lsq`'s second phase, exact: ``RELEASE_ROUNDS`` n + 3
 RELEASE_ROUNDS = 3
 
 
+def release_rounds(n: int) -> int:
+    """The ``rounds`` of :func:`box_lsq` that make its step exact for n joints."""
+    return RELEASE_ROUNDS * n + 3
+
+
 @njit(cache=_CACHE, inline="always", error_model="numpy")
-def box_lsq(G, e, m, lam, blo, bhi, ds, act, z, rest, A, y, L):
+def box_lsq(G, e, m, lam, blo, bhi, ds, act, z, rest, A, y, L, rounds):
     """ds = argmin ||G ds - e||^2 + lam ||ds||^2 subject to blo <= ds <= bhi (G: m x n, the
     first m rows), by an active-set method on the n joint steps; act[i] = -1 / +1 marks a
     joint held at blo / bhi, 0 a free one.
@@ -342,7 +349,8 @@ def box_lsq(G, e, m, lam, blo, bhi, ds, act, z, rest, A, y, L):
        the worst of them is released.  Each face solve z is then approached from ds,
        ds + alpha (z - ds) with the largest alpha in [0, 1] inside the box; a joint that
        blocks is held at its bound.  Every step keeps ds feasible and lowers the objective;
-       at most :data:`RELEASE_ROUNDS` n + 3 face solves, then ds (feasible) as it is.
+       at most ``rounds`` face solves (:func:`release_rounds`), then ds (feasible) as it
+       is; ``rounds`` = 0: the greedy start alone (no joint released).
 
     Returns the number of joints held at a bound (-1: the first phase's system was not
     definite, ds = 0)."""
@@ -382,7 +390,7 @@ def box_lsq(G, e, m, lam, blo, bhi, ds, act, z, rest, A, y, L):
         return 0
     lam_r = max(lam, floor)
     stationary = not moved          # ds is its face's minimiser
-    for rnd in range(RELEASE_ROUNDS * n + 3):
+    for rnd in range(rounds):
         if stationary:
             for a in range(m):      # rest = G ds - e, y = |G ds| + |e| (scratch)
                 r = 0.0
@@ -604,7 +612,7 @@ def tick(q, s_prev, tgt, lim, par, given, out, W, jf, ji, endT):
         else:
             for i in range(n):
                 blo[i], bhi[i] = lo[i] - s[i], hi[i] - s[i]
-        c = box_lsq(G, e, m, lam, blo, bhi, ds, act, z, rest, A, y, L)
+        c = box_lsq(G, e, m, lam, blo, bhi, ds, act, z, rest, A, y, L, int(par[P_RELEASE]))
         nsolve += 1
         if c < 0:
             break

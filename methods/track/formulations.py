@@ -27,7 +27,7 @@ and a Jacobian source ``run.jacobian(q)`` (counted by the system).  G = dg/dq.
               sign released again: the minimiser of ||G ds - e||^2 + lam ||ds||^2 within
               the box) from the model's forward kinematics and Jacobian (a corrector
               after the first), or one from the observation and the Jacobian estimate in a
-              closed loop on a plant.  The default.
+              closed loop on a plant (there the greedy clamp alone).  The default.
 """
 
 from __future__ import annotations
@@ -314,17 +314,20 @@ class Corridor(Formulation):
 class Kernel(Formulation):
     """The compiled tick: ``iters`` damped least-squares steps (lam [m^2]) per tick on the
     model, each the exact minimiser of ||G ds - e||^2 + lam ||ds||^2 within the box
-    (:func:`methods.track._jit.box_lsq`); ``rot_weight`` [m/rad] weighs the rotation rows of
-    a pose.  With ``lookahead`` > 0 [ticks] the steps are weighted least norm,
-    ||G ds - e||^2 + lam ds^T W ds, the weights moved ahead of time from the velocities the
-    path asks for in the next ``lookahead`` ticks (every ``every``-th; rho, grow, decay,
-    w_max as :class:`Lookahead`'s), that demand predicted every ``predict_every``-th tick
-    (the joints marked to grow or decay kept in between; the weights move every tick);
-    0 (the default): the plain minimum norm.  (With the exact step the default follows the
-    kinova circle to 0.0131 mm within the limits, pink 0.0134 mm beyond them; the greedy
-    clamp it replaces deviated by 22.8 mm.  The look-ahead weights do not help the exact
-    step, 0.41 mm there; the ``lookahead`` QP gives 0.70 mm solved to OSQP's eps 1e-10, its
-    0.0009 mm only at eps 1e-7.)"""
+    (:func:`methods.track._jit.box_lsq`); in a closed loop on a plant the greedy clamp alone
+    (the joints that leave the box held, none released) unless ``exact_on_plant``: from an
+    estimated Jacobian and noisy readings the exact minimiser fits the noise through the null
+    space (panda circle, Broyden, sigma = 0.5 mm, seed 2: 3.6 mm RMS against 0.53 mm).
+    ``rot_weight`` [m/rad] weighs the rotation rows of a pose.  With ``lookahead`` > 0
+    [ticks] the steps are weighted least norm, ||G ds - e||^2 + lam ds^T W ds, the weights
+    moved ahead of time from the velocities the path asks for in the next ``lookahead``
+    ticks (every ``every``-th; rho, grow, decay, w_max as :class:`Lookahead`'s), that demand
+    predicted every ``predict_every``-th tick (the joints marked to grow or decay kept in
+    between; the weights move every tick); 0 (the default): the plain minimum norm.  (With
+    the exact step the default follows the kinova circle to 0.0131 mm within the limits,
+    pink 0.0134 mm beyond them; the greedy clamp it replaces deviated by 22.8 mm.  The
+    look-ahead weights do not help the exact step, 0.41 mm there; the ``lookahead`` QP gives
+    0.70 mm solved to OSQP's eps 1e-10, its 0.0009 mm only at eps 1e-7.)"""
 
     lam: float = 1e-6
     iters: int = 2
@@ -336,6 +339,7 @@ class Kernel(Formulation):
     decay: float = 1.001
     w_max: float = 1e4
     predict_every: int = 1
+    exact_on_plant: bool = False
     compiled = True
 
     def __post_init__(self) -> None:
@@ -349,6 +353,9 @@ class Kernel(Formulation):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= least):
                 raise InvalidParameter(f"parameter {name} must be an integer >= {least}, got {v!r}")
+        if not isinstance(self.exact_on_plant, bool):
+            raise InvalidParameter(f"parameter exact_on_plant must be true or false, "
+                                   f"got {self.exact_on_plant!r}")
         if not (isinstance(self.iters, int) and not isinstance(self.iters, bool) and 1 <= self.iters <= 20):
             raise InvalidParameter(f"parameter iters must be an integer in [1, 20], got {self.iters!r}")
 

@@ -239,7 +239,8 @@ def track(arm: Arm | str, path: Any, *, dt: float, v_max: Any = None, a_max: Any
             nlook = -(-form.lookahead // form.every) if form.lookahead else 0
             par = np.array([form.gain, form.lam, form.iters, 6 if pose else 3,
                             0 if known_kernel else 1, form.rot_weight, nlook, form.rho, form.grow,
-                            form.decay, form.w_max, form.predict_every], float)
+                            form.decay, form.w_max, form.predict_every,
+                            jm.release_rounds(n) if known_kernel or form.exact_on_plant else 0], float)
             given = np.zeros(jm.given_size(n))   # the look-ahead state after the observation
             given[jm.GIVEN_WEIGHTS + 6 * n:jm.GIVEN_WEIGHTS + 7 * n] = 1.0   # the weights
             out = np.zeros(n + 5)
