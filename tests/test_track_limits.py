@@ -110,11 +110,61 @@ def test_broyden_per_tick_under_noise_stays_on_the_path():
     assert 0 < res.counts.secant_updates < res.ticks / 5
 
 
-def test_compiled_lookahead_keeps_the_limits_and_improves_the_kinova_circle(kinova, kinova_circle):
+def test_default_kernel_follows_the_kinova_circle_within_the_limits(kinova, kinova_circle):
+    """The exact box-constrained step (no look-ahead): tracked within the limits, to a tenth of
+    a millimetre (the greedy clamp-and-re-solve step that never released a joint deviated by
+    22.8 mm here), and within pink's error where pink exceeds v_max."""
     path, kw = kinova_circle
     plain = methods.track(kinova, path, **kw)
-    ahead = methods.track(kinova, path, method="kernel:lookahead=300", **kw)
     assert plain.params["lookahead"] == 0
-    assert plain.total_violations == 0 and ahead.total_violations == 0
-    assert plain.status == "deviated" and ahead.status == "tracked"
-    assert ahead.max_error < plain.max_error / 5
+    assert plain.total_violations == 0 and plain.velocity_excess == 0.0
+    assert plain.status == "tracked" and plain.max_error < 1e-4
+    if HAS_PINK:
+        from methods.track.pink_track import track_pink
+
+        pk = track_pink(kinova, path, **kw)
+        assert pk.total_violations > 0
+        assert plain.max_error <= pk.max_error and plain.rms_error <= pk.rms_error
+
+
+def test_compiled_lookahead_predicted_every_tenth_tick_keeps_the_limits(kinova, kinova_circle):
+    """The look-ahead weights in the compiled tick, the demand predicted every 10th tick (the
+    marks kept in between): limits kept; the weights did move (the run differs from the plain
+    one, whose weights stay 1)."""
+    path, kw = kinova_circle
+    plain = methods.track(kinova, path, **kw)
+    ahead = methods.track(kinova, path, method="kernel:lookahead=300:predict_every=10", **kw)
+    assert ahead.params["predict_every"] == 10
+    assert ahead.total_violations == 0 and ahead.velocity_excess == 0.0
+    assert ahead.status == "tracked"
+    assert np.max(np.abs(ahead.q - plain.q)) > 1e-3
+
+
+def test_compiled_step_equals_the_qp_solved_tightly_on_the_kinova_circle(kinova, kinova_circle):
+    """One step a tick (iters = 1) of the same problem, min ||G s - dx||^2 + lam ||s||^2 in the
+    box: the compiled tick's active-set solve and OSQP to eps 1e-10 (an independent solver)
+    give the same joint trajectory where the velocity limits bind, and the same error."""
+    path, kw = kinova_circle
+    k = methods.track(kinova, path, method="kernel:iters=1", **kw)
+    q = methods.track(kinova, path, method="qp:lam=1e-6:eps_abs=1e-10:eps_rel=1e-10:solver_max_iter=100000",
+                      **kw)
+    assert k.total_violations == 0 and q.total_violations == 0
+    assert np.max(np.abs(k.q - q.q)) < 1e-4
+    assert k.max_error == pytest.approx(q.max_error, rel=0.02)
+    assert k.rms_error == pytest.approx(q.rms_error, rel=0.02)
+
+
+def test_default_kernel_on_a_noisy_broyden_plant_keeps_the_greedy_step():
+    """On a plant the step comes from an estimated Jacobian and noisy readings: the greedy
+    clamp there (the exact box minimiser fits the noise through the null space: on this
+    seed the joints drift by 1.5 rad and the error reaches 16 mm, 3.6 mm RMS); the default
+    stays on the circle within the limits."""
+    nominal = models.load_arm("panda")
+    true = perturbed_arm(nominal, 1e-3, math.radians(0.2), seed=2)
+    path = T.circle(nominal, seed=2, speed=0.25)
+    system = methods.make_system(true, "broyden", noise=5e-4, seed=2, probe=0.02)
+    res = methods.track(true, path, dt=1e-3, a_max=20.0, system=system, method="kernel:gain=0.1")
+    assert res.params["exact_on_plant"] is False
+    assert res.status == "tracked" and res.total_violations == 0
+    assert res.rms_error < 1e-3
+    assert np.max(np.ptp(res.q, axis=0)) < 1.0
