@@ -53,9 +53,10 @@ _S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(
 
 @intrinsic
 def _data(typingctx, arr):
-    """The data pointer of a contiguous array (a ``CPointer`` of its dtype), for
-    :func:`_borrow`."""
-    if not isinstance(arr, types.Array):
+    """The data pointer of a C-contiguous array (a ``CPointer`` of its dtype), for
+    :func:`_borrow` and :func:`_grid` (any other layout does not type: its entries are not
+    where a C-ordered view of the pointer would read them)."""
+    if not isinstance(arr, types.Array) or arr.layout != "C":
         return None
 
     def codegen(context, builder, signature, args):
@@ -66,11 +67,21 @@ def _data(typingctx, arr):
 
 @njit(cache=_CACHE, inline="always", error_model="numpy")
 def _borrow(a):
-    """The 1-d contiguous array ``a`` again, as an array that does not own its memory (no
-    meminfo): its views and reshapes then skip numba's reference counting, an atomic increment
-    and decrement each (measured: 10 views and a reshape 46 -> 21 ns).  The same memory, the
-    same numbers; valid while ``a`` lives (the caller's argument: the whole call)."""
-    return carray(_data(a), a.shape[0])
+    """The C-contiguous array ``a`` again, as an array that does not own its memory (no
+    meminfo): its views then skip numba's reference counting, an atomic increment and
+    decrement each (measured: 10 views and a reshape 46 -> 21 ns).  The same memory, the same
+    numbers; valid while ``a`` lives (the caller's argument: the whole call)."""
+    return carray(_data(a), a.shape)
+
+
+@njit(cache=_CACHE, inline="always", error_model="numpy")
+def _grid(a, rows, cols):
+    """The first rows x cols entries of the 1-d C-contiguous array ``a`` as a C-ordered
+    rows x cols array: ``a[:rows * cols].reshape((rows, cols))``, the same memory, built from
+    the data pointer (numba's reshape calls a helper that checks the strides: the prologue's six
+    reshapes were 0.2-0.4 us of a solve).  The caller makes sure ``a`` holds rows x cols
+    entries."""
+    return carray(_data(a), (rows, cols))
 
 
 @njit(cache=_CACHE, error_model="numpy")
@@ -729,14 +740,14 @@ def trace_rows(max_iter):
 def _carve(ws, n, k):
     """The work arrays as views of the scratch ws: W3 (the 3-column ones: R_d, joint origins,
     joint axes, R, T and p, by row slices, which cost nothing), G (6 x n), A (6 x 6) and v1
-    (f, x, dq, q, q_new, the error history).  Three reshapes in all: numba's reshape costs
-    about 20 ns, as much as an allocation."""
+    (f, x, dq, q, q_new, the error history), the 2-d ones by :func:`_grid` (ws holds
+    :func:`workspace_size` entries: the caller checks)."""
     m3 = 9 + 2 * k + 1
-    W3 = ws[:3 * m3].reshape((m3, 3))
+    W3 = _grid(ws, m3, 3)
     o = 3 * m3
-    G = ws[o:o + 6 * n].reshape((6, n))
+    G = _grid(ws[o:], 6, n)
     o += 6 * n
-    A = ws[o:o + 36].reshape((6, 6))
+    A = _grid(ws[o:], 6, 6)
     o += 36
     return W3, G, A, ws[o:]
 
@@ -834,14 +845,16 @@ def run(q0, target, seed, S, I, buf, budget, resume):
     # of reference counting (:func:`_borrow`)
     q0, target, S, I, buf = _borrow(q0), _borrow(target), _borrow(S), _borrow(I), _borrow(buf)
     n, k = I[0], I[1]
+    if S.shape[0] < 5 * n + 18 + 17 * k or I.shape[0] < 12 + JI * k:   # (the 2-d views below
+        return BAD_TARGET                                              # are not bounds-checked)
     lower, upper, draw_lo, draw_hi = S[:n], S[n:2 * n], S[2 * n:3 * n], S[3 * n:4 * n]
     wrap = S[4 * n:5 * n]
     o = 5 * n
     fpar = S[o:o + 6]
-    jf = S[o + 6:o + 6 + 17 * k].reshape((k, 17))
+    jf = _grid(S[o + 6:], k, 17)
     endT = S[o + 6 + 17 * k:o + 18 + 17 * k]
     ipar = I[2:12]
-    ji = I[12:12 + JI * k].reshape((k, JI))
+    ji = _grid(I[12:], k, JI)
     pose = ipar[0] != 0
     max_iter = ipar[3]
     size = workspace_size(n, k, ipar[8])
@@ -884,7 +897,7 @@ def run(q0, target, seed, S, I, buf, budget, resume):
         if q0.shape[0] == 0:
             draw_start(seed, 0, draw_lo, draw_hi, start)
     out = buf[:n + OUT]
-    trace = buf[n + OUT:n + OUT + cap * (n + 5)].reshape((cap, n + 5))
+    trace = _grid(buf[n + OUT:], cap, n + 5)
     # the solve
     k6 = k
     pose = ipar[0] != 0
@@ -1142,6 +1155,8 @@ def many_chunk(c, Q0, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, pause
                codes):
     """Chunk c of :func:`run_many` (its rows in order, at most ``budget`` evaluations);
     returns 1 when the chunk is not finished, else 0."""
+    # borrowed (:func:`_borrow`): the row views below then cost no reference counts
+    Q0, P, RR, bufs, tgs = _borrow(Q0), _borrow(P), _borrow(RR), _borrow(bufs), _borrow(tgs)
     n = I[0]
     buf = bufs[c]
     pose = RR.shape[1] != 0
