@@ -1,5 +1,6 @@
 """The kernel's own numerics against independent ones: its sine and cosine against the library's,
-the 6-row step written out in scalars against the loops it replaces and against numpy."""
+the 6-row step written out in scalars against the loops it replaces and against numpy, the
+3-row step (Cramer's rule) against the Cholesky factor of those loops and against numpy."""
 
 from __future__ import annotations
 
@@ -55,6 +56,34 @@ def test_step6_is_spd_step_and_solves_the_damped_system(jit):
     G = np.zeros((6, 7))   # singular: refused, dq untouched
     dq = np.full(7, 3.0)
     assert not jit.step6(G, np.ones(6), 0.0, 1.0, dq) and (dq == 3.0).all()
+
+
+def test_step3_solves_the_damped_system_as_the_cholesky_loops_do(jit):
+    rng = np.random.default_rng(6)
+    for n in (3, 6, 7, 9):
+        for _ in range(300):
+            G = rng.standard_normal((3, n)) * 10.0 ** rng.uniform(-2, 1)
+            f = rng.standard_normal(6)
+            lam = 10.0 ** rng.uniform(-10, 0)
+            a, b = np.empty(n), np.empty(n)
+            ok_a = jit.step3(G, f, lam, 0.7, a)
+            ok_b = jit.spd_step(G, f, 3, lam, 0.7, np.empty((6, 6)), np.empty(6), b)
+            assert ok_a == ok_b
+            if ok_a:
+                np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-14 * np.abs(b).max())
+                ref = 0.7 * G.T @ np.linalg.solve(G @ G.T + lam * np.eye(3), f[:3])
+                np.testing.assert_allclose(a, ref, rtol=1e-8, atol=1e-10 * np.abs(ref).max())
+    # the singular test on the same pivots: a rank-2 G refused undamped, solved damped; a
+    # pivot ratio each side of SINGULAR_RCOND decided as the Cholesky loops decide it
+    G = np.array([[1.0, 0.0, 0.0, 0.5], [0.0, 1.0, 0.0, 0.5], [1.0, 1.0, 0.0, 1.0]])
+    dq = np.empty(4)
+    assert not jit.step3(G, np.ones(6), 0.0, 1.0, dq)
+    assert jit.step3(G, np.ones(6), 1e-3, 1.0, dq)
+    for scale in (0.5e-6, 2e-6):   # pivots 1, 1, scale^2: ratio scale^2 vs 1e-12
+        G = np.diag([1.0, 1.0, scale])
+        ok_b = jit.spd_step(G, np.ones(6), 3, 0.0, 1.0, np.empty((6, 6)), np.empty(6), np.empty(3))
+        assert jit.step3(G, np.ones(6), 0.0, 1.0, np.empty(3)) == ok_b == (scale > 1e-6)
+    assert not jit.step3(np.zeros((3, 7)), np.ones(6), 0.0, 1.0, np.empty(7))
 
 
 def test_placements_in_multiples_of_a_right_angle_are_packed_as_signed_permutations():

@@ -380,10 +380,17 @@ def error(target_p, target_R, pose, norm, p, R, f, T):
 
 @njit(cache=_CACHE, inline="always", error_model="numpy")
 def step3(G, f, lam, alpha, dq):
-    """:func:`step` for 3 rows (the position task) in scalars: the same operations in the same
-    order as the general loops (every sum from 0.0, column index ascending; the Cholesky
-    pivots and substitutions as there), so the same bits, without the loops' indexing of the
-    6 x 6 scratch (the step alone on panda, min of 20 x 10^4 calls at load ~11: 128 -> 81 ns)."""
+    """:func:`step` for 3 rows (the position task) in scalars: A = G G^T + lam I (every sum
+    from 0.0, column index ascending, as the general loops), x = adj(A) f / det(A) (Cramer's
+    rule on the symmetric 3 x 3: the cofactors are independent products, one division; the
+    Cholesky factor of :func:`spd_step` chains three square roots and three divisions: the step
+    alone on panda 92 -> 53 ns), dq = alpha G^T x.
+
+    The same tests as :func:`spd_step`'s Cholesky factor, on the same pivots: A = L D L^T has
+    D = (a00, c22 / a00, det / c22) (c22 = a00 a11 - a10^2, the leading 2 x 2 minor), the
+    squares of the Cholesky pivots; False when one is not > 0 or min D <= SINGULAR_RCOND max D,
+    or dq is not finite.  The numbers agree with the factor's to rounding (relative 1e-14 on
+    random panda Jacobians), not to the bit."""
     n = G.shape[1]
     a00 = a10 = a11 = a20 = a21 = a22 = 0.0
     for c in range(n):
@@ -397,35 +404,24 @@ def step3(G, f, lam, alpha, dq):
     a00 += lam
     a11 += lam
     a22 += lam
-    if not a00 > 0.0:
+    c00 = a11 * a22 - a21 * a21   # the cofactors (adj A is symmetric)
+    c01 = a21 * a20 - a10 * a22
+    c02 = a10 * a21 - a11 * a20
+    c11 = a00 * a22 - a20 * a20
+    c12 = a10 * a20 - a00 * a21
+    c22 = a00 * a11 - a10 * a10
+    det = (a00 * c00 + a10 * c01) + a20 * c02
+    if not (a00 > 0.0 and c22 > 0.0 and det > 0.0):
         return False
-    d0 = np.sqrt(a00)
-    i0 = 1.0 / d0
-    l10 = a10 * i0
-    l20 = a20 * i0
-    s = a11 - l10 * l10
-    if not s > 0.0:
+    d1 = c22 / a00
+    d2 = det / c22
+    if min(min(a00, d1), d2) <= SINGULAR_RCOND * max(max(a00, d1), d2):
         return False
-    d1 = np.sqrt(s)
-    i1 = 1.0 / d1
-    l21 = (a21 - l20 * l10) * i1
-    s = a22 - l20 * l20
-    s -= l21 * l21
-    if not s > 0.0:
-        return False
-    d2 = np.sqrt(s)
-    i2 = 1.0 / d2
-    lo, hi = min(np.inf, d0), max(0.0, d0)
-    lo, hi = min(lo, d1), max(hi, d1)
-    lo, hi = min(lo, d2), max(hi, d2)
-    if lo * lo <= SINGULAR_RCOND * hi * hi:
-        return False
-    x0 = f[0] * i0
-    x1 = (f[1] - l10 * x0) * i1
-    x2 = ((f[2] - l20 * x0) - l21 * x1) * i2
-    x2 = x2 * i2
-    x1 = (x1 - l21 * x2) * i1
-    x0 = ((x0 - l10 * x1) - l20 * x2) * i0
+    inv = 1.0 / det
+    f0, f1, f2 = f[0], f[1], f[2]
+    x0 = ((c00 * f0 + c01 * f1) + c02 * f2) * inv
+    x1 = ((c01 * f0 + c11 * f1) + c12 * f2) * inv
+    x2 = ((c02 * f0 + c12 * f1) + c22 * f2) * inv
     for c in range(n):
         v = alpha * (((0.0 + G[0, c] * x0) + G[1, c] * x1) + G[2, c] * x2)
         dq[c] = v
@@ -437,11 +433,11 @@ def step3(G, f, lam, alpha, dq):
 @njit(cache=_CACHE, inline="always", error_model="numpy")
 def step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
     """dq = alpha G^T (G G^T + lambda I)^-1 f with lambda = w E + w_n (Sugihara), w E (Chan),
-    0 (Newton's pseudo-inverse step, alpha = h), E = f'f / 2; the m x m system by Cholesky.
-    Returns False (dq untouched) when G G^T + lambda I is numerically singular: a pivot <= 0,
-    (smallest / largest pivot)^2 <= SINGULAR_RCOND, or a non-finite value (as
-    :func:`methods.base.solve_spd`).  Three rows: :func:`step3`, six :func:`step6`: the numbers of
-    :func:`spd_step`, written out in scalars."""
+    0 (Newton's pseudo-inverse step, alpha = h), E = f'f / 2.  Returns False when
+    G G^T + lambda I is numerically singular: a pivot <= 0, (smallest / largest pivot)^2 <=
+    SINGULAR_RCOND, or a non-finite value (as :func:`methods.base.solve_spd`).  Six rows:
+    :func:`step6`, the Cholesky factor of :func:`spd_step` written out in scalars (its bits);
+    three rows: :func:`step3`, Cramer's rule with the same tests on the same pivots."""
     lam = 0.0
     if rule != NEWTON:
         E = 0.0
