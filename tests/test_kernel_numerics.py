@@ -1,6 +1,6 @@
 """The kernel's own numerics against independent ones: its sine and cosine against the library's,
-the 6-row step written out in scalars against the loops it replaces and against numpy, the
-3-row step (Cramer's rule) against the Cholesky factor of those loops and against numpy."""
+the 6-row step written out in scalars against the loops it replaces (bit for bit) and against
+numpy, the 3-row step (Cramer's rule) against the L D L^T factor of those loops and numpy."""
 
 from __future__ import annotations
 
@@ -58,7 +58,7 @@ def test_step6_is_spd_step_and_solves_the_damped_system(jit):
     assert not jit.step6(G, np.ones(6), 0.0, 1.0, dq) and (dq == 3.0).all()
 
 
-def test_step3_solves_the_damped_system_as_the_cholesky_loops_do(jit):
+def test_step3_solves_the_damped_system_as_the_factor_loops_do(jit):
     rng = np.random.default_rng(6)
     for n in (3, 6, 7, 9):
         for _ in range(300):
@@ -74,7 +74,7 @@ def test_step3_solves_the_damped_system_as_the_cholesky_loops_do(jit):
                 ref = 0.7 * G.T @ np.linalg.solve(G @ G.T + lam * np.eye(3), f[:3])
                 np.testing.assert_allclose(a, ref, rtol=1e-8, atol=1e-10 * np.abs(ref).max())
     # the singular test on the same pivots: a rank-2 G refused undamped, solved damped; a
-    # pivot ratio each side of SINGULAR_RCOND decided as the Cholesky loops decide it
+    # pivot ratio each side of SINGULAR_RCOND decided as the factor loops decide it
     G = np.array([[1.0, 0.0, 0.0, 0.5], [0.0, 1.0, 0.0, 0.5], [1.0, 1.0, 0.0, 1.0]])
     dq = np.empty(4)
     assert not jit.step3(G, np.ones(6), 0.0, 1.0, dq)

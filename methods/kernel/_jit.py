@@ -383,14 +383,14 @@ def step3(G, f, lam, alpha, dq):
     """:func:`step` for 3 rows (the position task) in scalars: A = G G^T + lam I (every sum
     from 0.0, column index ascending, as the general loops), x = adj(A) f / det(A) (Cramer's
     rule on the symmetric 3 x 3: the cofactors are independent products, one division; the
-    Cholesky factor of :func:`spd_step` chains three square roots and three divisions: the step
-    alone on panda 92 -> 53 ns), dq = alpha G^T x.
+    Cholesky factor it replaced chained three square roots and three divisions: the step alone
+    on panda 92 -> 53 ns), dq = alpha G^T x.
 
-    The same tests as :func:`spd_step`'s Cholesky factor, on the same pivots: A = L D L^T has
-    D = (a00, c22 / a00, det / c22) (c22 = a00 a11 - a10^2, the leading 2 x 2 minor), the
-    squares of the Cholesky pivots; False when one is not > 0 or min D <= SINGULAR_RCOND max D,
-    or dq is not finite.  The numbers agree with the factor's to rounding (relative 1e-14 on
-    random panda Jacobians), not to the bit."""
+    The same tests as :func:`spd_step`'s factor, on the same pivots: A = L D L^T has
+    D = (a00, c22 / a00, det / c22) (c22 = a00 a11 - a10^2, the leading 2 x 2 minor); False
+    when one is not > 0 or min D <= SINGULAR_RCOND max D, or dq is not finite.  The numbers
+    agree with the factor's to rounding (relative 1e-14 on random panda Jacobians), not to the
+    bit."""
     n = G.shape[1]
     a00 = a10 = a11 = a20 = a21 = a22 = 0.0
     for c in range(n):
@@ -436,7 +436,7 @@ def step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
     0 (Newton's pseudo-inverse step, alpha = h), E = f'f / 2.  Returns False when
     G G^T + lambda I is numerically singular: a pivot <= 0, (smallest / largest pivot)^2 <=
     SINGULAR_RCOND, or a non-finite value (as :func:`methods.base.solve_spd`).  Six rows:
-    :func:`step6`, the Cholesky factor of :func:`spd_step` written out in scalars (its bits);
+    :func:`step6`, the L D L^T factor of :func:`spd_step` written out in scalars (its bits);
     three rows: :func:`step3`, Cramer's rule with the same tests on the same pivots."""
     lam = 0.0
     if rule != NEWTON:
@@ -453,9 +453,11 @@ def step(G, f, rows, rule, w, w_n, alpha, A, x, dq):
 # spd_step and step6 took the first compile from 11.5 to 14.4 s at no measured speed-up
 @njit(cache=_CACHE, error_model="numpy")
 def spd_step(G, f, rows, lam, alpha, A, x, dq):
-    """The rest of :func:`step` for ``rows`` rows: A = G G^T + lam I, its Cholesky factor in
-    the lower triangle (the reciprocals of the pivots on the diagonal: the substitutions
-    multiply by them), x = A^-1 f, dq = alpha G^T x (False: singular or non-finite)."""
+    """The rest of :func:`step` for ``rows`` rows: A = G G^T + lam I, its factor A = L D L^T
+    (L unit lower, D diagonal: the square-root-free Cholesky, whose pivots D_j are the squares
+    of the Cholesky factor's, so the same tests) in place -- L in the strict lower triangle,
+    W = L D (transposed) in the strict upper, 1 / D_j on the diagonal --, x = A^-1 f by
+    L y = f, L^T x = D^-1 y, dq = alpha G^T x (False: singular or non-finite)."""
     n = G.shape[1]
     for i in range(rows):
         for j in range(i + 1):
@@ -465,33 +467,33 @@ def spd_step(G, f, rows, lam, alpha, A, x, dq):
             A[i, j] = s
         A[i, i] += lam
     lo, hi = np.inf, 0.0
-    for j in range(rows):   # A = L L^T in the lower triangle
+    for j in range(rows):   # D_j = A_jj - sum_c L_jc W_jc, W_ij = A_ij - sum_c L_ic W_jc
         s = A[j, j]
         for c in range(j):
-            s -= A[j, c] * A[j, c]
+            s -= A[j, c] * A[c, j]
         if not s > 0.0:
             return False
-        d = np.sqrt(s)
-        inv = 1.0 / d
+        inv = 1.0 / s
         A[j, j] = inv   # the pivot's reciprocal: one division a column, not one an entry
-        lo, hi = min(lo, d), max(hi, d)
+        lo, hi = min(lo, s), max(hi, s)
         for i in range(j + 1, rows):
-            s = A[i, j]
+            t = A[i, j]
             for c in range(j):
-                s -= A[i, c] * A[j, c]
-            A[i, j] = s * inv
-    if lo * lo <= SINGULAR_RCOND * hi * hi:
+                t -= A[i, c] * A[c, j]
+            A[j, i] = t
+            A[i, j] = t * inv
+    if lo <= SINGULAR_RCOND * hi:   # (smallest / largest Cholesky pivot)^2 = min D / max D
         return False
-    for i in range(rows):   # L y = f, then L^T x = y
+    for i in range(rows):   # L y = f
         s = f[i]
         for c in range(i):
             s -= A[i, c] * x[c]
-        x[i] = s * A[i, i]
-    for i in range(rows - 1, -1, -1):
-        s = x[i]
+        x[i] = s
+    for i in range(rows - 1, -1, -1):   # L^T x = D^-1 y
+        s = x[i] * A[i, i]
         for c in range(i + 1, rows):
             s -= A[c, i] * x[c]
-        x[i] = s * A[i, i]
+        x[i] = s
     for c in range(n):
         s = 0.0
         for i in range(rows):
@@ -508,7 +510,10 @@ def spd_step(G, f, rows, lam, alpha, A, x, dq):
 def step6(G, f, lam, alpha, dq):
     """:func:`spd_step` for 6 rows (the pose task) written out in scalars (generated): the same
     operations in the same order as its loops, so the same bits, with the 21 entries of
-    G G^T, the factor and the solution in registers instead of the 6 x 6 scratch."""
+    G G^T, the L D L^T factor and the solution in registers instead of the 6 x 6 scratch.  The
+    square-root-free factor (see :func:`spd_step`): the Cholesky factor it replaces chained six
+    square roots, each before its column's division (the step on random 6 x 7 G: 185 -> 147 ns,
+    the numbers within 5e-14 relative)."""
     n = G.shape[1]
     a00 = 0.0
     a10 = a11 = 0.0
@@ -548,160 +553,175 @@ def step6(G, f, lam, alpha, dq):
     s = a00
     if not s > 0.0:
         return False
-    d0 = np.sqrt(s)
-    r0 = 1.0 / d0
-    s = a10
-    l10 = s * r0
-    s = a20
-    l20 = s * r0
-    s = a30
-    l30 = s * r0
-    s = a40
-    l40 = s * r0
-    s = a50
-    l50 = s * r0
+    p0 = s
+    r0 = 1.0 / s
+    t = a10
+    w10 = t
+    l10 = t * r0
+    t = a20
+    w20 = t
+    l20 = t * r0
+    t = a30
+    w30 = t
+    l30 = t * r0
+    t = a40
+    w40 = t
+    l40 = t * r0
+    t = a50
+    w50 = t
+    l50 = t * r0
     s = a11
-    s -= l10 * l10
+    s -= l10 * w10
     if not s > 0.0:
         return False
-    d1 = np.sqrt(s)
-    r1 = 1.0 / d1
-    s = a21
-    s -= l20 * l10
-    l21 = s * r1
-    s = a31
-    s -= l30 * l10
-    l31 = s * r1
-    s = a41
-    s -= l40 * l10
-    l41 = s * r1
-    s = a51
-    s -= l50 * l10
-    l51 = s * r1
+    p1 = s
+    r1 = 1.0 / s
+    t = a21
+    t -= l20 * w10
+    w21 = t
+    l21 = t * r1
+    t = a31
+    t -= l30 * w10
+    w31 = t
+    l31 = t * r1
+    t = a41
+    t -= l40 * w10
+    w41 = t
+    l41 = t * r1
+    t = a51
+    t -= l50 * w10
+    w51 = t
+    l51 = t * r1
     s = a22
-    s -= l20 * l20
-    s -= l21 * l21
+    s -= l20 * w20
+    s -= l21 * w21
     if not s > 0.0:
         return False
-    d2 = np.sqrt(s)
-    r2 = 1.0 / d2
-    s = a32
-    s -= l30 * l20
-    s -= l31 * l21
-    l32 = s * r2
-    s = a42
-    s -= l40 * l20
-    s -= l41 * l21
-    l42 = s * r2
-    s = a52
-    s -= l50 * l20
-    s -= l51 * l21
-    l52 = s * r2
+    p2 = s
+    r2 = 1.0 / s
+    t = a32
+    t -= l30 * w20
+    t -= l31 * w21
+    w32 = t
+    l32 = t * r2
+    t = a42
+    t -= l40 * w20
+    t -= l41 * w21
+    w42 = t
+    l42 = t * r2
+    t = a52
+    t -= l50 * w20
+    t -= l51 * w21
+    w52 = t
+    l52 = t * r2
     s = a33
-    s -= l30 * l30
-    s -= l31 * l31
-    s -= l32 * l32
+    s -= l30 * w30
+    s -= l31 * w31
+    s -= l32 * w32
     if not s > 0.0:
         return False
-    d3 = np.sqrt(s)
-    r3 = 1.0 / d3
-    s = a43
-    s -= l40 * l30
-    s -= l41 * l31
-    s -= l42 * l32
-    l43 = s * r3
-    s = a53
-    s -= l50 * l30
-    s -= l51 * l31
-    s -= l52 * l32
-    l53 = s * r3
+    p3 = s
+    r3 = 1.0 / s
+    t = a43
+    t -= l40 * w30
+    t -= l41 * w31
+    t -= l42 * w32
+    w43 = t
+    l43 = t * r3
+    t = a53
+    t -= l50 * w30
+    t -= l51 * w31
+    t -= l52 * w32
+    w53 = t
+    l53 = t * r3
     s = a44
-    s -= l40 * l40
-    s -= l41 * l41
-    s -= l42 * l42
-    s -= l43 * l43
+    s -= l40 * w40
+    s -= l41 * w41
+    s -= l42 * w42
+    s -= l43 * w43
     if not s > 0.0:
         return False
-    d4 = np.sqrt(s)
-    r4 = 1.0 / d4
-    s = a54
-    s -= l50 * l40
-    s -= l51 * l41
-    s -= l52 * l42
-    s -= l53 * l43
-    l54 = s * r4
+    p4 = s
+    r4 = 1.0 / s
+    t = a54
+    t -= l50 * w40
+    t -= l51 * w41
+    t -= l52 * w42
+    t -= l53 * w43
+    w54 = t
+    l54 = t * r4
     s = a55
-    s -= l50 * l50
-    s -= l51 * l51
-    s -= l52 * l52
-    s -= l53 * l53
-    s -= l54 * l54
+    s -= l50 * w50
+    s -= l51 * w51
+    s -= l52 * w52
+    s -= l53 * w53
+    s -= l54 * w54
     if not s > 0.0:
         return False
-    d5 = np.sqrt(s)
-    r5 = 1.0 / d5
-    lo, hi = min(np.inf, d0), max(0.0, d0)
-    lo, hi = min(lo, d1), max(hi, d1)
-    lo, hi = min(lo, d2), max(hi, d2)
-    lo, hi = min(lo, d3), max(hi, d3)
-    lo, hi = min(lo, d4), max(hi, d4)
-    lo, hi = min(lo, d5), max(hi, d5)
-    if lo * lo <= SINGULAR_RCOND * hi * hi:
+    p5 = s
+    r5 = 1.0 / s
+    lo, hi = min(np.inf, p0), max(0.0, p0)
+    lo, hi = min(lo, p1), max(hi, p1)
+    lo, hi = min(lo, p2), max(hi, p2)
+    lo, hi = min(lo, p3), max(hi, p3)
+    lo, hi = min(lo, p4), max(hi, p4)
+    lo, hi = min(lo, p5), max(hi, p5)
+    if lo <= SINGULAR_RCOND * hi:
         return False
     s = f[0]
-    x0 = s * r0
+    x0 = s
     s = f[1]
     s -= l10 * x0
-    x1 = s * r1
+    x1 = s
     s = f[2]
     s -= l20 * x0
     s -= l21 * x1
-    x2 = s * r2
+    x2 = s
     s = f[3]
     s -= l30 * x0
     s -= l31 * x1
     s -= l32 * x2
-    x3 = s * r3
+    x3 = s
     s = f[4]
     s -= l40 * x0
     s -= l41 * x1
     s -= l42 * x2
     s -= l43 * x3
-    x4 = s * r4
+    x4 = s
     s = f[5]
     s -= l50 * x0
     s -= l51 * x1
     s -= l52 * x2
     s -= l53 * x3
     s -= l54 * x4
-    x5 = s * r5
-    s = x5
-    x5 = s * r5
-    s = x4
+    x5 = s
+    s = x5 * r5
+    x5 = s
+    s = x4 * r4
     s -= l54 * x5
-    x4 = s * r4
-    s = x3
+    x4 = s
+    s = x3 * r3
     s -= l43 * x4
     s -= l53 * x5
-    x3 = s * r3
-    s = x2
+    x3 = s
+    s = x2 * r2
     s -= l32 * x3
     s -= l42 * x4
     s -= l52 * x5
-    x2 = s * r2
-    s = x1
+    x2 = s
+    s = x1 * r1
     s -= l21 * x2
     s -= l31 * x3
     s -= l41 * x4
     s -= l51 * x5
-    x1 = s * r1
-    s = x0
+    x1 = s
+    s = x0 * r0
     s -= l10 * x1
     s -= l20 * x2
     s -= l30 * x3
     s -= l40 * x4
     s -= l50 * x5
-    x0 = s * r0
+    x0 = s
     for c in range(n):
         s = 0.0
         s += G[0, c] * x0
