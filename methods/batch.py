@@ -14,9 +14,8 @@ counts, whatever the number of threads (tested for 1 and 2).  Row seeds (:func:`
 the generator of :mod:`methods.kernel.starts` (so neighbouring rows and neighbouring seeds get
 unrelated restart streams), shifted to 63 bits (a valid ``seed`` of :func:`methods.solve`).
 
-Kernel methods (the default
-``kernel-lm:w=0.1:clamp=true:polish=true:pose_stall_window=4:pose_stall_ratio=0.9``,
-``kernel-newton``): one compiled loop over the targets (:func:`methods.kernel._jit.run_many`),
+Kernel methods (the default, :data:`methods.solve.DEFAULT_METHOD`, and ``kernel-newton``): one
+compiled loop over the targets (:func:`methods.kernel._jit.run_many`),
 each row the compiled solve of :func:`methods.solve`'s fast path (:func:`methods.kernel._jit.run`),
 the rows split into chunks run in parallel by numba's ``prange`` on ``threads`` threads
 (default: numba's thread count, the machine's cores; numba's threading layer, OpenMP where it

@@ -72,7 +72,9 @@ from .system import Counts, KnownSystem
 from .kernel.methods import BAD_START, PAUSED, REFUTED, SLICE_MAX, KernelResult
 from .targets import parse_target, real_array
 
-DEFAULT_METHOD = "kernel-lm:w=0.1:clamp=true:polish=true:pose_stall_window=4:pose_stall_ratio=0.9"
+#: methods.solve's default (each setting chosen on the tuning split, seed 12345: docs/api.md)
+DEFAULT_METHOD = ("kernel-lm:w=0.1:clamp=true:polish=true:pose_stall_window=4:pose_stall_ratio=0.9"
+                  ":pose_held_joints=2:pose_held_ratio=0.9:rot_weight=0.5")
 #: the formulation a call with ``posture=`` or ``secondary=`` uses unless ``method`` names one:
 #: the compiled kernel with a null-space term, the best of 8 converged attempts (it meets every
 #: goal of reports/redundancy); without numba ``task-priority`` (off the fast path)
@@ -162,7 +164,9 @@ def _method(method: str | None) -> Any:
                       f"Python method {twin!r} of the same rule instead", RuntimeWarning, stacklevel=3)
         params = {k: v for k, v in params.items() if k not in ("restarts", "seed", "stall_window",
                                                                  "stall_ratio", "pose_stall_window",
-                                                                 "pose_stall_ratio", "clamp", "polish")}
+                                                                 "pose_stall_ratio", "clamp", "polish",
+                                                                 "pose_held_joints", "pose_held_ratio",
+                                                                 "rot_weight")}
         name = twin
     entry(name)  # unknown / unavailable names raise, naming the registered methods
     m = get(name, **params)
@@ -249,8 +253,8 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
         :mod:`methods.targets`).  rotation : 3 x 3 target orientation (or an SE3 / SO3 whose
         rotation is taken); any rotation makes the task ``pose``.
     q0 : first start (default: start 0 of the seeded stream); within the limits when ``limits``.
-    method : registered name or ``name:param=value...`` (default
-        ``kernel-lm:w=0.1:clamp=true:polish=true:pose_stall_window=4:pose_stall_ratio=0.9``).
+    method : registered name or ``name:param=value...`` (default :data:`DEFAULT_METHOD`,
+        ``kernel-lm:w=0.1:clamp=true:polish=true`` with the pose task's settings).
     tol [m], rot_tol [rad] : the check's thresholds (and the method's stop rule), >= 1e-12.
     restarts : further attempts after a failed one; max_iter : joint updates per attempt.
     seed : the restart stream (>= 0); limits : keep q within the joint limits.
@@ -461,7 +465,8 @@ def _solve_kernel(m: Any, a: Arm, p: np.ndarray, R_t: np.ndarray | None, q_start
         packed = k.pack(
             tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts, limits=limits, rule=code,
             w=w, w_n=w_n, alpha=alpha, pose=R_t is not None, stall_window=m.window(R_t is not None),
-            stall_ratio=m.ratio(R_t is not None), clamp=bool(m.clamp), polish=bool(m.polish))
+            stall_ratio=m.ratio(R_t is not None), clamp=bool(m.clamp), polish=bool(m.polish),
+            **m.pose_terms(R_t is not None))
         _PACKED.put(key, (m, packed))
     t0 = time.perf_counter()
     code, out, trace = k.call(q_start, p, R_t, packed, seed)

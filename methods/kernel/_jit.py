@@ -32,7 +32,7 @@ PAUSED = 9
 #: TRACE_ROWS - 1 is overwritten by every later iterate); the counts stay exact
 TRACE_ROWS = 10_000
 #: floats of the resume state at the end of the scratch (see :func:`run`)
-STATE = 9
+STATE = 11
 #: int64 columns of the packed chain ji (see :meth:`methods.kernel.chain.Chain.arrays`)
 JI = 7
 #: slack of the final check's limit test [rad or m] (as methods.solve.LIMIT_SLACK)
@@ -44,6 +44,10 @@ SINGULAR_RCOND = 1e-12
 POLISH_FACTOR = 100.0
 TWO_PI = 2.0 * np.pi
 DIVERGENCE_FACTOR = 1e3
+#: the joint-limit trap test ends an attempt at its second update in a row that fails it (one:
+#: on the tuning split, 4,000 panda pose targets, 13 more targets missed than without the
+#: test; two: 1)
+HELD_STRIKES = 2
 
 _GAMMA = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -802,12 +806,12 @@ def run(q0, target, seed, S, I, buf, budget, resume):
 
     Arguments.  The settings and the chain packed once per (arm, settings) by
     :meth:`methods.kernel.methods.ArmKernel.static`: S (float) = [lower, upper, draw_lo,
-    draw_hi, wrap (5 n) | fpar (6) | jf (17 k) | endT (12)] (wrap_i = 1 for an angle whose
+    draw_hi, wrap (5 n) | fpar (8) | jf (17 k) | endT (12)] (wrap_i = 1 for an angle whose
     range is 2 pi or more: with limits a step that leaves the range is brought back by a
     multiple of 2 pi, the same joint angle, instead of clipped at the bound),
-    I (int64) = [n, k | ipar (10) | ji (JI k)], fpar = [tol, rot_tol, w, w_n, alpha,
-    stall_rho], ipar = [pose, norm, after_step, max_iter, restarts, polish, limits, rule,
-    stall_k, clamp]; q0: n coordinates, or an
+    I (int64) = [n, k | ipar (11) | ji (JI k)], fpar = [tol, rot_tol, w, w_n, alpha,
+    stall_rho, held_rho, rot_w], ipar = [pose, norm, after_step, max_iter, restarts, polish, limits,
+    rule, stall_k, clamp, held_k]; q0: n coordinates, or an
     empty array for start 0 of stream ``seed`` (:func:`draw_start`); target: p_d (3 entries,
     position task) or [p_d, R_d row-major] (12, pose task); buf (written, length
     :func:`buffer_size`): [out (n + OUT) | trace (:func:`trace_rows` x (n + 5)) | scratch].
@@ -825,7 +829,13 @@ def run(q0, target, seed, S, I, buf, budget, resume):
     from a point within tol ends converged there, as in the Python loop); it also ends with
     no-progress when the smallest progress error (||f|| position, hypot(||f_p||, ||f_w||)
     pose) over the last ``stall_k`` joint updates is not below ``stall_rho`` times the
-    smallest before them (``stall_k`` = 0: never; a ring of stall_k + 1 errors).  One loop
+    smallest before them (``stall_k`` = 0: never; a ring of stall_k + 1 errors); and, with
+    limits and ``held_k`` > 0, when at least ``held_k`` joints are held at a bound (q_i equal
+    to it: clipped there) and the progress error is not below ``held_rho`` times the smallest
+    before it in the attempt at ``HELD_STRIKES`` iterates in a row (a joint-limit trap: the
+    attempt ends there instead of after the stall window).  Pose task: the rotation rows of f
+    and G are weighted by ``rot_w`` [m/rad] (the step minimises ||f_p||^2 + rot_w^2 ||f_w||^2;
+    the tests read the unweighted errors).  One loop
     over the iterates of all attempts, each pass (1) starting an attempt where one is due,
     (2) evaluating the forward kinematics and error at q (an attempt's start, or the q a step
     reached), (3) deciding: stop the attempt, or step.
@@ -861,16 +871,16 @@ def run(q0, target, seed, S, I, buf, budget, resume):
     # of reference counting (:func:`_borrow`)
     q0, target, S, I, buf = _borrow(q0), _borrow(target), _borrow(S), _borrow(I), _borrow(buf)
     n, k = I[0], I[1]
-    if S.shape[0] < 5 * n + 18 + 17 * k or I.shape[0] < 12 + JI * k:   # (the 2-d views below
+    if S.shape[0] < 5 * n + 20 + 17 * k or I.shape[0] < 13 + JI * k:   # (the 2-d views below
         return BAD_TARGET                                              # are not bounds-checked)
     lower, upper, draw_lo, draw_hi = S[:n], S[n:2 * n], S[2 * n:3 * n], S[3 * n:4 * n]
     wrap = S[4 * n:5 * n]
     o = 5 * n
-    fpar = S[o:o + 6]
-    jf = _grid(S[o + 6:], k, 17)
-    endT = S[o + 6 + 17 * k:o + 18 + 17 * k]
-    ipar = I[2:12]
-    ji = _grid(I[12:], k, JI)
+    fpar = S[o:o + 8]
+    jf = _grid(S[o + 8:], k, 17)
+    endT = S[o + 8 + 17 * k:o + 20 + 17 * k]
+    ipar = I[2:13]
+    ji = _grid(I[13:], k, JI)
     pose = ipar[0] != 0
     max_iter = ipar[3]
     size = workspace_size(n, k, ipar[8])
@@ -922,6 +932,7 @@ def run(q0, target, seed, S, I, buf, budget, resume):
     polish = ipar[5] != 0
     clamp = limits and ipar[9] != 0
     tol, rot_tol, w, w_n, alpha, stall_rho = fpar[0], fpar[1], fpar[2], fpar[3], fpar[4], fpar[5]
+    held_k, held_rho, rot_w = ipar[10] if limits else 0, fpar[6], fpar[7]
     for i in range(n):
         if not np.isfinite(start[i]) or (limits and (start[i] < lower[i] - 1e-12
                                                      or start[i] > upper[i] + 1e-12)):
@@ -959,6 +970,7 @@ def run(q0, target, seed, S, I, buf, budget, resume):
         attempt, it, phase, status = int(state[0]), int(state[1]), int(state[7]), int(state[8])
         slot = it % ring
         e, ew, e0, min_before, prev_done = state[2], state[3], state[4], state[5], state[6] != 0.0
+        best, strikes = state[9], int(state[10])
     else:
         for i in range(6):
             f[i] = 0.0
@@ -966,7 +978,8 @@ def run(q0, target, seed, S, I, buf, budget, resume):
         attempt, it, phase, status = 0, 0, 0, MAX_ITER
         slot = 0
         e = ew = e0 = 0.0
-        min_before = np.inf
+        min_before = best = np.inf
+        strikes = 0
         prev_done = False
     used = 0
     paused = False
@@ -975,7 +988,7 @@ def run(q0, target, seed, S, I, buf, budget, resume):
             if budget > 0 and used >= budget:   # pause before the next evaluation
                 state[0], state[1], state[7], state[8] = attempt, it, phase, status
                 state[2], state[3], state[4], state[5] = e, ew, e0, min_before
-                state[6] = 1.0 if prev_done else 0.0
+                state[6], state[9], state[10] = 1.0 if prev_done else 0.0, best, strikes
                 paused = True
                 break
             if phase == 0:
@@ -990,12 +1003,15 @@ def run(q0, target, seed, S, I, buf, budget, resume):
                 it = 0
                 slot = 0   # it % ring, kept without a division per iterate
                 length = 0
-                min_before = np.inf
+                min_before = best = np.inf
+                strikes = 0
                 prev_done = False
             forward(q, org, zax, R, p, jf, ji, endT, pose)   # the one call site
             obs += 1
             used += 1
             e, ew = error(target_p, target_R, pose, norm, p, R, f, T)   # the one call site
+            if pose:   # the step's rotation rows weighted (the errors e, ew are not)
+                f[3], f[4], f[5] = rot_w * f[3], rot_w * f[4], rot_w * f[5]
             row = length if length < cap else cap - 1   # a full trace: the last row moves on
             for i in range(n):
                 trace[row, i] = q[i]
@@ -1027,8 +1043,25 @@ def run(q0, target, seed, S, I, buf, budget, resume):
                     win = min(win, errs[u])
             if win >= stall_rho * min_before:
                 status = NO_PROGRESS
+        if status < 0 and held_k > 0 and it >= 1 and not done and errs[slot] >= held_rho * best:
+            held = 0   # joints held at a bound (clipped there; an angle that wraps is not)
+            for i in range(n):
+                if wrap[i] == 0.0 and (q[i] == lower[i] or q[i] == upper[i]):
+                    held += 1
+            if held >= held_k:
+                strikes += 1
+                if strikes >= HELD_STRIKES:
+                    status = NO_PROGRESS
+            else:
+                strikes = 0
+        else:
+            strikes = 0
+        best = min(best, errs[slot])   # the smallest progress error up to this iterate
         if status < 0:
             jacobian(org, zax, p, rows, jf, ji, G, direct)
+            if pose:
+                for i in range(n):
+                    G[3, i], G[4, i], G[5, i] = rot_w * G[3, i], rot_w * G[4, i], rot_w * G[5, i]
             jacs += 1
             trace[length - 1, n + 3] = 1.0
             singular = False

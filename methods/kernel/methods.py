@@ -46,8 +46,7 @@ slices are 1, then 8x more per slice up to ``SLICE_MAX``, and the clock is read 
 (numba's nopython mode has no clock), ending with status ``time_limit`` once it has passed.
 
 Polish (``polish=true``, off for the registered ``kernel-lm`` so that its rule stays that of
-the Python method; on in :func:`methods.solve`'s default,
-``kernel-lm:w=0.1:clamp=true:polish=true:pose_stall_window=4:pose_stall_ratio=0.9``):
+the Python method; on in :func:`methods.solve`'s default, ``methods.solve.DEFAULT_METHOD``):
 within 100 x tol (and rot_tol) of the target the step is the undamped Newton step (lambda = 0,
 step 1; the damped step where that one is singular, and where clamping holds a joint: the
 held column leaves a square, often near-singular system, on which the undamped step
@@ -60,6 +59,18 @@ ik_LM solves and ``kernel-lm:w=0.1:clamp=true`` misses fell from 3 (tight kinova
 0, every other set and arm at equal success and time ratio; on the bench's seed 0 from 7 to 2
 (the two left, outstretched and tight panda, end every attempt at a joint limit short of the
 target: the clamped iteration's own minimum there is 1.2e-5 m and 3.3e-4 m).
+
+The pose task's joint-limit trap test and rotation weight (``pose_held_joints=2:
+pose_held_ratio=0.9:rot_weight=0.5`` in the default; off and 1 in the registered methods): an
+attempt with two or more joints held at a bound ends at its second update in a row whose
+progress error is not below 0.9 times the attempt's smallest before it, and the step weighs
+the rotation rows by 0.5 m/rad.  Chosen on the tuning split (4,000 random pose targets per arm
+at seed 12345, 20 restarts): evaluations a target panda 22.99 -> 19.48, xarm7 14.82 -> 13.87,
+kinova 13.71 -> 12.62, ur5 12.43 -> 11.76 (ur5's joints wrap: the weight alone), successes
+3997, 4000, 4000, 4000 both; the hard sets (1,000 pose targets per arm and set) 15,982 ->
+15,981 of 16,000 (at-limit panda 998 -> 996, xarm7 1000 -> 999; outstretched panda 998 ->
+1000).  One strike instead of two lost 13 panda targets of 4,000; the trap test alone gave
+20.35, the weight alone 22.02.
 
 Periodic joints (a revolute joint whose range is 2 pi or more: continuous joints, which
 :class:`models.Arm` gives as angles in [-pi, pi], and ranges such as ur5's and xarm7's [-2 pi,
@@ -144,6 +155,10 @@ POSE_STALL_WINDOW = 10
 #: evaluations a target at equal success (2997/3000); the registered defaults stay, as that
 #: setting cost kernel-newton success (96.8 -> 94.5 % of 2,000) and kernel-lm:w=0.1's some
 POSE_STALL_RATIO = STALL_RATIO
+#: the pose task's joint-limit trap test (``pose_held_joints`` > 0): an attempt with that many
+#: joints held at a bound ends at the first update whose progress error is not below this
+#: ratio times the attempt's smallest before it (see :func:`._jit.run`)
+POSE_HELD_RATIO = 0.9
 #: kernel method -> the Python method of the same rule (what methods.solve falls back to)
 KERNEL_METHODS = {"kernel-lm": "lm", "kernel-newton": "newton-const"}
 _HAS_RESTARTS_COUNT = "restarts" in {f.name for f in dataclasses.fields(Counts)}
@@ -198,16 +213,18 @@ class ArmKernel:
     def pack(self, *, tol: float, rot_tol: float, max_iter: int, restarts: int, limits: bool,
              rule: int, w: float, w_n: float, alpha: float, pose: bool,
              stall_window: int = STALL_WINDOW, stall_ratio: float = STALL_RATIO, norm: int = 0,
-             after_step: bool = False, clamp: bool = False,
-             polish: bool = False) -> tuple[np.ndarray, np.ndarray]:
+             after_step: bool = False, clamp: bool = False, polish: bool = False,
+             held_joints: int = 0, held_ratio: float = 1.0,
+             rot_weight: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
         """The settings packed as the compiled solve takes them (``fpar``, ``ipar``); a caller
         that solves many targets with the same settings packs once.  Raises
         :class:`InvalidProblem` for a budget beyond the caps (``MAX_RESTARTS``,
         ``MAX_ITER``, ``MAX_WINDOW``)."""
         check_budget(restarts=restarts, max_iter=max_iter, stall_window=stall_window)
-        return (np.array([tol, rot_tol if pose else math.inf, w, w_n, alpha, stall_ratio], float),
+        return (np.array([tol, rot_tol if pose else math.inf, w, w_n, alpha, stall_ratio, held_ratio,
+                          rot_weight], float),
                 np.array([pose, norm, after_step, max_iter, restarts, polish, limits, rule, stall_window,
-                          clamp], np.int64))
+                          clamp, held_joints], np.int64))
 
     def static(self, packed: tuple[np.ndarray, np.ndarray],
                box: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -286,7 +303,8 @@ class ArmKernel:
             w: float, w_n: float, alpha: float, stall_window: int = STALL_WINDOW,
             stall_ratio: float = STALL_RATIO, lower: np.ndarray | None = None,
             upper: np.ndarray | None = None, norm: int = 0, after_step: bool = False,
-            clamp: bool = False, time_limit: float | None = None, polish: bool = False) -> KernelRun:
+            clamp: bool = False, time_limit: float | None = None, polish: bool = False,
+            held_joints: int = 0, held_ratio: float = 1.0, rot_weight: float = 1.0) -> KernelRun:
         """One compiled solve, its output unpacked (for tests and :class:`KernelMethod`)."""
         box = None
         if lower is not None or upper is not None:
@@ -297,7 +315,8 @@ class ArmKernel:
                            limits=limits, rule=rule, w=w, w_n=w_n, alpha=alpha,
                            pose=rotation is not None, stall_window=stall_window,
                            stall_ratio=stall_ratio, norm=norm, after_step=after_step, clamp=clamp,
-                           polish=polish)
+                           polish=polish, held_joints=held_joints, held_ratio=held_ratio,
+                           rot_weight=rot_weight)
         code, out, trace = self.call(np.array(q0, dtype=float), np.asarray(target, float),
                                      None if rotation is None else np.asarray(rotation, float),
                                      packed, seed, box, time_limit)
@@ -465,7 +484,8 @@ class FastKernel:
         packed = self.kernel.pack(tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts,
                                   limits=limits, rule=code, w=w, w_n=w_n, alpha=alpha, pose=pose,
                                   stall_window=method.window(pose), stall_ratio=method.ratio(pose),
-                                  clamp=bool(method.clamp), polish=bool(method.polish))
+                                  clamp=bool(method.clamp), polish=bool(method.polish),
+                                  **method.pose_terms(pose))
         self.S, self.I = self.kernel.static(packed)
         self.n = self.kernel.n
         self.size = _jit.buffer_size(self.n, self.kernel.k, max_iter, method.window(pose))
@@ -786,10 +806,22 @@ class KernelMethod(Method):
     pose_stall_window: int = POSE_STALL_WINDOW
     clamp: bool = False
     polish: bool = False
+    pose_held_joints: int = 0
+    pose_held_ratio: float = POSE_HELD_RATIO
+    rot_weight: float = 1.0
 
     def window(self, pose: bool) -> int:
         """The no-progress window of the task (0: off)."""
         return self.pose_stall_window if pose else self.stall_window
+
+    def pose_terms(self, pose: bool) -> dict[str, Any]:
+        """The pose task's own settings, as :meth:`ArmKernel.pack` takes them: the joint-limit
+        trap test (``held_joints`` 0: off) and the rotation rows' weight; the position task has
+        neither."""
+        if not pose:
+            return {"held_joints": 0, "held_ratio": 1.0, "rot_weight": 1.0}
+        return {"held_joints": int(self.pose_held_joints), "held_ratio": float(self.pose_held_ratio),
+                "rot_weight": float(self.rot_weight)}
 
     def ratio(self, pose: bool) -> float:
         """The no-progress ratio of the task."""
@@ -806,7 +838,7 @@ class KernelMethod(Method):
         return dict(cached)
 
     def _check_common(self) -> None:
-        for name in ("restarts", "seed", "stall_window", "pose_stall_window"):
+        for name in ("restarts", "seed", "stall_window", "pose_stall_window", "pose_held_joints"):
             v = getattr(self, name)
             if not (isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 0):
                 raise InvalidParameter(f"parameter {name} must be an integer >= 0, got {v!r}")
@@ -819,6 +851,8 @@ class KernelMethod(Method):
                                        f"got {getattr(self, name)!r}")
         positive("stall_ratio", self.stall_ratio, at_most=1.0)
         positive("pose_stall_ratio", self.pose_stall_ratio, at_most=1.0)
+        positive("pose_held_ratio", self.pose_held_ratio, at_most=1.0)
+        positive("rot_weight", self.rot_weight)
         for name in ("clamp", "polish"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise InvalidParameter(f"parameter {name} must be true or false, got {getattr(self, name)!r}")
@@ -843,6 +877,7 @@ class KernelMethod(Method):
             upper=_c(system.upper),
             norm=NORM_CODES[problem.norm], after_step=problem.stop_test == "after_step",
             clamp=bool(self.clamp), time_limit=problem.time_limit, polish=bool(self.polish),
+            **self.pose_terms(rotation is not None),
         )
         wall = time.perf_counter() - t0
         return result_of(self.name, run, problem.max_iter, wall, self.params(), problem.time_limit)
@@ -876,13 +911,17 @@ class KernelLm(KernelMethod):
     alpha : step size in (0, 1].  restarts, seed : seeded restarts inside the call;
     stall_window, stall_ratio : the no-progress test (window 0: off); pose_stall_window,
     pose_stall_ratio : its
-    window for the pose task.  clamp : hold the joints the step pushes beyond a bound they sit
-    on, and solve the step again without them (see the module docstring; off by default: the
-    rule of ``lm``).  polish : within 100 x tol (and rot_tol) of the target, take the undamped
-    Newton step (lambda = 0, step 1; the damped step where that one is singular or a joint is
-    held) instead of
-    the damped one, whose constant damping w_n stalls an attempt a few tol short on tight
-    tolerances (off by default: the rule of ``lm``).
+    window for the pose task.  pose_held_joints, pose_held_ratio : the pose task's joint-limit
+    trap test (0: off): with at least that many joints held at a bound, an attempt ends at the
+    first update whose progress error is not below pose_held_ratio times its smallest before it
+    (two such updates in a row).  rot_weight [m/rad] : the weight of the pose task's rotation
+    rows in the step (it minimises ||f_p||^2 + rot_weight^2 ||f_w||^2; tol and rot_tol are
+    tested on the unweighted errors).  clamp : hold the joints the step pushes beyond a bound
+    they sit on, and solve the step again without them (see the module docstring; off by
+    default: the rule of ``lm``).  polish : within 100 x tol (and rot_tol) of the target, take
+    the undamped Newton step (lambda = 0, step 1; the damped step where that one is singular or
+    a joint is held) instead of the damped one, whose constant damping w_n stalls an attempt a
+    few tol short on tight tolerances (off by default: the rule of ``lm``).
     """
 
     variant: str = "sugihara"
