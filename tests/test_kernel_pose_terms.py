@@ -83,27 +83,39 @@ def _expected_end(arm: models.Arm, run: methods.IKResult, T: pin.SE3, ratio: flo
 
 
 def test_the_trap_test_ends_an_attempt_where_its_rule_says(panda):
-    """Single attempts without the test, then with it: where the rule (recomputed with
-    Pinocchio from the first run's trace) fires at iterate k, the second run is the first
-    k + 1 iterates of the first and ends no_progress; elsewhere the two runs are the same."""
+    """Attempt 0 without the test (one attempt), then with it and one restart: where the rule
+    (recomputed with Pinocchio from the first run's trace) fires at iterate k, the second run
+    spends k + 1 evaluations on attempt 0 and then runs attempt 1 from start 1 of its seed's
+    stream as a single attempt would (the last attempt: the test never ends it); where attempt
+    0 converges untouched, the second run is the first."""
+    from methods.kernel.starts import start
+
+    from methods.solve import _box
+
+    lo, hi = _box(panda)
     rng = np.random.default_rng(4)
     fired = kept = 0
-    for _ in range(120):
+    for i in range(120):
         T = panda.placement(_configuration(panda, rng))
         q0 = _configuration(panda, rng)
-        kw = dict(rotation=T.rotation, q0=q0, restarts=0, max_iter=30)
-        free = methods.solve(panda, T.translation, method=BASE, **kw)
-        trapped = methods.solve(panda, T.translation, method=HELD, **kw)
+        kw = dict(rotation=T.rotation, max_iter=30, seed=i)
+        free = methods.solve(panda, T.translation, method=BASE, q0=q0, restarts=0, **kw)
+        trapped = methods.solve(panda, T.translation, method=HELD, q0=q0, restarts=1, **kw)
         k = _expected_end(panda, free, T, 0.9, 2)
-        if k is None:
-            np.testing.assert_array_equal(trapped.trace_q, free.trace_q)
-            assert trapped.status == free.status
-            kept += 1
-        else:
-            assert trapped.status is methods.Status.NO_PROGRESS
-            assert trapped.counts.observations == k + 1
-            np.testing.assert_array_equal(trapped.trace_q, free.trace_q[:k + 1])
+        if k is not None:
+            second = methods.solve(panda, T.translation, method=HELD, q0=start(i, 1, lo, hi),
+                                   restarts=0, **kw)
+            assert trapped.counts.observations == k + 1 + second.counts.observations
+            np.testing.assert_array_equal(trapped.trace_q, second.trace_q)
+            assert trapped.status == second.status
             fired += 1
+        elif free.converged:
+            np.testing.assert_array_equal(trapped.trace_q, free.trace_q)
+            assert trapped.converged and trapped.counts.observations == free.counts.observations
+            kept += 1
+        # the last attempt is never cut: a single attempt with the test is one without it
+        alone = methods.solve(panda, T.translation, method=HELD, q0=q0, restarts=0, **kw)
+        np.testing.assert_array_equal(alone.trace_q, free.trace_q)
     assert fired >= 10 and kept >= 10   # both branches exercised
 
 

@@ -833,8 +833,10 @@ def run(q0, target, seed, S, I, buf, budget, resume):
     limits and ``held_k`` > 0, when at least ``held_k`` joints are held at a bound (q_i equal
     to it: clipped there) and the progress error is not below ``held_rho`` times the smallest
     before it in the attempt at ``HELD_STRIKES`` iterates in a row (a joint-limit trap: the
-    attempt ends there instead of after the stall window).  Pose task: the rotation rows of f
-    and G are weighted by ``rot_w`` [m/rad] (the step minimises ||f_p||^2 + rot_w^2 ||f_w||^2;
+    attempt ends there instead of after the stall window; never the last attempt, which no
+    other follows: a single attempt, ``restarts`` = 0, runs as without the test).  Pose task:
+    the rotation rows of f and G are weighted by ``rot_w`` [m/rad] (the step minimises
+    ||f_p||^2 + rot_w^2 ||f_w||^2;
     the tests read the unweighted errors).  One loop
     over the iterates of all attempts, each pass (1) starting an attempt where one is due,
     (2) evaluating the forward kinematics and error at q (an attempt's start, or the q a step
@@ -1043,7 +1045,8 @@ def run(q0, target, seed, S, I, buf, budget, resume):
                     win = min(win, errs[u])
             if win >= stall_rho * min_before:
                 status = NO_PROGRESS
-        if status < 0 and held_k > 0 and it >= 1 and not done and errs[slot] >= held_rho * best:
+        if (status < 0 and held_k > 0 and attempt < restarts and it >= 1 and not done
+                and errs[slot] >= held_rho * best):
             held = 0   # joints held at a bound (clipped there; an angle that wraps is not)
             for i in range(n):
                 if wrap[i] == 0.0 and (q[i] == lower[i] or q[i] == upper[i]):

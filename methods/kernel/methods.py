@@ -67,10 +67,12 @@ progress error is not below 0.9 times the attempt's smallest before it, and the 
 the rotation rows by 0.5 m/rad.  Chosen on the tuning split (4,000 random pose targets per arm
 at seed 12345, 20 restarts): evaluations a target panda 22.99 -> 19.48, xarm7 14.82 -> 13.87,
 kinova 13.71 -> 12.62, ur5 12.43 -> 11.76 (ur5's joints wrap: the weight alone), successes
-3997, 4000, 4000, 4000 both; the hard sets (1,000 pose targets per arm and set) 15,982 ->
-15,981 of 16,000 (at-limit panda 998 -> 996, xarm7 1000 -> 999; outstretched panda 998 ->
+3997, 4000, 4000, 4000 both; the hard sets (1,000 pose targets per arm and set) 15,992 ->
+15,991 of 16,000 (at-limit panda 998 -> 996, xarm7 1000 -> 999; outstretched panda 998 ->
 1000).  One strike instead of two lost 13 panda targets of 4,000; the trap test alone gave
-20.35, the weight alone 22.02.
+20.35, the weight alone 22.02.  The test never ends an attempt that is the last (no attempt
+follows to spend what it saves): a single attempt (``restarts=0``, the reach map's orientation
+search) runs as without it.
 
 Periodic joints (a revolute joint whose range is 2 pi or more: continuous joints, which
 :class:`models.Arm` gives as angles in [-pi, pi], and ranges such as ur5's and xarm7's [-2 pi,
@@ -914,14 +916,14 @@ class KernelLm(KernelMethod):
     window for the pose task.  pose_held_joints, pose_held_ratio : the pose task's joint-limit
     trap test (0: off): with at least that many joints held at a bound, an attempt ends at the
     first update whose progress error is not below pose_held_ratio times its smallest before it
-    (two such updates in a row).  rot_weight [m/rad] : the weight of the pose task's rotation
-    rows in the step (it minimises ||f_p||^2 + rot_weight^2 ||f_w||^2; tol and rot_tol are
-    tested on the unweighted errors).  clamp : hold the joints the step pushes beyond a bound
-    they sit on, and solve the step again without them (see the module docstring; off by
-    default: the rule of ``lm``).  polish : within 100 x tol (and rot_tol) of the target, take
-    the undamped Newton step (lambda = 0, step 1; the damped step where that one is singular or
-    a joint is held) instead of the damped one, whose constant damping w_n stalls an attempt a
-    few tol short on tight tolerances (off by default: the rule of ``lm``).
+    (two such updates in a row; never the last attempt).  rot_weight [m/rad] : the weight of the
+    pose task's rotation rows in the step (it minimises ||f_p||^2 + rot_weight^2 ||f_w||^2; tol
+    and rot_tol are tested on the unweighted errors).  clamp : hold the joints the step pushes
+    beyond a bound they sit on, and solve the step again without them (see the module docstring;
+    off by default: the rule of ``lm``).  polish : within 100 x tol (and rot_tol) of the target,
+    take the undamped Newton step (lambda = 0, step 1; the damped step where that one is
+    singular or a joint is held) instead of the damped one, whose constant damping w_n stalls an
+    attempt a few tol short on tight tolerances (off by default: the rule of ``lm``).
     """
 
     variant: str = "sugihara"
