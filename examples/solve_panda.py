@@ -10,7 +10,7 @@ stream inside the call (``restarts=20`` more attempts of at most ``max_iter=30``
 each), keeps q within the limits, and says ``converged`` only when the returned q meets
 ``tol`` (and ``rot_tol`` for a pose) by its own forward-kinematics check.  A 4 x 4 matrix or a
 ``pinocchio.SE3`` as target makes the task a pose.  ``method=None`` is
-``kernel-lm:w=0.1:clamp=true:polish=true:pose_stall_window=4:pose_stall_ratio=0.9:pose_held_joints=2:pose_held_ratio=0.9:rot_weight=0.5``,
+``kernel-lm:w=0.1:clamp=true:polish=true:pose_stall_window=4:pose_stall_ratio=0.9``,
 Levenberg-Marquardt compiled whole with numba (the first call compiles it once, saying so on
 stderr; without numba ``solve`` warns and runs the Python ``lm`` with w = 0.1).  The second
 solve names a Python method explicitly.

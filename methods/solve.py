@@ -73,8 +73,7 @@ from .kernel.methods import BAD_START, PAUSED, REFUTED, SLICE_MAX, KernelResult
 from .targets import parse_target, real_array
 
 #: methods.solve's default (each setting chosen on the tuning split, seed 12345: docs/api.md)
-DEFAULT_METHOD = ("kernel-lm:w=0.1:clamp=true:polish=true:pose_stall_window=4:pose_stall_ratio=0.9"
-                  ":pose_held_joints=2:pose_held_ratio=0.9:rot_weight=0.5")
+DEFAULT_METHOD = "kernel-lm:w=0.1:clamp=true:polish=true:pose_stall_window=4:pose_stall_ratio=0.9"
 #: the formulation a call with ``posture=`` or ``secondary=`` uses unless ``method`` names one:
 #: the compiled kernel with a null-space term, the best of 8 converged attempts (it meets every
 #: goal of reports/redundancy); without numba ``task-priority`` (off the fast path)
@@ -254,7 +253,7 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
         rotation is taken); any rotation makes the task ``pose``.
     q0 : first start (default: start 0 of the seeded stream); within the limits when ``limits``.
     method : registered name or ``name:param=value...`` (default :data:`DEFAULT_METHOD`,
-        ``kernel-lm:w=0.1:clamp=true:polish=true`` with the pose task's settings).
+        ``kernel-lm:w=0.1:clamp=true:polish=true:pose_stall_window=4:pose_stall_ratio=0.9``).
     tol [m], rot_tol [rad] : the check's thresholds (and the method's stop rule), >= 1e-12.
     restarts : further attempts after a failed one; max_iter : joint updates per attempt.
     seed : the restart stream (>= 0); limits : keep q within the joint limits.

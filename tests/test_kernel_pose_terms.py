@@ -126,14 +126,14 @@ def test_a_sliced_solve_with_the_pose_settings_is_one_call(panda):
     Ts = [panda.placement(_configuration(panda, rng)) for _ in range(300)]
     P = np.array([T.translation for T in Ts])
     R = np.array([T.rotation for T in Ts])
-    one = methods.solve_many(panda, P, rotations=R, seed=5, threads=1)
-    sliced = methods.solve_many(panda, P, rotations=R, seed=5, threads=1, time_limit=1e3)
+    spec = DEFAULT_METHOD + ":pose_held_joints=2:pose_held_ratio=0.9:rot_weight=0.5"
+    one = methods.solve_many(panda, P, rotations=R, seed=5, threads=1, method=spec)
+    sliced = methods.solve_many(panda, P, rotations=R, seed=5, threads=1, time_limit=1e3, method=spec)
     np.testing.assert_array_equal(sliced.q, one.q)
     np.testing.assert_array_equal(sliced.observations, one.observations)
     np.testing.assert_array_equal(sliced.status, one.status)
-    # the default has the test on: without it the same rows take more evaluations
-    off = methods.solve_many(panda, P, rotations=R, seed=5, threads=1,
-                             method=DEFAULT_METHOD.replace("pose_held_joints=2", "pose_held_joints=0"))
+    # the settings act: without them (the default) the same rows take more evaluations
+    off = methods.solve_many(panda, P, rotations=R, seed=5, threads=1)
     assert off.observations.sum() > one.observations.sum()
 
 
@@ -141,8 +141,8 @@ def test_the_position_task_ignores_the_pose_settings(panda):
     rng = np.random.default_rng(2)
     for _ in range(20):
         p = panda.fk(_configuration(panda, rng))
-        a = methods.solve(panda, p, seed=3)
-        b = methods.solve(panda, p, seed=3, method="kernel-lm:w=0.1:clamp=true:polish=true")
+        a = methods.solve(panda, p, seed=3, method=DEFAULT_METHOD + ":pose_held_joints=2:rot_weight=0.5")
+        b = methods.solve(panda, p, seed=3)
         np.testing.assert_array_equal(a.q, b.q)
         assert a.counts == b.counts
 

@@ -60,19 +60,20 @@ ik_LM solves and ``kernel-lm:w=0.1:clamp=true`` misses fell from 3 (tight kinova
 (the two left, outstretched and tight panda, end every attempt at a joint limit short of the
 target: the clamped iteration's own minimum there is 1.2e-5 m and 3.3e-4 m).
 
-The pose task's joint-limit trap test and rotation weight (``pose_held_joints=2:
-pose_held_ratio=0.9:rot_weight=0.5`` in the default; off and 1 in the registered methods): an
-attempt with two or more joints held at a bound ends at its second update in a row whose
-progress error is not below 0.9 times the attempt's smallest before it, and the step weighs
-the rotation rows by 0.5 m/rad.  Chosen on the tuning split (4,000 random pose targets per arm
-at seed 12345, 20 restarts): evaluations a target panda 22.99 -> 19.48, xarm7 14.82 -> 13.87,
-kinova 13.71 -> 12.62, ur5 12.43 -> 11.76 (ur5's joints wrap: the weight alone), successes
-3997, 4000, 4000, 4000 both; the hard sets (1,000 pose targets per arm and set) 15,992 ->
-15,991 of 16,000 (at-limit panda 998 -> 996, xarm7 1000 -> 999; outstretched panda 998 ->
-1000).  One strike instead of two lost 13 panda targets of 4,000; the trap test alone gave
-20.35, the weight alone 22.02.  The test never ends an attempt that is the last (no attempt
-follows to spend what it saves): a single attempt (``restarts=0``, the reach map's orientation
-search) runs as without it.
+The pose task's joint-limit trap test and rotation weight (``pose_held_joints``,
+``pose_held_ratio``, ``rot_weight``; off, 0.9 and 1 in every default, :func:`methods.solve`'s
+too): with the test, an attempt with ``pose_held_joints`` or more joints held at a bound ends at
+its second update in a row whose progress error is not below ``pose_held_ratio`` times the
+attempt's smallest before it, except the last attempt (nothing follows to spend what it saves:
+a single attempt runs as without it); the weight scales the step's rotation rows.  Measured on
+the tuning split (4,000 random pose targets per arm at seed 12345, 20 restarts, the default
+plus ``pose_held_joints=2:pose_held_ratio=0.9:rot_weight=0.5``): evaluations a target panda
+22.99 -> 19.48, xarm7 14.82 -> 13.87, kinova 13.71 -> 12.62, ur5 12.43 -> 11.76 at equal
+success, the hard sets (1,000 pose targets per arm and set) 15,992 -> 15,991 of 16,000; but the
+weight cost the reach map (tol 2.5 cm, rot_tol 1e-3 rad, single attempts) 1.1 % of its
+orientation pairs (775,751 -> 767,278: its gain depends on the ratio of the tolerances), and the
+test alone (panda 20.36) lost targets (random 3997 -> 3996, hard sets 15,992 -> 15,989; one
+strike instead of two: 13 of 4,000).  Neither is in a default.
 
 Periodic joints (a revolute joint whose range is 2 pi or more: continuous joints, which
 :class:`models.Arm` gives as angles in [-pi, pi], and ranges such as ur5's and xarm7's [-2 pi,
