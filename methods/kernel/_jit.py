@@ -935,6 +935,7 @@ def run(q0, target, seed, S, I, buf, budget, resume):
     clamp = limits and ipar[9] != 0
     tol, rot_tol, w, w_n, alpha, stall_rho = fpar[0], fpar[1], fpar[2], fpar[3], fpar[4], fpar[5]
     held_k, held_rho, rot_w = ipar[10] if limits else 0, fpar[6], fpar[7]
+    weigh = pose and rot_w != 1.0   # (a weight of 1 leaves f and G as they are: skipped)
     for i in range(n):
         if not np.isfinite(start[i]) or (limits and (start[i] < lower[i] - 1e-12
                                                      or start[i] > upper[i] + 1e-12)):
@@ -1012,7 +1013,7 @@ def run(q0, target, seed, S, I, buf, budget, resume):
             obs += 1
             used += 1
             e, ew = error(target_p, target_R, pose, norm, p, R, f, T)   # the one call site
-            if pose:   # the step's rotation rows weighted (the errors e, ew are not)
+            if weigh:   # the step's rotation rows weighted (the errors e, ew are not)
                 f[3], f[4], f[5] = rot_w * f[3], rot_w * f[4], rot_w * f[5]
             row = length if length < cap else cap - 1   # a full trace: the last row moves on
             for i in range(n):
@@ -1045,24 +1046,19 @@ def run(q0, target, seed, S, I, buf, budget, resume):
                     win = min(win, errs[u])
             if win >= stall_rho * min_before:
                 status = NO_PROGRESS
-        if (status < 0 and held_k > 0 and attempt < restarts and it >= 1 and not done
-                and errs[slot] >= held_rho * best):
+        if held_k > 0:   # the joint-limit trap test (off: no bookkeeping)
             held = 0   # joints held at a bound (clipped there; an angle that wraps is not)
-            for i in range(n):
-                if wrap[i] == 0.0 and (q[i] == lower[i] or q[i] == upper[i]):
-                    held += 1
-            if held >= held_k:
-                strikes += 1
-                if strikes >= HELD_STRIKES:
-                    status = NO_PROGRESS
-            else:
-                strikes = 0
-        else:
-            strikes = 0
-        best = min(best, errs[slot])   # the smallest progress error up to this iterate
+            if status < 0 and attempt < restarts and it >= 1 and not done and errs[slot] >= held_rho * best:
+                for i in range(n):
+                    if wrap[i] == 0.0 and (q[i] == lower[i] or q[i] == upper[i]):
+                        held += 1
+            strikes = strikes + 1 if held >= held_k else 0
+            if strikes >= HELD_STRIKES:
+                status = NO_PROGRESS
+            best = min(best, errs[slot])   # the smallest progress error up to this iterate
         if status < 0:
             jacobian(org, zax, p, rows, jf, ji, G, direct)
-            if pose:
+            if weigh:
                 for i in range(n):
                     G[3, i], G[4, i], G[5, i] = rot_w * G[3, i], rot_w * G[4, i], rot_w * G[5, i]
             jacs += 1
