@@ -19,8 +19,10 @@ compiled loop over the targets (:func:`methods.kernel._jit.run_many`),
 each row the compiled solve of :func:`methods.solve`'s fast path (:func:`methods.kernel._jit.run`),
 the rows split into chunks run in parallel by numba's ``prange`` on ``threads`` threads
 (default: numba's thread count, the machine's cores; numba's threading layer, OpenMP where it
-is installed).  Other methods (and the kernel methods without numba) loop over the rows in
-Python, calling :func:`methods.solve`, behind the same API.
+is installed).  A batch of ``SPECIALIZED_ROWS`` rows or more runs on forward kinematics
+compiled for its arm (:mod:`methods.kernel.specialize`: the same numbers bit for bit, in about
+two thirds of the time; compiled once per machine).  Other methods (and the kernel methods
+without numba) loop over the rows in Python, calling :func:`methods.solve`, behind the same API.
 
 Before any work the whole batch is validated (targets, rotations, q0, the settings): a bad
 row raises :class:`InvalidProblem` naming its index, and nothing runs.  A target beyond the
@@ -66,6 +68,10 @@ _GAMMA = 0x9E3779B97F4A7C15
 #: evaluations (forward kinematics) per chunk between two returns to Python (a few tens of
 #: milliseconds on one thread): Ctrl-C and the time limit are seen within a slice
 SLICE = 20_000
+#: the fewest rows a batch has to run on forward kinematics compiled for its arm (see
+#: :func:`_fk_address`): 10,000 panda position rows take about 30 ms, the compile about 2 s
+#: once per machine
+SPECIALIZED_ROWS = 1000
 #: chunks per thread: rows are split into threads x CHUNKS_PER_THREAD chunks, handed out to the
 #: threads one at a time (numba's parallel chunk size 1), so slow rows do not idle a thread
 CHUNKS_PER_THREAD = 8
@@ -82,7 +88,7 @@ _STATICS = LRU(32)
 
 
 def _statics(m: Any, a: Any, tol: float, rot_tol: float, max_iter: int, restarts: int, limits: bool,
-             pose: bool) -> tuple[np.ndarray, np.ndarray, int, str]:
+             pose: bool) -> tuple[np.ndarray, np.ndarray, int, str, tuple]:
     from .kernel.methods import FastKernel
 
     key = (id(a), m.name, repr(sorted(m.params().items())), tol, rot_tol, max_iter, restarts, limits, pose)
@@ -90,9 +96,23 @@ def _statics(m: Any, a: Any, tol: float, rot_tol: float, max_iter: int, restarts
     if hit is None or hit[0] is not a:
         fast = FastKernel(m, a, tol=tol, rot_tol=rot_tol, max_iter=max_iter, restarts=restarts,
                            limits=limits, pose=pose)
-        hit = (a, fast.S, fast.I, fast.size, fast.name)
+        hit = (a, fast.S, fast.I, fast.size, fast.name, (*fast.kernel.arrays, fast.n))
         _STATICS.put(key, hit)
-    return hit[1], hit[2], hit[3], hit[4]
+    return hit[1], hit[2], hit[3], hit[4], hit[5]
+
+
+def _fk_address(chain: tuple, rows: int, arm_name: str) -> int:
+    """The ``fk`` of :func:`methods.kernel._jit.run_many` for a batch of ``rows`` rows: the
+    forward kinematics compiled for the arm's chain (:func:`methods.kernel.specialize.address`,
+    the same numbers in about two thirds of the time; compiled once per machine, about 2 s,
+    then loaded from the cache) when the batch has at least SPECIALIZED_ROWS rows, else 0 (the
+    kernel's generic one: a small batch does not wait for a compile)."""
+    if rows < SPECIALIZED_ROWS:
+        return 0
+    from .kernel import specialize
+
+    jf, ji, endT, n = chain
+    return specialize.address(jf, ji, endT, n, arm_name)
 
 
 def row_seed(seed: int, i: int) -> int:
@@ -445,11 +465,12 @@ def _kernel_rows(m: Any, a: Any, P: np.ndarray, R: np.ndarray | None, Q0: np.nda
     from .kernel.methods import BAD_START, OUT, PAUSED, REFUTED, STATUSES
 
     run_many = kcache.load_many(serial=threads == 1)   # one thread: no parallel region
-    S, I, size, name = _statics(m, a, tol, rot_tol, max_iter, restarts, limits, R is not None)
+    S, I, size, name, chain = _statics(m, a, tol, rot_tol, max_iter, restarts, limits, R is not None)
     N, n = P.shape[0], a.dof
     RR = np.empty((N, 0)) if R is None else R.reshape(N, 9)   # (both contiguous: validated so)
     Q0c = np.empty((N, 0)) if Q0 is None else Q0
     rows = np.flatnonzero(~far).astype(np.int64)
+    fk = _fk_address(chain, len(rows), a.name)
     C = max(1, min(len(rows), threads * CHUNKS_PER_THREAD))
     bounds = np.linspace(0, len(rows), C + 1).round().astype(np.int64)
     cursor = bounds[:-1].copy()
@@ -464,7 +485,7 @@ def _kernel_rows(m: Any, a: Any, P: np.ndarray, R: np.ndarray | None, Q0: np.nda
     def loop(budget: int) -> None:
         while len(rows):
             left = run_many(Q0c, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, paused, pobs, budget,
-                            q, err, W, counts, codes)
+                            q, err, W, counts, codes, fk)
             if left == 0 or (deadline is not None and time.perf_counter() >= deadline):
                 break
             budget = min(8 * budget, SLICE)

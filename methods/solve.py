@@ -324,9 +324,9 @@ def solve(arm: str | Arm, target: Any, *, rotation: Any = None, q0: Any = None,
                     q = empty if q0 is None else q0
                     try:   # as FastKernel's call (see there)
                         t0 = _clock()
-                        code = run(q, tv, seed, S, I, buf, SLICE_MAX, False)
+                        code = run(q, tv, seed, S, I, buf, SLICE_MAX, False, 0)
                         while code == PAUSED:   # Python handles a pending Ctrl-C here
-                            code = run(q, tv, seed, S, I, buf, SLICE_MAX, True)
+                            code = run(q, tv, seed, S, I, buf, SLICE_MAX, True, 0)
                         wall = _clock() - t0
                     except (TypeError, ValueError, OverflowError):
                         code = BAD_START

@@ -5,7 +5,9 @@ offsets, the end frame's placement) into flat arrays; :mod:`._jit` holds the com
 kinematics, frame Jacobian, SO(3) log, step and whole solve (iterations, clipping, seeded
 restarts, stop test, no-progress restart), one code for every arm; :mod:`.methods` registers
 ``kernel-lm`` and ``kernel-newton`` on it; :mod:`.cache` chooses where numba caches the machine
-code and says on stderr when it compiles.
+code and says on stderr when it compiles; :mod:`.specialize` compiles the forward kinematics of
+one chain (its constants in the code, the same numbers) for the batch loop of
+:func:`methods.solve_many`.
 
 Technology: numba (``njit(cache=True)``).  Measured side by side with raw ``ik_LM`` on the same
 targets, a whole-solve numba kernel took 0.10-0.16x ik_LM's median time in prototypes written

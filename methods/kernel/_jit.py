@@ -69,6 +69,29 @@ def _data(typingctx, arr):
     return types.CPointer(arr.dtype)(arr), codegen
 
 
+@intrinsic
+def _call_fk(typingctx, fk, q, org, zax, R, p, rot):
+    """Call the forward kinematics at address ``fk`` (a function compiled for one chain by
+    :mod:`methods.kernel.specialize`: void(q, org, zax, R, p, rot) on the data pointers of
+    C-contiguous float64 arrays, ``rot`` an int64) as :func:`forward` (q, org, zax, R_out,
+    p_out, ..., rot) is called."""
+    arrays = (q, org, zax, R, p)
+    if not (isinstance(fk, types.Integer) and isinstance(rot, types.Boolean) and all(
+            isinstance(a, types.Array) and a.layout == "C" and a.dtype == types.float64 for a in arrays)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        from llvmlite import ir
+        ptrs = [context.make_array(t)(context, builder, v).data
+                for t, v in zip(signature.args[1:6], args[1:6])]
+        fnty = ir.FunctionType(ir.VoidType(), [ir.DoubleType().as_pointer()] * 5 + [ir.IntType(64)])
+        target = builder.inttoptr(args[0], fnty.as_pointer())
+        builder.call(target, ptrs + [builder.zext(args[6], ir.IntType(64))])
+        return context.get_dummy_value()
+
+    return types.void(fk, q, org, zax, R, p, rot), codegen
+
+
 @njit(cache=_CACHE, inline="always", error_model="numpy")
 def _borrow(a):
     """The C-contiguous array ``a`` again, as an array that does not own its memory (no
@@ -796,11 +819,11 @@ trace_rows_py = _py(trace_rows)
 #: the one signature :func:`run` is compiled for: other array types (another dtype, a
 #: non-contiguous or read-only array) raise TypeError instead of compiling again
 RUN_SIGNATURE = ("int64(float64[::1], float64[::1], int64, float64[::1], int64[::1], float64[::1], "
-                 "int64, boolean)")
+                 "int64, boolean, int64)")
 
 
 @njit(RUN_SIGNATURE, cache=_CACHE, error_model="numpy")
-def run(q0, target, seed, S, I, buf, budget, resume):
+def run(q0, target, seed, S, I, buf, budget, resume, fk):
     """The one compiled entry of a solve (:func:`methods.solve`, the kernel methods): the
     whole solve, then the final check of the q it returns.
 
@@ -816,7 +839,10 @@ def run(q0, target, seed, S, I, buf, budget, resume):
     position task) or [p_d, R_d row-major] (12, pose task); buf (written, length
     :func:`buffer_size`): [out (n + OUT) | trace (:func:`trace_rows` x (n + 5)) | scratch].
     Nothing is allocated inside and nothing outside ``buf`` is written: calls on different
-    buffers never share state (threads).
+    buffers never share state (threads).  fk: 0 (the forward kinematics :func:`forward`, read
+    from the packed chain), or the address of the one compiled for this chain by
+    :mod:`methods.kernel.specialize` (the same numbers, bit for bit, in about two thirds of
+    the time); nothing else may be passed.
 
     The solve: attempt 0 from the start, attempt k >= 1 from start k of stream ``seed``
     (:func:`draw_start` within the draw box), until one converges or ``restarts`` more
@@ -1009,7 +1035,10 @@ def run(q0, target, seed, S, I, buf, budget, resume):
                 min_before = best = np.inf
                 strikes = 0
                 prev_done = False
-            forward(q, org, zax, R, p, jf, ji, endT, pose)   # the one call site
+            if fk != 0:   # the forward kinematics compiled for this chain (the same numbers)
+                _call_fk(fk, q, org, zax, R, p, pose)
+            else:
+                forward(q, org, zax, R, p, jf, ji, endT, pose)   # the one call site
             obs += 1
             used += 1
             e, ew = error(target_p, target_R, pose, norm, p, R, f, T)   # the one call site
@@ -1152,12 +1181,12 @@ def run(q0, target, seed, S, I, buf, budget, resume):
 
 @njit(cache=_CACHE, parallel=True, nogil=True, error_model="numpy")
 def run_many(Q0, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, paused, pobs, budget, Q, E, W, K,
-             codes):
+             codes, fk):
     """The compiled loop of :func:`methods.solve_many`: solve the targets
     ``rows[bounds[c]:bounds[c + 1]]`` of every chunk c, the chunks in parallel (``prange``),
     each with its own scratch row ``bufs[c]``.
 
-    Row i is :func:`run` (``Q0[i]``, target, ``seeds[i]``, S, I): Q0 is N x n starts
+    Row i is :func:`run` (``Q0[i]``, target, ``seeds[i]``, S, I, fk): Q0 is N x n starts
     (or N x 0: start 0 of stream ``seeds[i]``); the target is ``P[i]`` (N x 3, position: RR is
     N x 0) or [``P[i]``, ``RR[i]``] (RR N x 9, R row-major: pose), put together in the chunk's
     ``tgs[c]`` (C x 12).  Its out is written to the results: q to ``Q[i]`` (N x n), the final
@@ -1182,25 +1211,25 @@ def run_many(Q0, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, paused, po
     left_chunks = 0
     for c in prange(bounds.shape[0] - 1):
         left_chunks += many_chunk(c, Q0, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, paused,
-                                  pobs, budget, Q, E, W, K, codes)
+                                  pobs, budget, Q, E, W, K, codes, fk)
     return left_chunks
 
 
 @njit(cache=_CACHE, nogil=True, error_model="numpy")
 def run_many_serial(Q0, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, paused, pobs, budget, Q, E, W,
-                    K, codes):
+                    K, codes, fk):
     """:func:`run_many` on the calling thread, no parallel region (``threads=1``: no OpenMP
     runtime started, so the process may still fork()); the same rows, the same numbers."""
     left_chunks = 0
     for c in range(bounds.shape[0] - 1):
         left_chunks += many_chunk(c, Q0, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, paused,
-                                  pobs, budget, Q, E, W, K, codes)
+                                  pobs, budget, Q, E, W, K, codes, fk)
     return left_chunks
 
 
 @njit(cache=_CACHE, inline="always", error_model="numpy")
 def many_chunk(c, Q0, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, paused, pobs, budget, Q, E, W, K,
-               codes):
+               codes, fk):
     """Chunk c of :func:`run_many` (its rows in order, at most ``budget`` evaluations);
     returns 1 when the chunk is not finished, else 0."""
     # borrowed (:func:`_borrow`): the row views below then cost no reference counts
@@ -1224,9 +1253,9 @@ def many_chunk(c, Q0, P, RR, seeds, S, I, bufs, tgs, rows, bounds, cursor, pause
                 tg[j] = P[i, j]
             for j in range(9):
                 tg[3 + j] = RR[i, j]
-            code = run(Q0[i], tg, seeds[i], S, I, buf, left, was_paused)
+            code = run(Q0[i], tg, seeds[i], S, I, buf, left, was_paused, fk)
         else:
-            code = run(Q0[i], P[i], seeds[i], S, I, buf, left, was_paused)
+            code = run(Q0[i], P[i], seeds[i], S, I, buf, left, was_paused, fk)
         if code == PAUSED:
             pobs[c] = int(buf[n + 3])
             paused[c] = 1

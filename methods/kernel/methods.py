@@ -610,9 +610,9 @@ class FastKernel:
                     R[...] = rotation
             try:   # shapes, finiteness and limits are checked inside (a huge seed: OverflowError)
                 t0 = clock()
-                code = run(q0, tv, seed, S, I, buf, slice_, False)
+                code = run(q0, tv, seed, S, I, buf, slice_, False, 0)
                 while code == paused:   # Python handles a pending Ctrl-C here
-                    code = run(q0, tv, seed, S, I, buf, slice_, True)
+                    code = run(q0, tv, seed, S, I, buf, slice_, True, 0)
                 wall = clock() - t0
             except (TypeError, ValueError, OverflowError):
                 return None
@@ -654,16 +654,16 @@ def run_sliced(run: Any, q0: np.ndarray, target: np.ndarray, seed: int, S: np.nd
     [s] the clock is read between them (slices of 1, 8, 64, ... evaluations), returning
     PAUSED once it has passed.  The numbers are those of one call."""
     if time_limit is None:
-        code = run(q0, target, seed, S, I, buf, SLICE_MAX, False)
+        code = run(q0, target, seed, S, I, buf, SLICE_MAX, False, 0)
         while code == PAUSED:
-            code = run(q0, target, seed, S, I, buf, SLICE_MAX, True)
+            code = run(q0, target, seed, S, I, buf, SLICE_MAX, True, 0)
         return code
     deadline = time.perf_counter() + time_limit
     budget = 1
-    code = run(q0, target, seed, S, I, buf, budget, False)
+    code = run(q0, target, seed, S, I, buf, budget, False, 0)
     while code == PAUSED and time.perf_counter() < deadline:
         budget = min(8 * budget, SLICE_MAX)
-        code = run(q0, target, seed, S, I, buf, budget, True)
+        code = run(q0, target, seed, S, I, buf, budget, True, 0)
     return code
 
 

@@ -265,7 +265,7 @@ def _bare(arm: models.Arm, spec: str, restarts: int, max_iter: int, tol: float, 
         buf = take_buffer(pool, size)
         target = case.target if case.rotation is None else np.concatenate((case.target,
                                                                            case.rotation.reshape(9)))
-        run(case.q0, target, case.seed, S, I, buf, 0, False)   # one call: no slices
+        run(case.q0, target, case.seed, S, I, buf, 0, False, 0)   # one call: no slices
         return buf
 
     call.to_user = lambda buf: buf[:n]  # type: ignore[attr-defined]

@@ -105,8 +105,8 @@ def bench_batch(arm_name: str = "panda", task: str = "position", targets: int = 
             ik(_Case(Tep[0], q0_rtb[0]))
         elif label == "solve loop":
             methods.solve(arm, P[0], rotation=None if R is None else R[0], q0=Q0[0], **kw)
-        else:
-            methods.solve_many(arm, P[:4], rotations=None if R is None else R[:4], q0=Q0[:4], **kw)
+        else:   # the whole batch: its forward kinematics compiled or loaded (methods.batch)
+            methods.solve_many(arm, P, rotations=R, q0=Q0, **kw)
     times = {label: [] for label in labels}
     ok = {label: [] for label in labels}
     for rep in range(repeats):
