@@ -6,7 +6,8 @@ for one chain as straight-line code: the branches taken once, here, and every en
 chain a literal (``repr`` of the float: exact).  The operations are forward's, in its order,
 so the numbers are the same bit for bit (tested on every shipped arm and on chains with
 prismatic, mimic and off-axis joints); without the loads and branches it takes about two
-thirds of the time (panda, 10^5 configurations: 370 -> 230 ns a call on a slow host).
+thirds of the time (10^5 configurations: panda 309 -> 185 ns a call, ur5 284 -> 179, xarm7
+245 -> 168, kinova 299 -> 198).
 
 :func:`address` compiles it once per chain and process -- a numba ``cfunc``
 void(q, org, zax, R, p, rot) on data pointers -- and returns its address, which
@@ -15,8 +16,9 @@ code is cached: the source is written, once, as ``fk_<digest>.py`` in the user's
 (:func:`_folder`), the digest covering the source and :mod:`._jit`'s (whose ``sincos`` it
 calls), and numba caches its machine code beside it; compiling takes about 2 s, loading it from
 the cache about 10 ms.  With no writable cache directory it compiles uncached.  Where it
-cannot be compiled (``NUMBA_DISABLE_JIT``, an error) :func:`address` says so on stderr and
-returns 0: the kernel then uses :func:`methods.kernel._jit.forward`, the same numbers.
+cannot be compiled :func:`address` says so on stderr and returns 0 (as it does, silently, under
+``NUMBA_DISABLE_JIT``): the kernel then uses :func:`methods.kernel._jit.forward`, the same
+numbers.
 """
 
 from __future__ import annotations
