@@ -243,17 +243,17 @@ def _write_once(path: Path, text: str) -> None:
         raise
 
 
-def _compile(text: str, name: str, uncached: str) -> Any:
-    """The cfunc ``fk`` of the module text ``text``: imported from ``<name>.py`` in
-    :func:`_folder` (numba caches it beside it), or, without a writable directory, compiled
-    from ``uncached`` (the same module without numba's cache)."""
+def _compile(text: str, name: str, uncached: str) -> tuple[Any, Path | None]:
+    """(the cfunc ``fk`` of the module text ``text``, the folder it is cached in): imported
+    from ``<name>.py`` in :func:`_folder` (numba caches it beside it), or, without a writable
+    directory, compiled from ``uncached`` (the same module without numba's cache; folder None)."""
     from ..numba_cache import prepare as prepare_source
 
     folder = _folder()
     if folder is None:
         namespace: dict[str, Any] = {}
         exec(compile(uncached, f"<ikreform {name}>", "exec"), namespace)
-        return namespace["fk"]
+        return namespace["fk"], None
     path = folder / f"{name}.py"
     _write_once(path, text)
     prepare_source(path)   # numba's cache of it beside it (or where the kernel's rules say)
@@ -269,7 +269,7 @@ def _compile(text: str, name: str, uncached: str) -> Any:
         except BaseException:
             del sys.modules[module_name]
             raise
-    return module.fk
+    return module.fk, folder
 
 
 def address(jf: np.ndarray, ji: np.ndarray, endT: np.ndarray, n: int, label: str = "the arm") -> int:
@@ -297,11 +297,10 @@ def address(jf: np.ndarray, ji: np.ndarray, endT: np.ndarray, n: int, label: str
             kcache.load()   # the kernel first (its cache directory, its sincos)
             t0 = time.perf_counter()
             try:
-                f = _compile(text, name, source(jf, ji, endT, n, cache=False))
+                f, folder = _compile(text, name, source(jf, ji, endT, n, cache=False))
                 hit = (f, int(f.address))
                 took = time.perf_counter() - t0
                 if took > SAY_AFTER:   # compiled, not loaded from the cache
-                    folder = _folder()
                     where = f"cached in {folder}" if folder is not None else "not cached"
                     print(f"ikreform: forward kinematics compiled for {label} in {took:.1f} s "
                           f"(once; {where})", file=sys.stderr, flush=True)
